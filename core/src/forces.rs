@@ -1,0 +1,196 @@
+//! The SPV energy and its exact gradient.
+//!
+//! `E = Σ_i K_A (A_i - A_0)² + K_P (P_i - P0_i)²`. With `α_i = 2 K_A (A_i - A_0)` and
+//! `β_i = 2 K_P (P_i - P0_i)`, the force is `F_j = -Σ_t (∂E/∂h_t) · (∂h_t/∂r_j)` over
+//! the triangles `t` at cell `j`, `h_t` their circumcentres (the Voronoi vertices).
+//!
+//! For triangle `t` with edges `m = 0, 1, 2` (unit vectors `ê_m` along them, inward
+//! normals `u_m`, Voronoi lengths `s_m = σ_m + σ'_m`), the cells sharing edge `m` are
+//! vertices `m` and `m + 1`, and
+//!
+//! `∂E/∂h_t = Σ_m [ ½ s_m (α_m - α_{m+1}) ê_m + (β_m + β_{m+1}) u_m ]`,
+//!
+//! since moving `h_t` along `u_m` lengthens the Voronoi edge dual to edge `m` at unit
+//! rate, and the area gradient of a Voronoi polygon at a vertex is half the rotated
+//! chord between its neighbours, `½ (s_m ê_m - s_{m+2} ê_{m+2})` for cell `m`. The
+//! perimeter gradient never divides by a Voronoi edge length, so co-circular cells
+//! (zero-length Voronoi edges) give finite forces: the one-sided derivative along
+//! the current topology. The circumcentre Jacobian is the closed form of
+//! `h = r0 + (b_y|a|² - a_y|b|², a_x|b|² - b_x|a|²) / D`.
+
+use crate::cells::Cells;
+use crate::error::MeshError;
+use crate::geometry::{Lanes, check, load_shape};
+use crate::lanes::V2;
+use crate::mesh::{Buffer, Mesh};
+use crate::periodic::PeriodicBox;
+use wide::f64x4;
+
+/// Elastic moduli of the SPV energy.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Moduli {
+    /// Area modulus `K_A`.
+    pub area: f64,
+    /// Perimeter modulus `K_P`.
+    pub perimeter: f64,
+    /// Preferred area `A_0`.
+    pub preferred_area: f64,
+}
+
+impl Default for Moduli {
+    /// The study's `K_A = K_P = A_0 = 1`.
+    fn default() -> Self {
+        Self {
+            area: 1.0,
+            perimeter: 1.0,
+            preferred_area: 1.0,
+        }
+    }
+}
+
+/// Total energy from measured areas and perimeters (cells in index order).
+pub fn energy<B: Buffer<f64>>(cells: &Cells<B>, moduli: &Moduli) -> f64 {
+    let (a, p, p0) = (cells.area.as_ref(), cells.perimeter.as_ref(), cells.p0.as_ref());
+    a.iter()
+        .zip(p)
+        .zip(p0)
+        .map(|((&a, &p), &p0)| {
+            let da = a - moduli.preferred_area;
+            let dp = p - p0;
+            moduli.area * da * da + moduli.perimeter * dp * dp
+        })
+        .sum()
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn force_block<R: Lanes>(
+    tri: &[[u32; 3]],
+    adj: &[[u32; 3]],
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    x: &[f64],
+    y: &[f64],
+    p0: &[f64],
+    area: &[f64],
+    perimeter: &[f64],
+    sigma: &[[f64; 3]],
+    t0: usize,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    let sh = load_shape::<R>(tri, bx, x, y, t0);
+    let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
+    let twin = |l: usize, m: usize| {
+        let h = adj[t0 + l][m];
+        sigma[(h / 3) as usize][(h % 3) as usize]
+    };
+    let two_ka = R::splat(2.0 * moduli.area);
+    let two_kp = R::splat(2.0 * moduli.perimeter);
+    let a0 = R::splat(moduli.preferred_area);
+    let alpha: [R; 3] = core::array::from_fn(|k| two_ka * (R::gather(|l| area[v(l, k)]) - a0));
+    let beta: [R; 3] = core::array::from_fn(|k| {
+        two_kp * (R::gather(|l| perimeter[v(l, k)]) - R::gather(|l| p0[v(l, k)]))
+    });
+    let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
+    let (a, b) = (sh.a, sh.b);
+    let edge = [a, b.sub(a), V2::new(-b.x, -b.y)];
+    let half = R::splat(0.5);
+    let mut g = V2::new(R::splat(0.0), R::splat(0.0));
+    for m in 0..3 {
+        let n = (m + 1) % 3;
+        let e = edge[m].scale(sh.len[m].recip());
+        let ce = half * s[m] * (alpha[m] - alpha[n]);
+        let cu = beta[m] + beta[n];
+        // u_m = (-e_y, e_x)
+        g = V2::new(g.x + ce * e.x - cu * e.y, g.y + ce * e.y + cu * e.x);
+    }
+    let (aa, bb, inv) = (sh.aa, sh.bb, sh.inv_d);
+    let two = R::splat(2.0);
+    let c = V2::new((b.y * aa - a.y * bb) * inv, (a.x * bb - b.x * aa) * inv);
+    let gc = g.dot(c);
+    // g · ∂c/∂a and g · ∂c/∂b, from ∂c/∂q = (∂N/∂q - c ∂D/∂q) / D.
+    let g1 = V2::new(
+        (g.x * (two * a.x * b.y) + g.y * (bb - two * a.x * b.x) - gc * (two * b.y)) * inv,
+        (g.x * (two * a.y * b.y - bb) - g.y * (two * a.y * b.x) + gc * (two * b.x)) * inv,
+    );
+    let g2 = V2::new(
+        (g.y * (two * b.x * a.x - aa) - g.x * (two * b.x * a.y) + gc * (two * a.y)) * inv,
+        (g.x * (aa - two * b.y * a.y) + g.y * (two * b.y * a.x) - gc * (two * a.x)) * inv,
+    );
+    // h = r0 + c(a, b): ∂h/∂r0 = I - ∂c/∂a - ∂c/∂b.
+    let f = [
+        V2::new(g1.x + g2.x - g.x, g1.y + g2.y - g.y),
+        V2::new(-g1.x, -g1.y),
+        V2::new(-g2.x, -g2.y),
+    ];
+    for l in 0..R::N {
+        for (k, fk) in f.iter().enumerate() {
+            let c = v(l, k);
+            fx[c] += fk.x.lane(l);
+            fy[c] += fk.y.lane(l);
+        }
+    }
+}
+
+fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    cells: &mut Cells<B>,
+    sigma: &[[f64; 3]],
+) -> Result<f64, MeshError> {
+    check(mesh, cells, sigma)?;
+    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let Cells {
+        x,
+        y,
+        p0,
+        area,
+        perimeter,
+        fx,
+        fy,
+    } = cells;
+    let (x, y, p0, area, perimeter) = (x.as_ref(), y.as_ref(), p0.as_ref(), area.as_ref(), perimeter.as_ref());
+    let (fx, fy) = (fx.as_mut(), fy.as_mut());
+    fx.fill(0.0);
+    fy.fill(0.0);
+    let full = tri.len() / R::N * R::N;
+    for t0 in (0..full).step_by(R::N) {
+        force_block::<R>(tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, fx, fy);
+    }
+    for t in full..tri.len() {
+        force_block::<f64>(tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, fx, fy);
+    }
+    Ok(energy(cells, moduli))
+}
+
+/// Writes `fx`, `fy` = `-dE/dr` for every cell and returns the total energy.
+///
+/// Needs `area`, `perimeter` and `sigma` from [`crate::geometry::measure`] at the same
+/// positions. SIMD over four triangles; bit-identical to [`reference::forces`].
+pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    cells: &mut Cells<B>,
+    sigma: &[[f64; 3]],
+) -> Result<f64, MeshError> {
+    forces_with::<f64x4, T, C, B>(mesh, bx, moduli, cells, sigma)
+}
+
+/// Scalar reference versions of the force kernels.
+pub mod reference {
+    use super::*;
+
+    /// One triangle at a time; the definition [`super::forces`] is tested against.
+    pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+        mesh: &Mesh<T, C>,
+        bx: &PeriodicBox,
+        moduli: &Moduli,
+        cells: &mut Cells<B>,
+        sigma: &[[f64; 3]],
+    ) -> Result<f64, MeshError> {
+        forces_with::<f64, T, C, B>(mesh, bx, moduli, cells, sigma)
+    }
+}

@@ -1,0 +1,232 @@
+//! Voronoi geometry: each cell's area and perimeter from the Delaunay triangles.
+//!
+//! The Voronoi edge dual to a Delaunay edge of length `ℓ` lies on the edge's
+//! perpendicular bisector, between the circumcentres of the two triangles beside it.
+//! Each triangle contributes the signed distance from the edge midpoint to its own
+//! circumcentre, `σ = (ℓ/2) cot θ`, where `θ` is the triangle's angle opposite the edge.
+//! The Voronoi edge length is the sum of the two triangles' `σ` (non-negative exactly
+//! when the edge is locally Delaunay), and the cell's area is `Σ σ ℓ / 4` over its
+//! edges (triangles from the cell centre to the Voronoi edge).
+//!
+//! So every quantity is per-triangle, from the triangle's own three vertices: no
+//! circumcentre is stored, no periodic image of one is ever needed, and zero-length
+//! Voronoi edges (co-circular cells) are an ordinary `σ + σ' = 0`, not a 0/0.
+//!
+//! Triangle `t` stores `sigma[t][m]` for its edge `m` (from vertex `m` to `m + 1`).
+
+use crate::cells::Cells;
+use crate::error::MeshError;
+use crate::lanes::{Real, V2};
+use crate::mesh::{Buffer, Mesh};
+use crate::periodic::PeriodicBox;
+use wide::f64x4;
+
+/// Shape of one triangle (or four) from its edge vectors `a = r1 - r0`, `b = r2 - r0`.
+#[derive(Clone, Copy)]
+pub(crate) struct Shape<R> {
+    pub a: V2<R>,
+    pub b: V2<R>,
+    pub aa: R,
+    pub bb: R,
+    /// `1 / D` with `D = 2 (a × b)`, four times the triangle's area.
+    pub inv_d: R,
+    /// Edge lengths `ℓ_m`.
+    pub len: [R; 3],
+    /// Signed midpoint-to-circumcentre distances `σ_m`.
+    pub sigma: [R; 3],
+}
+
+#[inline(always)]
+pub(crate) fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
+    let aa = a.dot(a);
+    let bb = b.dot(b);
+    let ab = a.dot(b);
+    let e1 = b.sub(a);
+    let ee = e1.dot(e1);
+    let d = R::splat(2.0) * (a.x * b.y - a.y * b.x);
+    let inv_d = d.recip();
+    let len = [aa.sqrt(), ee.sqrt(), bb.sqrt()];
+    // σ_m = ℓ_m cos θ / (2 sin θ) with the opposite angle's cosine and sine taken from
+    // the dot and cross products at that vertex: σ_m = ℓ_m (dot) / D.
+    let sigma = [
+        len[0] * (bb - ab) * inv_d,
+        len[1] * ab * inv_d,
+        len[2] * (aa - ab) * inv_d,
+    ];
+    Shape {
+        a,
+        b,
+        aa,
+        bb,
+        inv_d,
+        len,
+        sigma,
+    }
+}
+
+/// A number type that can be loaded from and stored to `N` scalar lanes.
+pub(crate) trait Lanes: Real {
+    const N: usize;
+    fn gather(f: impl Fn(usize) -> f64) -> Self;
+    fn lane(self, i: usize) -> f64;
+}
+
+impl Lanes for f64 {
+    const N: usize = 1;
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        f(0)
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> f64 {
+        self
+    }
+}
+
+impl Lanes for f64x4 {
+    const N: usize = 4;
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        f64x4::new([f(0), f(1), f(2), f(3)])
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.as_array()[i]
+    }
+}
+
+/// Loads triangles `t0 .. t0 + R::N` and returns their shapes.
+#[inline(always)]
+pub(crate) fn load_shape<R: Lanes>(
+    tri: &[[u32; 3]],
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    t0: usize,
+) -> Shape<R> {
+    let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
+    let (hx, hy) = (0.5 * bx.lx(), 0.5 * bx.ly());
+    let x0 = R::gather(|l| x[v(l, 0)]);
+    let y0 = R::gather(|l| y[v(l, 0)]);
+    let x1 = R::gather(|l| x[v(l, 1)]);
+    let y1 = R::gather(|l| y[v(l, 1)]);
+    let x2 = R::gather(|l| x[v(l, 2)]);
+    let y2 = R::gather(|l| y[v(l, 2)]);
+    let a = V2::new((x1 - x0).min_image(bx.lx(), hx), (y1 - y0).min_image(bx.ly(), hy));
+    let b = V2::new((x2 - x0).min_image(bx.lx(), hx), (y2 - y0).min_image(bx.ly(), hy));
+    shape(a, b)
+}
+
+#[inline(always)]
+fn measure_block<R: Lanes>(
+    tri: &[[u32; 3]],
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    t0: usize,
+    sigma: &mut [[f64; 3]],
+    area: &mut [f64],
+    perimeter: &mut [f64],
+) {
+    let s = load_shape::<R>(tri, bx, x, y, t0);
+    let quarter = R::splat(0.25);
+    let w = [
+        s.sigma[0] * s.len[0] * quarter,
+        s.sigma[1] * s.len[1] * quarter,
+        s.sigma[2] * s.len[2] * quarter,
+    ];
+    // Vertex k owns edges k and k + 2.
+    let dp = [s.sigma[0] + s.sigma[2], s.sigma[0] + s.sigma[1], s.sigma[1] + s.sigma[2]];
+    let da = [w[0] + w[2], w[0] + w[1], w[1] + w[2]];
+    for l in 0..R::N {
+        let t = t0 + l;
+        sigma[t] = [s.sigma[0].lane(l), s.sigma[1].lane(l), s.sigma[2].lane(l)];
+        for k in 0..3 {
+            let c = tri[t][k] as usize;
+            perimeter[c] += dp[k].lane(l);
+            area[c] += da[k].lane(l);
+        }
+    }
+}
+
+fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut Cells<B>,
+    sigma: &mut [[f64; 3]],
+) -> Result<(), MeshError> {
+    check(mesh, cells, sigma)?;
+    let tri = mesh.triangles();
+    let x = cells.x.as_ref();
+    let y = cells.y.as_ref();
+    let area = cells.area.as_mut();
+    let perimeter = cells.perimeter.as_mut();
+    area.fill(0.0);
+    perimeter.fill(0.0);
+    let full = tri.len() / R::N * R::N;
+    for t0 in (0..full).step_by(R::N) {
+        measure_block::<R>(tri, bx, x, y, t0, sigma, area, perimeter);
+    }
+    for t in full..tri.len() {
+        measure_block::<f64>(tri, bx, x, y, t, sigma, area, perimeter);
+    }
+    Ok(())
+}
+
+pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &Mesh<T, C>,
+    cells: &Cells<B>,
+    sigma: &[[f64; 3]],
+) -> Result<(), MeshError> {
+    if !mesh.is_ready() {
+        return Err(MeshError::Invalid {
+            what: "mesh not built",
+            index: 0,
+        });
+    }
+    let n = cells.len()?;
+    if n != mesh.cells() {
+        return Err(MeshError::BufferLength {
+            buffer: "cells",
+            expected: mesh.cells(),
+            found: n,
+        });
+    }
+    if sigma.len() != mesh.triangles().len() {
+        return Err(MeshError::BufferLength {
+            buffer: "sigma",
+            expected: mesh.triangles().len(),
+            found: sigma.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Computes every cell's Voronoi `area` and `perimeter` from its position, and the
+/// per-triangle `sigma` the force kernel needs (`sigma.len()` = triangles = `2N`).
+///
+/// SIMD over four triangles at a time; bit-identical to [`reference::measure`].
+/// The mesh must be Delaunay for these positions (call `repair` first after a move).
+pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut Cells<B>,
+    sigma: &mut [[f64; 3]],
+) -> Result<(), MeshError> {
+    measure_with::<f64x4, T, C, B>(mesh, bx, cells, sigma)
+}
+
+/// Scalar reference versions of the geometry kernels.
+pub mod reference {
+    use super::*;
+
+    /// One triangle at a time; the definition [`super::measure`] is tested against.
+    pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+        mesh: &Mesh<T, C>,
+        bx: &PeriodicBox,
+        cells: &mut Cells<B>,
+        sigma: &mut [[f64; 3]],
+    ) -> Result<(), MeshError> {
+        measure_with::<f64, T, C, B>(mesh, bx, cells, sigma)
+    }
+}

@@ -1,0 +1,211 @@
+//! The SPV forces are the exact negative gradient of the energy, and the geometry
+//! obeys its identities.
+
+use confluent::Tissue;
+use confluent_core::{Moduli, PeriodicBox};
+use confluent_suite::{Points, Rng};
+
+/// Random tissue with per-cell preferred perimeters and non-default moduli. Uniform
+/// random points now and then leave a hole too wide for a small box; those draws are
+/// skipped (the refusal itself is tested in `mesh_build`).
+fn random_tissue(n: usize, seed: u64) -> Tissue {
+    let mut rng = Rng::new(seed);
+    loop {
+        let p = Points::uniform(n, &mut rng);
+        let p0 = (0..n).map(|_| 3.6 + 0.5 * rng.uniform()).collect();
+        let moduli = Moduli {
+            area: 0.5 + rng.uniform(),
+            perimeter: 0.5 + rng.uniform(),
+            preferred_area: 0.8 + 0.4 * rng.uniform(),
+        };
+        match Tissue::new(p.bx, p.x, p.y, p0, moduli) {
+            Ok(t) => return t,
+            Err(confluent_core::MeshError::EdgeTooLong { .. }) => continue,
+            Err(e) => panic!("seed {seed}: {e}"),
+        }
+    }
+}
+
+/// Energy of cell `i` and its neighbours (the only cells whose shape depends on
+/// `r_i`) with cell `i` displaced by `(dx, dy)`, on the current topology. Summing
+/// only these keeps the rounding noise of the difference at the level of a few cell
+/// energies rather than the whole tissue's.
+fn energy_moved(t: &mut Tissue, i: usize, dx: f64, dy: f64) -> f64 {
+    let (x0, y0) = (t.cells.x[i], t.cells.y[i]);
+    let (x, y) = t.bx.wrap(x0 + dx, y0 + dy);
+    t.cells.x[i] = x;
+    t.cells.y[i] = y;
+    t.energy().unwrap();
+    t.cells.x[i] = x0;
+    t.cells.y[i] = y0;
+    let m = t.moduli;
+    let cell_energy = |j: usize| {
+        let da = t.cells.area[j] - m.preferred_area;
+        let dp = t.cells.perimeter[j] - t.cells.p0[j];
+        m.area * da * da + m.perimeter * dp * dp
+    };
+    cell_energy(i) + t.mesh.neighbors(i as u32).map(|j| cell_energy(j as usize)).sum::<f64>()
+}
+
+/// Central difference of the energy along one axis.
+fn central(t: &mut Tissue, i: usize, h: f64, axis: usize) -> f64 {
+    let (ex, ey) = if axis == 0 { (h, 0.0) } else { (0.0, h) };
+    (energy_moved(t, i, ex, ey) - energy_moved(t, i, -ex, -ey)) / (2.0 * h)
+}
+
+/// Richardson-extrapolated central differences, `(4 D(h/2) - D(h)) / 3`, have
+/// truncation error O(h⁴ |E⁽⁵⁾|) and E's derivatives grow like inverse powers of the
+/// shortest edge ℓ at the cell (uniform random points put cells 0.01 apart), so the
+/// step is h = 1e-3 ℓ: measured truncation then stays below 1e-10 (1 + |F|).
+/// Rounding adds ε · e_local / h ≈ 1e-16 · 10 / 1e-5 = 1e-10. The tolerance,
+/// 1e-8 (1 + |F|), is well above both; a wrong term in the force shows up at 1e-3
+/// or more.
+#[test]
+fn force_is_minus_gradient() {
+    let mut worst: f64 = 0.0;
+    for seed in 0..24 {
+        let n = [64, 100, 256][seed as usize % 3];
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let (fx, fy) = (t.cells.fx.clone(), t.cells.fy.clone());
+        for i in (0..n).step_by(5) {
+            let shortest = t
+                .mesh
+                .neighbors(i as u32)
+                .map(|j| {
+                    let d = t.bx.min_image(t.cells.x[j as usize] - t.cells.x[i], t.cells.y[j as usize] - t.cells.y[i]);
+                    d.0.hypot(d.1)
+                })
+                .fold(f64::INFINITY, f64::min);
+            let h = 1e-3 * shortest.min(1.0);
+            for (axis, f) in [(0, fx[i]), (1, fy[i])] {
+                let g = (4.0 * central(&mut t, i, h / 2.0, axis) - central(&mut t, i, h, axis)) / 3.0;
+                let err = (f + g).abs() / (1.0 + f.abs());
+                worst = worst.max(err);
+                assert!(err < 1e-8, "seed {seed} cell {i} axis {axis}: F = {f}, -grad = {}", -g);
+            }
+        }
+    }
+    eprintln!("worst |F + grad E| / (1 + |F|) = {worst:e}");
+}
+
+#[test]
+fn areas_tile_the_box_and_forces_balance() {
+    for seed in 100..140 {
+        let n = [64, 256, 1000][seed as usize % 3];
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let total: f64 = t.cells.area.iter().sum();
+        let box_area = t.bx.area();
+        assert!((total - box_area).abs() < 1e-12 * box_area, "areas sum to {total}, box {box_area}");
+        let fmax = t.cells.fx.iter().chain(&t.cells.fy).fold(0.0f64, |m, f| m.max(f.abs()));
+        let sx: f64 = t.cells.fx.iter().sum();
+        let sy: f64 = t.cells.fy.iter().sum();
+        assert!(sx.abs() < 1e-12 * n as f64 * fmax && sy.abs() < 1e-12 * n as f64 * fmax, "net force ({sx}, {sy})");
+        assert!(t.cells.perimeter.iter().all(|&p| p > 0.0));
+    }
+}
+
+#[test]
+fn translation_invariance() {
+    let mut rng = Rng::new(7);
+    for seed in 0..10 {
+        let mut t = random_tissue(256, 200 + seed);
+        let e0 = t.evaluate().unwrap();
+        let (fx0, area0) = (t.cells.fx.clone(), t.cells.area.clone());
+        let (dx, dy) = (rng.uniform() * t.bx.lx(), rng.uniform() * t.bx.ly());
+        let bx = t.bx;
+        let x: Vec<f64> = t.cells.x.iter().map(|&x| bx.wrap(x + dx, 0.0).0).collect();
+        let y: Vec<f64> = t.cells.y.iter().map(|&y| bx.wrap(0.0, y + dy).1).collect();
+        let mut moved = Tissue::new(bx, x, y, t.cells.p0.clone(), t.moduli).unwrap();
+        let e1 = moved.evaluate().unwrap();
+        assert!((e0 - e1).abs() < 1e-11 * e0.abs().max(1.0), "energy {e0} vs {e1}");
+        for i in 0..t.len() {
+            assert!((fx0[i] - moved.cells.fx[i]).abs() < 1e-10);
+            assert!((area0[i] - moved.cells.area[i]).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn simd_kernels_match_reference_bit_for_bit() {
+    for seed in 300..330 {
+        let n = [64, 65, 67, 256, 1001][seed as usize % 5];
+        let mut t = random_tissue(n, seed);
+        let e_ref = t.evaluate_reference().unwrap();
+        let reference = (t.cells.area.clone(), t.cells.perimeter.clone(), t.cells.fx.clone(), t.cells.fy.clone(), t.sigma.clone());
+        let e = t.evaluate().unwrap();
+        assert_eq!(e.to_bits(), e_ref.to_bits());
+        assert_eq!(reference.0, t.cells.area);
+        assert_eq!(reference.1, t.cells.perimeter);
+        assert_eq!(reference.2, t.cells.fx);
+        assert_eq!(reference.3, t.cells.fy);
+        assert_eq!(reference.4, t.sigma);
+    }
+}
+
+#[test]
+fn hexagonal_lattice_is_regular_and_force_free() {
+    for (nx, ny) in [(8, 8), (16, 12), (32, 32)] {
+        let p = Points::hexagonal(nx, ny);
+        let mut t = p.tissue(3.7);
+        t.validate().unwrap();
+        t.evaluate().unwrap();
+        let hex_perimeter = (8.0 * 3f64.sqrt()).sqrt();
+        for i in 0..t.len() {
+            assert!((t.cells.area[i] - 1.0).abs() < 1e-13, "area {}", t.cells.area[i]);
+            assert!((t.cells.perimeter[i] - hex_perimeter).abs() < 1e-13);
+            assert!(t.cells.fx[i].abs() < 1e-12 && t.cells.fy[i].abs() < 1e-12, "force {} {}", t.cells.fx[i], t.cells.fy[i]);
+        }
+    }
+}
+
+#[test]
+fn square_lattice_is_finite_symmetric_and_stable() {
+    for k in [8, 16, 31] {
+        let p = Points::square(k);
+        for p0 in [3.6, 4.0, 4.2] {
+            let mut t = p.tissue(p0);
+            t.validate().unwrap();
+            let e = t.evaluate().unwrap();
+            assert!(e.is_finite());
+            for i in 0..t.len() {
+                assert!((t.cells.area[i] - 1.0).abs() < 1e-13);
+                assert!((t.cells.perimeter[i] - 4.0).abs() < 1e-13);
+                assert!(t.cells.fx[i].is_finite() && t.cells.fy[i].is_finite());
+            }
+            let sx: f64 = t.cells.fx.iter().sum();
+            let sy: f64 = t.cells.fy.iter().sum();
+            assert!(sx.abs() < 1e-10 && sy.abs() < 1e-10);
+            // Every cell is at its preferred area, and at p0 = 4 at its preferred
+            // perimeter too: no force whatever diagonal each square got.
+            if p0 == 4.0 {
+                assert!(t.cells.fx.iter().chain(&t.cells.fy).all(|f| f.abs() < 1e-13));
+            }
+            // Nothing moves: the tie rule must keep every diagonal.
+            let before = t.mesh.triangles().to_vec();
+            for _ in 0..5 {
+                assert_eq!(t.repair().unwrap().flips, 0);
+            }
+            assert_eq!(before, t.mesh.triangles());
+        }
+    }
+}
+
+#[test]
+fn rectangular_boxes_work() {
+    let mut rng = Rng::new(11);
+    for _ in 0..10 {
+        let (lx, ly) = (8.0 + 24.0 * rng.uniform(), 8.0 + 24.0 * rng.uniform());
+        let n = (lx * ly) as usize;
+        let bx = PeriodicBox::new(lx, ly).unwrap();
+        let x = (0..n).map(|_| rng.uniform() * lx).collect();
+        let y = (0..n).map(|_| rng.uniform() * ly).collect();
+        let mut t = Tissue::new(bx, x, y, vec![3.8; n], Moduli::default()).unwrap();
+        t.validate().unwrap();
+        t.evaluate().unwrap();
+        let total: f64 = t.cells.area.iter().sum();
+        assert!((total - lx * ly).abs() < 1e-12 * lx * ly);
+    }
+}
+

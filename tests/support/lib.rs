@@ -1,0 +1,175 @@
+//! Shared helpers for the integration tests and benchmarks: seeded point sets,
+//! lattices, and an independent Delaunay oracle.
+
+use confluent::Tissue;
+use confluent_core::{Moduli, PeriodicBox};
+use rand_core::{Rng as _, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+
+/// A seeded stream of uniform and normal deviates.
+pub struct Rng(Xoshiro256PlusPlus);
+
+impl Rng {
+    /// Stream for `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(Xoshiro256PlusPlus::seed_from_u64(seed))
+    }
+
+    /// Uniform on `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.0.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Standard normal (Box-Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u = 1.0 - self.uniform();
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    /// Uniform integer in `0..n`.
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.uniform() * n as f64) as usize % n
+    }
+}
+
+/// Point sets used across the tests.
+pub struct Points {
+    /// The box.
+    pub bx: PeriodicBox,
+    /// x coordinates, wrapped.
+    pub x: Vec<f64>,
+    /// y coordinates, wrapped.
+    pub y: Vec<f64>,
+}
+
+impl Points {
+    /// `n` uniform random points in a square box of area `n`.
+    pub fn uniform(n: usize, rng: &mut Rng) -> Self {
+        let l = (n as f64).sqrt();
+        let bx = PeriodicBox::new(l, l).unwrap();
+        let x = (0..n).map(|_| rng.uniform() * l).collect();
+        let y = (0..n).map(|_| rng.uniform() * l).collect();
+        Self { bx, x, y }
+    }
+
+    /// A triangular lattice of `nx` by `ny` (even) cells of area 1, in the rectangle
+    /// that fits it exactly.
+    pub fn hexagonal(nx: usize, ny: usize) -> Self {
+        assert!(ny % 2 == 0, "rows must be even to be periodic");
+        let spacing = (2.0 / 3f64.sqrt()).sqrt();
+        let row = spacing * 3f64.sqrt() / 2.0;
+        let bx = PeriodicBox::new(nx as f64 * spacing, ny as f64 * row).unwrap();
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                x.push((i as f64 + 0.5 * (j % 2) as f64 + 0.25) * spacing);
+                y.push((j as f64 + 0.5) * row);
+            }
+        }
+        Self { bx, x, y }
+    }
+
+    /// A square lattice of `k * k` unit cells.
+    pub fn square(k: usize) -> Self {
+        let bx = PeriodicBox::new(k as f64, k as f64).unwrap();
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for j in 0..k {
+            for i in 0..k {
+                x.push(i as f64 + 0.5);
+                y.push(j as f64 + 0.5);
+            }
+        }
+        Self { bx, x, y }
+    }
+
+    /// Moves every point by up to `amp` in each direction and wraps it.
+    pub fn jitter(mut self, amp: f64, rng: &mut Rng) -> Self {
+        for i in 0..self.x.len() {
+            let (x, y) = self.bx.wrap(
+                self.x[i] + amp * (2.0 * rng.uniform() - 1.0),
+                self.y[i] + amp * (2.0 * rng.uniform() - 1.0),
+            );
+            self.x[i] = x;
+            self.y[i] = y;
+        }
+        self
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// A tissue on these points with preferred perimeter `p0` for every cell.
+    pub fn tissue(&self, p0: f64) -> Tissue {
+        let n = self.len();
+        Tissue::new(self.bx, self.x.clone(), self.y.clone(), vec![p0; n], Moduli::default())
+            .expect("valid point set")
+    }
+}
+
+struct Vertex {
+    pos: Point2<f64>,
+    cell: u32,
+    primary: bool,
+}
+
+impl HasPosition for Vertex {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        self.pos
+    }
+}
+
+/// The periodic Delaunay triangles computed by `spade` on the points replicated
+/// 3 x 3, as cell triples rotated to start at their lowest index, sorted.
+/// Valid only for point sets in general position (spade breaks ties its own way).
+pub fn oracle_triangles(p: &Points) -> Vec<[u32; 3]> {
+    let (lx, ly) = (p.bx.lx(), p.bx.ly());
+    let mut verts = Vec::with_capacity(9 * p.len());
+    for kx in -1..=1 {
+        for ky in -1..=1 {
+            for i in 0..p.len() {
+                verts.push(Vertex {
+                    pos: Point2::new(p.x[i] + kx as f64 * lx, p.y[i] + ky as f64 * ly),
+                    cell: i as u32,
+                    primary: kx == 0 && ky == 0,
+                });
+            }
+        }
+    }
+    let dt: DelaunayTriangulation<Vertex> = DelaunayTriangulation::bulk_load(verts).unwrap();
+    let mut out = Vec::new();
+    for f in dt.inner_faces() {
+        let v = f.vertices();
+        let d = [v[0].data(), v[1].data(), v[2].data()];
+        let lowest = (0..3).min_by_key(|&k| d[k].cell).unwrap();
+        if d[lowest].primary {
+            out.push(canonical([d[0].cell, d[1].cell, d[2].cell]));
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
+/// A triangle rotated to start at its lowest index (orientation kept).
+pub fn canonical(t: [u32; 3]) -> [u32; 3] {
+    let k = (0..3).min_by_key(|&k| t[k]).unwrap();
+    [t[k], t[(k + 1) % 3], t[(k + 2) % 3]]
+}
+
+/// The mesh's triangles, canonical and sorted.
+pub fn mesh_triangles(t: &Tissue) -> Vec<[u32; 3]> {
+    let mut v: Vec<_> = t.mesh.triangles().iter().map(|&t| canonical(t)).collect();
+    v.sort_unstable();
+    v
+}
