@@ -44,7 +44,11 @@ fn energy_moved(t: &mut Tissue, i: usize, dx: f64, dy: f64) -> f64 {
         let dp = t.cells.perimeter[j] - t.cells.p0[j];
         m.area * da * da + m.perimeter * dp * dp
     };
-    cell_energy(i) + t.mesh.neighbors(i as u32).map(|j| cell_energy(j as usize)).sum::<f64>()
+    cell_energy(i)
+        + t.mesh
+            .neighbors(i as u32)
+            .map(|j| cell_energy(j as usize))
+            .sum::<f64>()
 }
 
 /// Central difference of the energy along one axis.
@@ -73,16 +77,24 @@ fn force_is_minus_gradient() {
                 .mesh
                 .neighbors(i as u32)
                 .map(|j| {
-                    let d = t.bx.min_image(t.cells.x[j as usize] - t.cells.x[i], t.cells.y[j as usize] - t.cells.y[i]);
+                    let d = t.bx.min_image(
+                        t.cells.x[j as usize] - t.cells.x[i],
+                        t.cells.y[j as usize] - t.cells.y[i],
+                    );
                     d.0.hypot(d.1)
                 })
                 .fold(f64::INFINITY, f64::min);
             let h = 1e-3 * shortest.min(1.0);
             for (axis, f) in [(0, fx[i]), (1, fy[i])] {
-                let g = (4.0 * central(&mut t, i, h / 2.0, axis) - central(&mut t, i, h, axis)) / 3.0;
+                let g =
+                    (4.0 * central(&mut t, i, h / 2.0, axis) - central(&mut t, i, h, axis)) / 3.0;
                 let err = (f + g).abs() / (1.0 + f.abs());
                 worst = worst.max(err);
-                assert!(err < 1e-8, "seed {seed} cell {i} axis {axis}: F = {f}, -grad = {}", -g);
+                assert!(
+                    err < 1e-8,
+                    "seed {seed} cell {i} axis {axis}: F = {f}, -grad = {}",
+                    -g
+                );
             }
         }
     }
@@ -97,11 +109,22 @@ fn areas_tile_the_box_and_forces_balance() {
         t.evaluate().unwrap();
         let total: f64 = t.cells.area.iter().sum();
         let box_area = t.bx.area();
-        assert!((total - box_area).abs() < 1e-12 * box_area, "areas sum to {total}, box {box_area}");
-        let fmax = t.cells.fx.iter().chain(&t.cells.fy).fold(0.0f64, |m, f| m.max(f.abs()));
+        assert!(
+            (total - box_area).abs() < 1e-12 * box_area,
+            "areas sum to {total}, box {box_area}"
+        );
+        let fmax = t
+            .cells
+            .fx
+            .iter()
+            .chain(&t.cells.fy)
+            .fold(0.0f64, |m, f| m.max(f.abs()));
         let sx: f64 = t.cells.fx.iter().sum();
         let sy: f64 = t.cells.fy.iter().sum();
-        assert!(sx.abs() < 1e-12 * n as f64 * fmax && sy.abs() < 1e-12 * n as f64 * fmax, "net force ({sx}, {sy})");
+        assert!(
+            sx.abs() < 1e-12 * n as f64 * fmax && sy.abs() < 1e-12 * n as f64 * fmax,
+            "net force ({sx}, {sy})"
+        );
         assert!(t.cells.perimeter.iter().all(|&p| p > 0.0));
     }
 }
@@ -119,7 +142,10 @@ fn translation_invariance() {
         let y: Vec<f64> = t.cells.y.iter().map(|&y| bx.wrap(0.0, y + dy).1).collect();
         let mut moved = Tissue::new(bx, x, y, t.cells.p0.clone(), t.moduli).unwrap();
         let e1 = moved.evaluate().unwrap();
-        assert!((e0 - e1).abs() < 1e-11 * e0.abs().max(1.0), "energy {e0} vs {e1}");
+        assert!(
+            (e0 - e1).abs() < 1e-11 * e0.abs().max(1.0),
+            "energy {e0} vs {e1}"
+        );
         for i in 0..t.len() {
             assert!((fx0[i] - moved.cells.fx[i]).abs() < 1e-10);
             assert!((area0[i] - moved.cells.area[i]).abs() < 1e-12);
@@ -133,7 +159,13 @@ fn simd_kernels_match_reference_bit_for_bit() {
         let n = [64, 65, 67, 256, 1001][seed as usize % 5];
         let mut t = random_tissue(n, seed);
         let e_ref = t.evaluate_reference().unwrap();
-        let reference = (t.cells.area.clone(), t.cells.perimeter.clone(), t.cells.fx.clone(), t.cells.fy.clone(), t.sigma.clone());
+        let reference = (
+            t.cells.area.clone(),
+            t.cells.perimeter.clone(),
+            t.cells.fx.clone(),
+            t.cells.fy.clone(),
+            t.sigma.clone(),
+        );
         let e = t.evaluate().unwrap();
         assert_eq!(e.to_bits(), e_ref.to_bits());
         assert_eq!(reference.0, t.cells.area);
@@ -153,9 +185,18 @@ fn hexagonal_lattice_is_regular_and_force_free() {
         t.evaluate().unwrap();
         let hex_perimeter = (8.0 * 3f64.sqrt()).sqrt();
         for i in 0..t.len() {
-            assert!((t.cells.area[i] - 1.0).abs() < 1e-13, "area {}", t.cells.area[i]);
+            assert!(
+                (t.cells.area[i] - 1.0).abs() < 1e-13,
+                "area {}",
+                t.cells.area[i]
+            );
             assert!((t.cells.perimeter[i] - hex_perimeter).abs() < 1e-13);
-            assert!(t.cells.fx[i].abs() < 1e-12 && t.cells.fy[i].abs() < 1e-12, "force {} {}", t.cells.fx[i], t.cells.fy[i]);
+            assert!(
+                t.cells.fx[i].abs() < 1e-12 && t.cells.fy[i].abs() < 1e-12,
+                "force {} {}",
+                t.cells.fx[i],
+                t.cells.fy[i]
+            );
         }
     }
 }
@@ -180,7 +221,13 @@ fn square_lattice_is_finite_symmetric_and_stable() {
             // Every cell is at its preferred area, and at p0 = 4 at its preferred
             // perimeter too: no force whatever diagonal each square got.
             if p0 == 4.0 {
-                assert!(t.cells.fx.iter().chain(&t.cells.fy).all(|f| f.abs() < 1e-13));
+                assert!(
+                    t.cells
+                        .fx
+                        .iter()
+                        .chain(&t.cells.fy)
+                        .all(|f| f.abs() < 1e-13)
+                );
             }
             // Nothing moves: the tie rule must keep every diagonal.
             let before = t.mesh.triangles().to_vec();
@@ -208,4 +255,3 @@ fn rectangular_boxes_work() {
         assert!((total - lx * ly).abs() < 1e-12 * lx * ly);
     }
 }
-

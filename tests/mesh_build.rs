@@ -5,7 +5,13 @@ use confluent_core::{MeshError, Moduli};
 use confluent_suite::{Points, Rng, mesh_triangles, oracle_triangles};
 
 fn try_tissue(p: &Points) -> Result<Tissue, MeshError> {
-    Tissue::new(p.bx, p.x.clone(), p.y.clone(), vec![3.8; p.len()], Moduli::default())
+    Tissue::new(
+        p.bx,
+        p.x.clone(),
+        p.y.clone(),
+        vec![3.8; p.len()],
+        Moduli::default(),
+    )
 }
 
 #[test]

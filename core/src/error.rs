@@ -92,7 +92,10 @@ impl fmt::Display for MeshError {
                 buffer,
                 expected,
                 found,
-            } => write!(f, "buffer `{buffer}` has length {found}, expected {expected}"),
+            } => write!(
+                f,
+                "buffer `{buffer}` has length {found}, expected {expected}"
+            ),
             MeshError::WorkspaceTooSmall {
                 needed_points,
                 capacity_points,
@@ -113,7 +116,10 @@ impl fmt::Display for MeshError {
                 write!(f, "cell {cell} lies outside the box [0, Lx) x [0, Ly)")
             }
             MeshError::Duplicate { a, b } => {
-                write!(f, "cells {a} and {b} coincide (possibly through a periodic image)")
+                write!(
+                    f,
+                    "cells {a} and {b} coincide (possibly through a periodic image)"
+                )
             }
             MeshError::EdgeTooLong { a, b } => write!(
                 f,
@@ -133,3 +139,5 @@ impl fmt::Display for MeshError {
         }
     }
 }
+
+impl core::error::Error for MeshError {}

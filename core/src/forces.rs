@@ -50,7 +50,11 @@ impl Default for Moduli {
 
 /// Total energy from measured areas and perimeters (cells in index order).
 pub fn energy<B: Buffer<f64>>(cells: &Cells<B>, moduli: &Moduli) -> f64 {
-    let (a, p, p0) = (cells.area.as_ref(), cells.perimeter.as_ref(), cells.p0.as_ref());
+    let (a, p, p0) = (
+        cells.area.as_ref(),
+        cells.perimeter.as_ref(),
+        cells.p0.as_ref(),
+    );
     a.iter()
         .zip(p)
         .zip(p0)
@@ -151,16 +155,26 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         fx,
         fy,
     } = cells;
-    let (x, y, p0, area, perimeter) = (x.as_ref(), y.as_ref(), p0.as_ref(), area.as_ref(), perimeter.as_ref());
+    let (x, y, p0, area, perimeter) = (
+        x.as_ref(),
+        y.as_ref(),
+        p0.as_ref(),
+        area.as_ref(),
+        perimeter.as_ref(),
+    );
     let (fx, fy) = (fx.as_mut(), fy.as_mut());
     fx.fill(0.0);
     fy.fill(0.0);
     let full = tri.len() / R::N * R::N;
     for t0 in (0..full).step_by(R::N) {
-        force_block::<R>(tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, fx, fy);
+        force_block::<R>(
+            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, fx, fy,
+        );
     }
     for t in full..tri.len() {
-        force_block::<f64>(tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, fx, fy);
+        force_block::<f64>(
+            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, fx, fy,
+        );
     }
     Ok(energy(cells, moduli))
 }

@@ -112,11 +112,18 @@ pub(crate) fn load_shape<R: Lanes>(
     let y1 = R::gather(|l| y[v(l, 1)]);
     let x2 = R::gather(|l| x[v(l, 2)]);
     let y2 = R::gather(|l| y[v(l, 2)]);
-    let a = V2::new((x1 - x0).min_image(bx.lx(), hx), (y1 - y0).min_image(bx.ly(), hy));
-    let b = V2::new((x2 - x0).min_image(bx.lx(), hx), (y2 - y0).min_image(bx.ly(), hy));
+    let a = V2::new(
+        (x1 - x0).min_image(bx.lx(), hx),
+        (y1 - y0).min_image(bx.ly(), hy),
+    );
+    let b = V2::new(
+        (x2 - x0).min_image(bx.lx(), hx),
+        (y2 - y0).min_image(bx.ly(), hy),
+    );
     shape(a, b)
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_block<R: Lanes>(
     tri: &[[u32; 3]],
@@ -136,7 +143,11 @@ fn measure_block<R: Lanes>(
         s.sigma[2] * s.len[2] * quarter,
     ];
     // Vertex k owns edges k and k + 2.
-    let dp = [s.sigma[0] + s.sigma[2], s.sigma[0] + s.sigma[1], s.sigma[1] + s.sigma[2]];
+    let dp = [
+        s.sigma[0] + s.sigma[2],
+        s.sigma[0] + s.sigma[1],
+        s.sigma[1] + s.sigma[2],
+    ];
     let da = [w[0] + w[2], w[0] + w[1], w[1] + w[2]];
     for l in 0..R::N {
         let t = t0 + l;

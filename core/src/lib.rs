@@ -19,8 +19,8 @@
 pub mod cells;
 pub mod error;
 pub mod forces;
-mod lanes;
 pub mod geometry;
+mod lanes;
 pub mod mesh;
 pub mod periodic;
 pub mod predicates;

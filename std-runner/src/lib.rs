@@ -1,5 +1,7 @@
 //! confluent: the std side of the simulator: buffers, input and output, the CLI.
 
+pub mod cli;
+pub mod io;
 pub mod tissue;
 
 pub use tissue::Tissue;

@@ -1,7 +1,9 @@
 //! A tissue with its own buffers: the std owner of every slice core borrows.
 
 use confluent_core::geometry;
-use confluent_core::mesh::{BuildReport, BuildWorkspace, Mesh, MeshLayout, PlanarPoint, RepairReport};
+use confluent_core::mesh::{
+    BuildReport, BuildWorkspace, Mesh, MeshLayout, PlanarPoint, RepairReport,
+};
 use confluent_core::{Cells, MeshError, Moduli, PeriodicBox, forces};
 
 /// Growable scratch for mesh builds.
@@ -111,9 +113,12 @@ impl Tissue {
     pub fn build(&mut self) -> Result<BuildReport, MeshError> {
         loop {
             let n = self.len();
-            let result =
-                self.mesh
-                    .build(&self.bx, &self.cells.x, &self.cells.y, &mut self.build.workspace());
+            let result = self.mesh.build(
+                &self.bx,
+                &self.cells.x,
+                &self.cells.y,
+                &mut self.build.workspace(),
+            );
             match result {
                 Err(MeshError::WorkspaceTooSmall { needed_points, .. }) => {
                     self.build.reserve(n, needed_points + needed_points / 4);
@@ -125,7 +130,10 @@ impl Tissue {
 
     /// Restores the Delaunay property after a move; rebuilds when a triangle inverted.
     pub fn repair(&mut self) -> Result<RepairReport, MeshError> {
-        match self.mesh.repair(&self.bx, &self.cells.x, &self.cells.y, &mut self.stack) {
+        match self
+            .mesh
+            .repair(&self.bx, &self.cells.x, &self.cells.y, &mut self.stack)
+        {
             Err(MeshError::Inverted { .. }) => {
                 self.rebuilds += 1;
                 self.build()?;
@@ -139,13 +147,25 @@ impl Tissue {
     /// total energy.
     pub fn evaluate(&mut self) -> Result<f64, MeshError> {
         geometry::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
-        forces::forces(&self.mesh, &self.bx, &self.moduli, &mut self.cells, &self.sigma)
+        forces::forces(
+            &self.mesh,
+            &self.bx,
+            &self.moduli,
+            &mut self.cells,
+            &self.sigma,
+        )
     }
 
     /// As [`Tissue::evaluate`], with the scalar reference kernels.
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         geometry::reference::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
-        forces::reference::forces(&self.mesh, &self.bx, &self.moduli, &mut self.cells, &self.sigma)
+        forces::reference::forces(
+            &self.mesh,
+            &self.bx,
+            &self.moduli,
+            &mut self.cells,
+            &self.sigma,
+        )
     }
 
     /// Total energy at the current positions with the current mesh (measures only).

@@ -57,7 +57,7 @@ impl Points {
     /// A triangular lattice of `nx` by `ny` (even) cells of area 1, in the rectangle
     /// that fits it exactly.
     pub fn hexagonal(nx: usize, ny: usize) -> Self {
-        assert!(ny % 2 == 0, "rows must be even to be periodic");
+        assert!(ny.is_multiple_of(2), "rows must be even to be periodic");
         let spacing = (2.0 / 3f64.sqrt()).sqrt();
         let row = spacing * 3f64.sqrt() / 2.0;
         let bx = PeriodicBox::new(nx as f64 * spacing, ny as f64 * row).unwrap();
@@ -112,8 +112,14 @@ impl Points {
     /// A tissue on these points with preferred perimeter `p0` for every cell.
     pub fn tissue(&self, p0: f64) -> Tissue {
         let n = self.len();
-        Tissue::new(self.bx, self.x.clone(), self.y.clone(), vec![p0; n], Moduli::default())
-            .expect("valid point set")
+        Tissue::new(
+            self.bx,
+            self.x.clone(),
+            self.y.clone(),
+            vec![p0; n],
+            Moduli::default(),
+        )
+        .expect("valid point set")
     }
 }
 

@@ -89,7 +89,10 @@ impl<'a> BuildWorkspace<'a> {
 
     fn point_capacity(&self) -> usize {
         let by_tri = self.tri.len().min(self.adj.len()) / 2;
-        self.points.len().min(by_tri).min(self.stack.len().saturating_sub(8))
+        self.points
+            .len()
+            .min(by_tri)
+            .min(self.stack.len().saturating_sub(8))
     }
 }
 
@@ -241,7 +244,11 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                     reason: "folded triangulation has more than 2N triangles",
                 }));
             }
-            let cells = [pts[v[0] as usize].cell, pts[v[1] as usize].cell, pts[v[2] as usize].cell];
+            let cells = [
+                pts[v[0] as usize].cell,
+                pts[v[1] as usize].cell,
+                pts[v[2] as usize].cell,
+            ];
             for m in 0..3 {
                 let (p, r) = (q[m], q[(m + 1) % 3]);
                 if long_edge.is_none() && !short(bx, (r.0 - p.0, r.1 - p.1)) {
@@ -272,7 +279,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             }));
         }
         for &(key, h) in edges.iter() {
-            let twin_key = (key << 32) | (key >> 32);
+            let twin_key = key.rotate_right(32);
             let Ok(i) = edges.binary_search_by_key(&twin_key, |e| e.0) else {
                 return Err(Attempt::Fail(MeshError::Degenerate {
                     reason: "folded triangulation has an unmatched edge",
@@ -315,7 +322,11 @@ fn in_band(v: f64, l: f64, margin: f64) -> bool {
 }
 
 fn count_images(bx: &PeriodicBox, x: &[f64], y: &[f64], margin: f64) -> usize {
-    let count1 = |v: f64, l: f64| SHIFTS.filter(|&k| in_band(v + k as f64 * l, l, margin)).count();
+    let count1 = |v: f64, l: f64| {
+        SHIFTS
+            .filter(|&k| in_band(v + k as f64 * l, l, margin))
+            .count()
+    };
     x.iter()
         .zip(y)
         .map(|(&xi, &yi)| count1(xi, bx.lx()) * count1(yi, bx.ly()))
@@ -325,12 +336,22 @@ fn count_images(bx: &PeriodicBox, x: &[f64], y: &[f64], margin: f64) -> usize {
 
 /// Writes the super triangle (indices 0..3) and every image in the band, sorted
 /// along a Hilbert curve; returns the number of points.
-fn fill_points(bx: &PeriodicBox, x: &[f64], y: &[f64], margin: f64, out: &mut [PlanarPoint]) -> usize {
+fn fill_points(
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    margin: f64,
+    out: &mut [PlanarPoint],
+) -> usize {
     let (lx, ly) = (bx.lx(), bx.ly());
     let w = lx.max(ly) + 2.0 * margin;
     let (cx, cy) = (0.5 * lx, 0.5 * ly);
     let r = 64.0 * w;
-    let corners = [(cx - 2.0 * r, cy - r), (cx + 2.0 * r, cy - r), (cx, cy + 2.0 * r)];
+    let corners = [
+        (cx - 2.0 * r, cy - r),
+        (cx + 2.0 * r, cy - r),
+        (cx, cy + 2.0 * r),
+    ];
     for (o, &(px, py)) in out.iter_mut().zip(&corners) {
         *o = PlanarPoint {
             x: px,
@@ -451,7 +472,11 @@ impl Planar<'_> {
             return orient(self.absolute(a), self.absolute(b), self.absolute(c));
         }
         let base = self.lowest(&[a as u32, b as u32, c as u32]);
-        orient(self.frame(base, a), self.frame(base, b), self.frame(base, c))
+        orient(
+            self.frame(base, a),
+            self.frame(base, b),
+            self.frame(base, c),
+        )
     }
 
     /// Whether edge `a -> b` (apex `c` on its left, `d` on its right) should flip.
@@ -467,7 +492,12 @@ impl Planar<'_> {
         }
         let base = if self.key(a) < self.key(b) { a } else { b };
         in_circle(
-            [self.frame(base, a), self.frame(base, b), self.frame(base, c), self.frame(base, d)],
+            [
+                self.frame(base, a),
+                self.frame(base, b),
+                self.frame(base, c),
+                self.frame(base, d),
+            ],
             [self.key(a), self.key(b), self.key(c), self.key(d)],
         )
     }
@@ -528,10 +558,19 @@ impl Planar<'_> {
             core::array::from_fn(|m| self.orient(v[m] as usize, v[(m + 1) % 3] as usize, p) == 0.0);
         match zero.iter().filter(|&&z| z).count() {
             0 => Ok(Location::Inside(t)),
-            1 => Ok(Location::OnEdge(t, zero.iter().position(|&z| z).unwrap_or(0))),
+            1 => Ok(Location::OnEdge(
+                t,
+                zero.iter().position(|&z| z).unwrap_or(0),
+            )),
             _ => {
                 // On two edge lines: p coincides with their common vertex.
-                let m = if zero[0] && zero[1] { 1 } else if zero[1] && zero[2] { 2 } else { 0 };
+                let m = if zero[0] && zero[1] {
+                    1
+                } else if zero[1] && zero[2] {
+                    2
+                } else {
+                    0
+                };
                 Err(Attempt::Fail(MeshError::Duplicate {
                     a: self.pts[v[m] as usize].cell,
                     b: self.pts[p].cell,
@@ -573,9 +612,19 @@ impl Planar<'_> {
 
     /// Splits edge `m` of `t` (and the triangle across it) at `p`, on that edge;
     /// pushes the four triangles and returns the stack depth.
-    fn split_edge(&mut self, t: u32, m: usize, p: u32, stack: &mut [u32]) -> Result<usize, Attempt> {
+    fn split_edge(
+        &mut self,
+        t: u32,
+        m: usize,
+        p: u32,
+        stack: &mut [u32],
+    ) -> Result<usize, Attempt> {
         let ti = t as usize;
-        let (a, b, c) = (self.tri[ti][m], self.tri[ti][(m + 1) % 3], self.tri[ti][(m + 2) % 3]);
+        let (a, b, c) = (
+            self.tri[ti][m],
+            self.tri[ti][(m + 1) % 3],
+            self.tri[ti][(m + 2) % 3],
+        );
         let h = self.adj[ti][m];
         if h == NONE {
             return Err(Attempt::Fail(MeshError::Degenerate {

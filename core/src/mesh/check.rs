@@ -51,8 +51,8 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             }
         }
         let mut corners = 0usize;
-        for c in 0..n {
-            let start = cell_tri[c] as usize;
+        for (c, &start) in cell_tri.iter().enumerate() {
+            let start = start as usize;
             if start >= tri.len() || !tri[start].contains(&(c as u32)) {
                 return Err(invalid("cell_triangle does not touch its cell", c));
             }
@@ -63,7 +63,10 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             corners += count;
         }
         if corners != 3 * tri.len() {
-            return Err(invalid("some triangle corners are not in their cell's fan", 0));
+            return Err(invalid(
+                "some triangle corners are not in their cell's fan",
+                0,
+            ));
         }
         let mut area = 0.0;
         for (t, &v) in tri.iter().enumerate() {

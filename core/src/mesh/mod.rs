@@ -113,7 +113,12 @@ pub struct Mesh<T, C> {
 impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Wraps storage for `cells` cells; lengths must match [`MeshLayout::for_cells`].
     /// The mesh is empty until [`Mesh::build`] succeeds.
-    pub fn new(cells: usize, triangles: T, adjacency: T, cell_triangle: C) -> Result<Self, MeshError> {
+    pub fn new(
+        cells: usize,
+        triangles: T,
+        adjacency: T,
+        cell_triangle: C,
+    ) -> Result<Self, MeshError> {
         if cells < MIN_CELLS {
             return Err(MeshError::TooFewCells { cells });
         }
@@ -171,7 +176,11 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Empty if the mesh is not built or `cell` is out of range.
     pub fn neighbors(&self, cell: u32) -> Neighbors<'_> {
         let ok = self.ready && (cell as usize) < self.cells;
-        let start = if ok { self.cell_tri.as_ref()[cell as usize] } else { NONE };
+        let start = if ok {
+            self.cell_tri.as_ref()[cell as usize]
+        } else {
+            NONE
+        };
         Neighbors {
             tri: self.tri.as_ref(),
             adj: self.adj.as_ref(),
@@ -204,7 +213,12 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     }
 
     /// Checks the positions handed to any mesh operation: right length, finite, wrapped.
-    pub(crate) fn check_positions(&self, bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Result<(), MeshError> {
+    pub(crate) fn check_positions(
+        &self,
+        bx: &PeriodicBox,
+        x: &[f64],
+        y: &[f64],
+    ) -> Result<(), MeshError> {
         check_len("x", self.cells, x.len())?;
         check_len("y", self.cells, y.len())?;
         check_positions(bx, x, y)
@@ -285,7 +299,11 @@ pub(crate) fn short(bx: &PeriodicBox, d: (f64, f64)) -> bool {
 #[inline]
 pub(crate) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3]) -> (f64, bool) {
     let base = t[0].min(t[1]).min(t[2]);
-    let p = [rel(bx, x, y, base, t[0]), rel(bx, x, y, base, t[1]), rel(bx, x, y, base, t[2])];
+    let p = [
+        rel(bx, x, y, base, t[0]),
+        rel(bx, x, y, base, t[1]),
+        rel(bx, x, y, base, t[2]),
+    ];
     // The third edge is checked on its own minimum image: it is not a displacement
     // from the base.
     let (i, j) = match base {

@@ -1,0 +1,119 @@
+//! Argument parsing and the only code that prints.
+
+use crate::io::{fmt_f64, parse_point_file};
+use crate::tissue::Tissue;
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use confluent_core::{MeshError, Moduli};
+use std::io::{Read, Write};
+use std::path::PathBuf;
+
+/// Self-Propelled Voronoi tissue simulator.
+#[derive(Parser, Debug)]
+#[command(name = "confluent", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
+    ///
+    /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
+    /// `x y p0`. Prints N lines `area perimeter fx fy` (full precision), then
+    /// `# E <total energy>`.
+    Forces {
+        /// Input file, or `-` for standard input.
+        file: PathBuf,
+        /// Area modulus K_A.
+        #[arg(long, default_value_t = 1.0)]
+        ka: f64,
+        /// Perimeter modulus K_P.
+        #[arg(long, default_value_t = 1.0)]
+        kp: f64,
+        /// Preferred area A_0.
+        #[arg(long, default_value_t = 1.0)]
+        a0: f64,
+    },
+}
+
+/// Runs the command line; returns the process exit code.
+pub fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("confluent: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+    }
+}
+
+fn modulus(name: &str, v: f64) -> Result<f64> {
+    if !(v.is_finite() && v >= 0.0) {
+        bail!("--{name} must be finite and non-negative, got {v}");
+    }
+    Ok(v)
+}
+
+fn forces(file: &PathBuf, ka: f64, kp: f64, a0: f64) -> Result<()> {
+    let moduli = Moduli {
+        area: modulus("ka", ka)?,
+        perimeter: modulus("kp", kp)?,
+        preferred_area: modulus("a0", a0)?,
+    };
+    let text = if file.as_os_str() == "-" {
+        let mut s = String::new();
+        std::io::stdin()
+            .read_to_string(&mut s)
+            .context("reading standard input")?;
+        s
+    } else {
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
+    };
+    let name = file.display().to_string();
+    let input = parse_point_file(&text).with_context(|| format!("in {name}"))?;
+    let lines = input.lines.clone();
+    let line_of = |c: u32| lines.get(c as usize).copied().unwrap_or(0);
+    let mut tissue = Tissue::new(input.bx, input.x, input.y, input.p0, moduli).map_err(|e| match e {
+        MeshError::Duplicate { a, b } => anyhow::anyhow!(
+            "in {name}: the cells on lines {} and {} coincide (possibly through the periodic boundary)",
+            line_of(a),
+            line_of(b)
+        ),
+        MeshError::TooFewCells { cells } => anyhow::anyhow!(
+            "in {name}: {cells} cells are too few for a periodic tissue (at least {} needed)",
+            confluent_core::mesh::MIN_CELLS
+        ),
+        MeshError::EdgeTooLong { a, b } => anyhow::anyhow!(
+            "in {name}: too few cells for a periodic box of this size: the cells on lines {} and {} are Delaunay neighbours across {}% of the box or more",
+            line_of(a),
+            line_of(b),
+            confluent_core::mesh::EDGE_LIMIT * 100.0
+        ),
+        other => anyhow::anyhow!("in {name}: {other}"),
+    })?;
+    let energy = tissue.evaluate()?;
+    let c = &tissue.cells;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    for i in 0..tissue.len() {
+        writeln!(
+            out,
+            "{} {} {} {}",
+            fmt_f64(c.area[i]),
+            fmt_f64(c.perimeter[i]),
+            fmt_f64(c.fx[i]),
+            fmt_f64(c.fy[i])
+        )?;
+    }
+    writeln!(out, "# E {}", fmt_f64(energy))?;
+    out.flush()?;
+    Ok(())
+}
