@@ -32,3 +32,178 @@ fn uniform_points_match_oracle() {
     }
     eprintln!("refused {refused}");
 }
+
+/// Lattices shaken by amounts from 1e-12 to 1e-2: nearly co-circular everywhere.
+#[test]
+fn nearly_degenerate_lattices_match_oracle() {
+    let mut rng = Rng::new(2);
+    let mut checked = 0;
+    for case in 0..600 {
+        let amp = 10f64.powi(-2 - (case % 11) as i32);
+        let p = if case % 2 == 0 {
+            Points::square(8 + case % 9)
+        } else {
+            Points::hexagonal(8 + case % 7, 8 + 2 * (case % 4))
+        }
+        .jitter(amp, &mut rng);
+        let t = try_tissue(&p).unwrap_or_else(|e| panic!("case {case}: {e}"));
+        t.validate().unwrap();
+        // Below ~1e-9 the shaken quadrilaterals are co-circular within the rounding
+        // of the images' coordinates, where spade's tie-breaking legitimately
+        // differs; the invariants above still hold there.
+        if amp >= 1e-9 {
+            assert_eq!(
+                mesh_triangles(&t),
+                oracle_triangles(&p),
+                "case {case} amp {amp:e}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 400);
+}
+
+/// Cells bunched into Gaussian clusters over a sparse background.
+#[test]
+fn clustered_points_match_oracle() {
+    let mut rng = Rng::new(3);
+    let mut accepted = 0;
+    for case in 0..600 {
+        let n = 200 + case % 300;
+        let l = (n as f64).sqrt();
+        let clusters: Vec<(f64, f64)> = (0..3 + case % 8)
+            .map(|_| (rng.uniform() * l, rng.uniform() * l))
+            .collect();
+        let spread = 0.3 + 2.0 * rng.uniform();
+        let mut p = Points::uniform(n, &mut rng);
+        for i in 0..n {
+            if rng.uniform() < 0.7 {
+                let (cx, cy) = clusters[rng.below(clusters.len())];
+                let (x, y) =
+                    p.bx.wrap(cx + spread * rng.normal(), cy + spread * rng.normal());
+                let (x, y) = p.bx.wrap(x, y);
+                p.x[i] = x;
+                p.y[i] = y;
+            }
+        }
+        match try_tissue(&p) {
+            Ok(t) => {
+                t.validate().unwrap();
+                assert_eq!(mesh_triangles(&t), oracle_triangles(&p), "case {case}");
+                accepted += 1;
+            }
+            Err(MeshError::EdgeTooLong { .. }) => {}
+            Err(e) => panic!("case {case}: {e}"),
+        }
+    }
+    assert!(accepted > 300, "accepted {accepted}");
+}
+
+/// Exact lattices: every quadrilateral of the square lattice is co-circular, every
+/// hexagonal one has collinear rows. The tie rule must give a valid, stable mesh.
+#[test]
+fn exact_lattices_are_valid_and_stable() {
+    for k in 5..40 {
+        let mut t = try_tissue(&Points::square(k)).unwrap();
+        t.validate().unwrap();
+        assert_eq!(t.repair().unwrap().flips, 0);
+    }
+    for (nx, ny) in [(6, 6), (8, 10), (9, 12), (32, 32), (20, 6)] {
+        let mut t = try_tissue(&Points::hexagonal(nx, ny)).unwrap();
+        t.validate().unwrap();
+        assert_eq!(t.repair().unwrap().flips, 0);
+    }
+}
+
+/// Cells exactly on the box's edges and corners, whose images sit exactly on the
+/// band's edges.
+#[test]
+fn cells_on_the_boundary() {
+    let mut rng = Rng::new(4);
+    for _ in 0..50 {
+        let mut p = Points::uniform(256, &mut rng);
+        let l = p.bx.lx();
+        let edge = [0.0, f64::EPSILON, l - l * f64::EPSILON, 0.5 * l];
+        for i in 0..16 {
+            p.x[i] = edge[i % 4];
+            p.y[i] = edge[i / 4];
+        }
+        if let Ok(t) = try_tissue(&p) {
+            t.validate().unwrap();
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_get_named_errors() {
+    let mut rng = Rng::new(5);
+    let p = Points::uniform(100, &mut rng);
+    let with = |f: &dyn Fn(&mut Points)| {
+        let mut q = Points {
+            bx: p.bx,
+            x: p.x.clone(),
+            y: p.y.clone(),
+        };
+        f(&mut q);
+        try_tissue(&q).err()
+    };
+    assert_eq!(
+        with(&|q| q.x[3] = f64::NAN),
+        Some(MeshError::NonFinite { cell: 3 })
+    );
+    assert_eq!(
+        with(&|q| q.y[4] = f64::INFINITY),
+        Some(MeshError::NonFinite { cell: 4 })
+    );
+    assert_eq!(
+        with(&|q| q.x[5] = -0.1),
+        Some(MeshError::OutsideBox { cell: 5 })
+    );
+    assert_eq!(
+        with(&|q| q.y[6] = q.bx.ly()),
+        Some(MeshError::OutsideBox { cell: 6 })
+    );
+    let dup = with(&|q| {
+        q.x[9] = q.x[2];
+        q.y[9] = q.y[2];
+    });
+    assert!(
+        matches!(
+            dup,
+            Some(MeshError::Duplicate { a: 2, b: 9 } | MeshError::Duplicate { a: 9, b: 2 })
+        ),
+        "{dup:?}"
+    );
+    let few = Points::uniform(10, &mut rng);
+    assert_eq!(
+        try_tissue(&few).err(),
+        Some(MeshError::TooFewCells { cells: 10 })
+    );
+    // 50 cells crowded into a corner of a box of side 100.
+    let sparse = Points {
+        bx: confluent_core::PeriodicBox::new(100.0, 100.0).unwrap(),
+        x: (0..50)
+            .map(|i| (i % 7) as f64 + 0.1 * (i % 3) as f64)
+            .collect(),
+        y: (0..50)
+            .map(|i| (i / 7) as f64 + 0.13 * (i % 5) as f64)
+            .collect(),
+    };
+    let e = try_tissue(&sparse).err();
+    assert!(
+        matches!(
+            e,
+            Some(MeshError::EdgeTooLong { .. } | MeshError::Degenerate { .. })
+        ),
+        "{e:?}"
+    );
+    // All cells on one line: no triangulation with short edges exists.
+    let line = Points {
+        bx: confluent_core::PeriodicBox::new(10.0, 10.0).unwrap(),
+        x: (0..100).map(|i| 0.1 * i as f64).collect(),
+        y: vec![5.0; 100],
+    };
+    assert!(try_tissue(&line).is_err());
+    assert!(confluent_core::PeriodicBox::new(0.0, 1.0).is_err());
+    assert!(confluent_core::PeriodicBox::new(f64::NAN, 1.0).is_err());
+}

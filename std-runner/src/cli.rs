@@ -78,8 +78,16 @@ fn forces(file: &PathBuf, ka: f64, kp: f64, a0: f64) -> Result<()> {
     } else {
         std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
     };
-    let name = file.display().to_string();
-    let input = parse_point_file(&text).with_context(|| format!("in {name}"))?;
+    let report = forces_report(&text, &file.display().to_string(), moduli)?;
+    let mut out = std::io::stdout().lock();
+    out.write_all(report.as_bytes())?;
+    out.flush()?;
+    Ok(())
+}
+
+/// The `forces` output for input `text` (named `name` in error messages).
+pub fn forces_report(text: &str, name: &str, moduli: Moduli) -> Result<String> {
+    let input = parse_point_file(text).with_context(|| format!("in {name}"))?;
     let lines = input.lines.clone();
     let line_of = |c: u32| lines.get(c as usize).copied().unwrap_or(0);
     let mut tissue = Tissue::new(input.bx, input.x, input.y, input.p0, moduli).map_err(|e| match e {
@@ -102,18 +110,16 @@ fn forces(file: &PathBuf, ka: f64, kp: f64, a0: f64) -> Result<()> {
     })?;
     let energy = tissue.evaluate()?;
     let c = &tissue.cells;
-    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut out = String::with_capacity(80 * tissue.len());
     for i in 0..tissue.len() {
-        writeln!(
-            out,
-            "{} {} {} {}",
+        out.push_str(&format!(
+            "{} {} {} {}\n",
             fmt_f64(c.area[i]),
             fmt_f64(c.perimeter[i]),
             fmt_f64(c.fx[i]),
             fmt_f64(c.fy[i])
-        )?;
+        ));
     }
-    writeln!(out, "# E {}", fmt_f64(energy))?;
-    out.flush()?;
-    Ok(())
+    out.push_str(&format!("# E {}\n", fmt_f64(energy)));
+    Ok(out)
 }

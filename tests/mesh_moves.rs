@@ -1,0 +1,105 @@
+//! Random sequences of moves, small and large, always end in a valid mesh, and in
+//! the same mesh a fresh build gives (with the tie rule the periodic Delaunay
+//! triangulation is unique, so repair and build must agree exactly).
+
+use confluent::Tissue;
+use confluent_core::Moduli;
+use confluent_suite::{Points, Rng, mesh_triangles};
+
+fn fresh(t: &Tissue) -> Tissue {
+    Tissue::new(
+        t.bx,
+        t.cells.x.clone(),
+        t.cells.y.clone(),
+        t.cells.p0.clone(),
+        Moduli::default(),
+    )
+    .unwrap()
+}
+
+fn move_all(t: &mut Tissue, rng: &mut Rng, amp: f64) {
+    for i in 0..t.len() {
+        let (x, y) = t.bx.wrap(
+            t.cells.x[i] + amp * rng.normal(),
+            t.cells.y[i] + amp * rng.normal(),
+        );
+        t.cells.x[i] = x;
+        t.cells.y[i] = y;
+    }
+}
+
+#[test]
+fn small_moves_repair_by_flips() {
+    let mut rng = Rng::new(21);
+    let mut flips = 0;
+    for case in 0..6 {
+        let mut t = Points::hexagonal(16, 16).jitter(0.2, &mut rng).tissue(3.8);
+        for step in 0..200 {
+            move_all(&mut t, &mut rng, 0.01);
+            flips += t.repair().unwrap().flips;
+            if step % 40 == 0 {
+                t.validate().unwrap();
+                assert_eq!(
+                    mesh_triangles(&t),
+                    mesh_triangles(&fresh(&t)),
+                    "case {case} step {step}"
+                );
+            }
+        }
+        t.validate().unwrap();
+        assert_eq!(mesh_triangles(&t), mesh_triangles(&fresh(&t)));
+        assert_eq!(t.rebuilds, 0, "moves of 0.01 never invert a triangle here");
+    }
+    assert!(flips > 100, "the moves should have needed flips ({flips})");
+}
+
+#[test]
+fn large_moves_invert_and_recover() {
+    let mut rng = Rng::new(22);
+    let mut rebuilt = 0;
+    for case in 0..20 {
+        let mut t = Points::uniform(400, &mut rng).tissue(3.8);
+        for step in 0..10 {
+            let amp = [0.05, 0.3, 1.0, 3.0][(case + step) % 4];
+            move_all(&mut t, &mut rng, amp);
+            match t.repair() {
+                Ok(_) => {}
+                // A large move can open a hole too wide for the box; the refusal is
+                // the correct answer and the next move may close it.
+                Err(confluent_core::MeshError::EdgeTooLong { .. }) => continue,
+                Err(e) => panic!("case {case} step {step}: {e}"),
+            }
+            t.validate().unwrap();
+            assert_eq!(
+                mesh_triangles(&t),
+                mesh_triangles(&fresh(&t)),
+                "case {case} step {step}"
+            );
+        }
+        rebuilt += t.rebuilds;
+    }
+    assert!(
+        rebuilt > 10,
+        "large moves should have inverted triangles ({rebuilt})"
+    );
+}
+
+/// One cell dragged across a whole lattice, through every kind of neighbourhood,
+/// in steps small enough for flips alone.
+#[test]
+fn one_cell_crosses_the_tissue() {
+    let mut t = Points::hexagonal(12, 12).tissue(3.8);
+    let (lx, ly) = (t.bx.lx(), t.bx.ly());
+    for step in 0..2000 {
+        let (x, y) =
+            t.bx.wrap(t.cells.x[0] + lx * 1.37e-3, t.cells.y[0] + ly * 0.71e-3);
+        t.cells.x[0] = x;
+        t.cells.y[0] = y;
+        t.repair().unwrap();
+        if step % 100 == 0 {
+            t.validate().unwrap();
+        }
+    }
+    t.validate().unwrap();
+    assert_eq!(mesh_triangles(&t), mesh_triangles(&fresh(&t)));
+}

@@ -1,0 +1,70 @@
+//! Core never allocates: a counting global allocator sees zero allocations across
+//! repeated moves, mesh repairs (with flips), rebuilds, and force evaluations once
+//! the buffers exist.
+
+use confluent_suite::{Points, Rng};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn repair_and_forces_do_not_allocate() {
+    let mut rng = Rng::new(9);
+    let mut t = Points::hexagonal(32, 32).jitter(0.3, &mut rng).tissue(3.8);
+    let steps: Vec<(f64, f64)> = (0..t.len() * 50)
+        .map(|_| (0.01 * rng.normal(), 0.01 * rng.normal()))
+        .collect();
+    let mut flips = 0;
+    COUNTING.with(|c| c.set(true));
+    for s in 0..50 {
+        for i in 0..t.len() {
+            let (dx, dy) = steps[s * t.len() + i];
+            let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
+            t.cells.x[i] = x;
+            t.cells.y[i] = y;
+        }
+        flips += t.repair().unwrap().flips;
+        t.evaluate().unwrap();
+        if s % 10 == 0 {
+            t.build().unwrap();
+        }
+    }
+    COUNTING.with(|c| c.set(false));
+    assert!(flips > 0, "the test should exercise flips");
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0);
+    // The counter does see allocations made while counting.
+    COUNTING.with(|c| c.set(true));
+    let probe = std::hint::black_box(vec![1u8; 16]);
+    COUNTING.with(|c| c.set(false));
+    drop(probe);
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 1);
+}
