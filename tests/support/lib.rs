@@ -179,3 +179,26 @@ pub fn mesh_triangles(t: &Tissue) -> Vec<[u32; 3]> {
     v.sort_unstable();
     v
 }
+
+/// A tissue-like configuration: `n` random cells relaxed by `steps` steps of
+/// overdamped motion under the SPV forces (dt = 0.05), shape index `p0`.
+pub fn relaxed_tissue(n: usize, p0: f64, steps: usize, seed: u64) -> Tissue {
+    let mut rng = Rng::new(seed);
+    let mut t = loop {
+        let p = Points::uniform(n, &mut rng);
+        if let Ok(t) = Tissue::new(p.bx, p.x, p.y, vec![p0; n], Moduli::default()) {
+            break t;
+        }
+    };
+    for _ in 0..steps {
+        t.evaluate().unwrap();
+        for i in 0..n {
+            let (x, y) = t.bx.wrap(t.cells.x[i] + 0.05 * t.cells.fx[i], t.cells.y[i] + 0.05 * t.cells.fy[i]);
+            t.cells.x[i] = x;
+            t.cells.y[i] = y;
+        }
+        t.repair().unwrap();
+    }
+    t.evaluate().unwrap();
+    t
+}
