@@ -26,12 +26,15 @@ fn stages(c: &mut Criterion) {
         let mut shift = |t: &mut confluent::Tissue| {
             sign = -sign;
             for i in 0..n {
-                let (x, y) = t.bx.wrap(t.cells.x[i] + sign * dx[i], t.cells.y[i] + sign * dy[i]);
+                let (x, y) =
+                    t.bx.wrap(t.cells.x[i] + sign * dx[i], t.cells.y[i] + sign * dy[i]);
                 t.cells.x[i] = x;
                 t.cells.y[i] = y;
             }
         };
-        g.bench_function(BenchmarkId::new("move", n), |b| b.iter(|| shift(black_box(&mut t))));
+        g.bench_function(BenchmarkId::new("move", n), |b| {
+            b.iter(|| shift(black_box(&mut t)))
+        });
         g.bench_function(BenchmarkId::new("move+repair", n), |b| {
             b.iter(|| {
                 shift(&mut t);
@@ -42,22 +45,36 @@ fn stages(c: &mut Criterion) {
             b.iter(|| geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap())
         });
         g.bench_function(BenchmarkId::new("measure_reference", n), |b| {
-            b.iter(|| geometry::reference::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap())
+            b.iter(|| {
+                geometry::reference::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap()
+            })
         });
         g.bench_function(BenchmarkId::new("forces", n), |b| {
             b.iter(|| forces::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells, &t.sigma).unwrap())
         });
         g.bench_function(BenchmarkId::new("forces_reference", n), |b| {
-            b.iter(|| forces::reference::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells, &t.sigma).unwrap())
+            b.iter(|| {
+                forces::reference::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells, &t.sigma)
+                    .unwrap()
+            })
         });
-        g.bench_function(BenchmarkId::new("move+repair+measure+forces", n), |b| {
+        g.bench_function(BenchmarkId::new("move+update", n), |b| {
             b.iter(|| {
                 shift(&mut t);
-                t.repair().unwrap();
+                black_box(t.update().unwrap())
+            })
+        });
+        // The full evaluation a dynamics step needs: filtered repair and geometry in
+        // one pass, then forces.
+        g.bench_function(BenchmarkId::new("move+update+forces", n), |b| {
+            b.iter(|| {
+                shift(&mut t);
                 black_box(t.evaluate().unwrap())
             })
         });
-        g.bench_function(BenchmarkId::new("build", n), |b| b.iter(|| black_box(t.build().unwrap())));
+        g.bench_function(BenchmarkId::new("build", n), |b| {
+            b.iter(|| black_box(t.build().unwrap()))
+        });
         g.finish();
     }
 }

@@ -103,3 +103,52 @@ fn one_cell_crosses_the_tissue() {
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&fresh(&t)));
 }
+
+/// The filtered update gives the same mesh and the same bits as an exact repair
+/// followed by a full measure, whether or not the move needed flips.
+#[test]
+fn filtered_update_equals_exact_repair_and_measure() {
+    let mut rng = Rng::new(23);
+    let mut flips = 0;
+    for case in 0..8 {
+        let mut a = Points::hexagonal(16, 16).jitter(0.3, &mut rng).tissue(3.8);
+        let mut b = fresh(&a);
+        for _ in 0..100 {
+            let amp = [0.002, 0.02, 0.05][case % 3];
+            let moves: Vec<(f64, f64)> = (0..a.len())
+                .map(|_| (amp * rng.normal(), amp * rng.normal()))
+                .collect();
+            for t in [&mut a, &mut b] {
+                for (i, &(dx, dy)) in moves.iter().enumerate() {
+                    let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
+                    t.cells.x[i] = x;
+                    t.cells.y[i] = y;
+                }
+            }
+            flips += a.update().unwrap().flips;
+            b.repair().unwrap();
+            confluent_core::geometry::measure(&b.mesh, &b.bx, &mut b.cells, &mut b.sigma).unwrap();
+            assert_eq!(a.mesh.triangles(), b.mesh.triangles());
+            assert_eq!(a.cells.area, b.cells.area);
+            assert_eq!(a.cells.perimeter, b.cells.perimeter);
+            assert_eq!(a.sigma, b.sigma);
+        }
+        a.validate().unwrap();
+    }
+    assert!(flips > 100, "flips {flips}");
+}
+
+/// On an exact square lattice every edge is within rounding of co-circular: the
+/// filter must send them all to the exact test, which keeps every diagonal.
+#[test]
+fn filtered_update_on_degenerate_lattice() {
+    let mut t = Points::square(16).tissue(3.9);
+    let before = t.mesh.triangles().to_vec();
+    let r = t.update().unwrap();
+    assert_eq!(r.flips, 0);
+    assert!(
+        r.exact_tests as usize >= t.mesh.triangles().len() / 2,
+        "{r:?}"
+    );
+    assert_eq!(before, t.mesh.triangles());
+}

@@ -78,7 +78,7 @@ fn force_block<R: Lanes>(
     p0: &[f64],
     area: &[f64],
     perimeter: &[f64],
-    sigma: &[[f64; 3]],
+    sigma: &[[f64; 4]],
     t0: usize,
     fx: &mut [f64],
     fy: &mut [f64],
@@ -142,7 +142,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut Cells<B>,
-    sigma: &[[f64; 3]],
+    sigma: &[[f64; 4]],
 ) -> Result<f64, MeshError> {
     check(mesh, cells, sigma)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
@@ -188,7 +188,7 @@ pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut Cells<B>,
-    sigma: &[[f64; 3]],
+    sigma: &[[f64; 4]],
 ) -> Result<f64, MeshError> {
     forces_with::<f64x4, T, C, B>(mesh, bx, moduli, cells, sigma)
 }
@@ -203,7 +203,7 @@ pub mod reference {
         bx: &PeriodicBox,
         moduli: &Moduli,
         cells: &mut Cells<B>,
-        sigma: &[[f64; 3]],
+        sigma: &[[f64; 4]],
     ) -> Result<f64, MeshError> {
         forces_with::<f64, T, C, B>(mesh, bx, moduli, cells, sigma)
     }

@@ -12,7 +12,13 @@
 //! circumcentre is stored, no periodic image of one is ever needed, and zero-length
 //! Voronoi edges (co-circular cells) are an ordinary `σ + σ' = 0`, not a 0/0.
 //!
-//! Triangle `t` stores `sigma[t][m]` for its edge `m` (from vertex `m` to `m + 1`).
+//! Triangle `t` stores `sigma[t] = [σ_0, σ_1, σ_2, slack]`, `σ_m` for its edge `m`
+//! (from vertex `m` to `m + 1`), and `slack`, a rigorous bound on the error of each
+//! `σ_m` against the exact value for the canonical-frame coordinates the predicates
+//! use (infinite when the triangle is nearly flat or has a long edge). An edge whose
+//! computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is certainly
+//! locally Delaunay, so [`crate::update`] needs the exact predicates only for the
+//! rare edges within rounding of co-circular.
 
 use crate::cells::Cells;
 use crate::error::MeshError;
@@ -28,7 +34,9 @@ pub(crate) struct Shape<R> {
     pub b: V2<R>,
     pub aa: R,
     pub bb: R,
-    /// `1 / D` with `D = 2 (a × b)`, four times the triangle's area.
+    /// `D = 2 (a × b)`, four times the triangle's area.
+    pub d: R,
+    /// `1 / D`.
     pub inv_d: R,
     /// Edge lengths `ℓ_m`.
     pub len: [R; 3],
@@ -58,9 +66,67 @@ pub(crate) fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
         b,
         aa,
         bb,
+        d,
         inv_d,
         len,
         sigma,
+    }
+}
+
+/// What one triangle adds to its cells, and its stored record.
+pub(crate) struct Contribution<R> {
+    /// `[σ_0, σ_1, σ_2, slack]`.
+    pub record: [R; 4],
+    /// Perimeter added to vertex `k`.
+    pub dp: [R; 3],
+    /// Area added to vertex `k`.
+    pub da: [R; 3],
+}
+
+/// Error bound of each `σ_m`, or infinity where the triangle must be checked exactly.
+///
+/// Both the kernels' frame (vertex 0) and the predicates' canonical frame are within
+/// `2 ε M` per coordinate of the exact geometry (`M` the longest edge), and the
+/// formula `σ = ℓ dot / D` adds a few roundings. Perturbing the relative vectors by
+/// `δ = 4 ε M` moves `dot` by at most `16 ε M²` and `D` by `32 ε M²`, so `σ` moves by
+/// at most `16 ε M³/D (1 + 2 M²/D)` plus rounding of the same order. The slack used,
+/// `128 ε M q (1 + 2q)` with `q = M²/D`, is over twice that.
+#[inline(always)]
+fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
+    let eps = f64::EPSILON;
+    let m = s.len[0].max(s.len[1]).max(s.len[2]);
+    let m2 = m * m;
+    let q = m2 * s.inv_d;
+    let bound = R::splat(128.0 * eps) * m * q * (R::splat(1.0) + R::splat(2.0) * q);
+    let inf = R::splat(f64::INFINITY);
+    // Orientation is certain only well above the rounding of D (about 40 ε M²).
+    let bound = s.d.select_gt(R::splat(64.0 * eps) * m2, bound, inf);
+    let (a, b) = (s.a, s.b);
+    let span_x = a.x.abs().max(b.x.abs()).max((b.x - a.x).abs());
+    let span_y = a.y.abs().max(b.y.abs()).max((b.y - a.y).abs());
+    let limit_x = R::splat(crate::mesh::EDGE_LIMIT * bx.lx());
+    let limit_y = R::splat(crate::mesh::EDGE_LIMIT * bx.ly());
+    let bound = limit_x.select_gt(span_x, bound, inf);
+    limit_y.select_gt(span_y, bound, inf)
+}
+
+#[inline(always)]
+pub(crate) fn contribution<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> Contribution<R> {
+    let quarter = R::splat(0.25);
+    let w = [
+        s.sigma[0] * s.len[0] * quarter,
+        s.sigma[1] * s.len[1] * quarter,
+        s.sigma[2] * s.len[2] * quarter,
+    ];
+    // Vertex k owns edges k and k + 2.
+    Contribution {
+        record: [s.sigma[0], s.sigma[1], s.sigma[2], slack(s, bx)],
+        dp: [
+            s.sigma[0] + s.sigma[2],
+            s.sigma[0] + s.sigma[1],
+            s.sigma[1] + s.sigma[2],
+        ],
+        da: [w[0] + w[2], w[0] + w[1], w[1] + w[2]],
     }
 }
 
@@ -131,31 +197,17 @@ fn measure_block<R: Lanes>(
     x: &[f64],
     y: &[f64],
     t0: usize,
-    sigma: &mut [[f64; 3]],
+    sigma: &mut [[f64; 4]],
     area: &mut [f64],
     perimeter: &mut [f64],
 ) {
-    let s = load_shape::<R>(tri, bx, x, y, t0);
-    let quarter = R::splat(0.25);
-    let w = [
-        s.sigma[0] * s.len[0] * quarter,
-        s.sigma[1] * s.len[1] * quarter,
-        s.sigma[2] * s.len[2] * quarter,
-    ];
-    // Vertex k owns edges k and k + 2.
-    let dp = [
-        s.sigma[0] + s.sigma[2],
-        s.sigma[0] + s.sigma[1],
-        s.sigma[1] + s.sigma[2],
-    ];
-    let da = [w[0] + w[2], w[0] + w[1], w[1] + w[2]];
+    let c = contribution(&load_shape::<R>(tri, bx, x, y, t0), bx);
     for l in 0..R::N {
         let t = t0 + l;
-        sigma[t] = [s.sigma[0].lane(l), s.sigma[1].lane(l), s.sigma[2].lane(l)];
-        for k in 0..3 {
-            let c = tri[t][k] as usize;
-            perimeter[c] += dp[k].lane(l);
-            area[c] += da[k].lane(l);
+        sigma[t] = c.record.map(|r| r.lane(l));
+        for (k, &v) in tri[t].iter().enumerate() {
+            perimeter[v as usize] += c.dp[k].lane(l);
+            area[v as usize] += c.da[k].lane(l);
         }
     }
 }
@@ -164,7 +216,7 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut Cells<B>,
-    sigma: &mut [[f64; 3]],
+    sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
     let tri = mesh.triangles();
@@ -187,7 +239,7 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &Mesh<T, C>,
     cells: &Cells<B>,
-    sigma: &[[f64; 3]],
+    sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
     if !mesh.is_ready() {
         return Err(MeshError::Invalid {
@@ -214,7 +266,8 @@ pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 }
 
 /// Computes every cell's Voronoi `area` and `perimeter` from its position, and the
-/// per-triangle `sigma` the force kernel needs (`sigma.len()` = triangles = `2N`).
+/// per-triangle record `sigma` (see the module notes; `sigma.len()` = triangles =
+/// `2N`) that the force kernel and [`crate::update`] read.
 ///
 /// SIMD over four triangles at a time; bit-identical to [`reference::measure`].
 /// The mesh must be Delaunay for these positions (call `repair` first after a move).
@@ -222,7 +275,7 @@ pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut Cells<B>,
-    sigma: &mut [[f64; 3]],
+    sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
     measure_with::<f64x4, T, C, B>(mesh, bx, cells, sigma)
 }
@@ -236,7 +289,7 @@ pub mod reference {
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
         cells: &mut Cells<B>,
-        sigma: &mut [[f64; 3]],
+        sigma: &mut [[f64; 4]],
     ) -> Result<(), MeshError> {
         measure_with::<f64, T, C, B>(mesh, bx, cells, sigma)
     }

@@ -21,6 +21,12 @@ pub trait Real:
     fn recip(self) -> Self;
     /// The periodic shift of [`crate::PeriodicBox::min_image`], lane-wise.
     fn min_image(self, l: f64, half: f64) -> Self;
+    /// Lane-wise `if self > o { self } else { o }`.
+    fn max(self, o: Self) -> Self;
+    /// Lane-wise absolute value.
+    fn abs(self) -> Self;
+    /// Lane-wise `if self > limit { above } else { otherwise }` (NaN: `otherwise`).
+    fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -46,6 +52,18 @@ impl Real for f64 {
             self
         }
     }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        if self > o { self } else { o }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
+        if self > limit { above } else { otherwise }
+    }
 }
 
 impl Real for f64x4 {
@@ -67,6 +85,18 @@ impl Real for f64x4 {
         let lo = self.simd_lt(f64x4::splat(-half));
         let l = f64x4::splat(l);
         hi.select(self - l, lo.select(self + l, self))
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        self.simd_gt(o).select(self, o)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64x4::abs(self)
+    }
+    #[inline(always)]
+    fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
+        self.simd_gt(limit).select(above, otherwise)
     }
 }
 

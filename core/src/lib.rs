@@ -24,6 +24,7 @@ mod lanes;
 pub mod mesh;
 pub mod periodic;
 pub mod predicates;
+pub mod update;
 
 pub use cells::Cells;
 pub use error::MeshError;

@@ -4,7 +4,7 @@ use confluent_core::geometry;
 use confluent_core::mesh::{
     BuildReport, BuildWorkspace, Mesh, MeshLayout, PlanarPoint, RepairReport,
 };
-use confluent_core::{Cells, MeshError, Moduli, PeriodicBox, forces};
+use confluent_core::{Cells, MeshError, Moduli, PeriodicBox, forces, update};
 
 /// Growable scratch for mesh builds.
 #[derive(Default)]
@@ -46,7 +46,7 @@ pub struct Tissue {
     /// The triangulation.
     pub mesh: Mesh<Vec<[u32; 3]>, Vec<u32>>,
     /// Per-triangle half Voronoi edges (see `confluent_core::geometry`).
-    pub sigma: Vec<[f64; 3]>,
+    pub sigma: Vec<[f64; 4]>,
     /// Elastic moduli.
     pub moduli: Moduli,
     build: BuildBuffers,
@@ -87,7 +87,7 @@ impl Tissue {
             bx,
             cells,
             mesh,
-            sigma: vec![[0.0; 3]; layout.triangles],
+            sigma: vec![[0.0; 4]; layout.triangles],
             moduli,
             build: BuildBuffers::default(),
             stack: vec![0; 3 * n],
@@ -143,10 +143,27 @@ impl Tissue {
         }
     }
 
-    /// Measures areas and perimeters and computes forces (SIMD kernels); returns the
-    /// total energy.
+    /// Repairs the mesh for the current positions and measures areas and perimeters
+    /// in one filtered pass ([`confluent_core::update`]); rebuilds the mesh when a
+    /// triangle inverted.
+    pub fn update(&mut self) -> Result<RepairReport, MeshError> {
+        let run = |t: &mut Self| {
+            update::update(&mut t.mesh, &t.bx, &mut t.cells, &mut t.sigma, &mut t.stack)
+        };
+        match run(self) {
+            Err(MeshError::Inverted { .. }) => {
+                self.rebuilds += 1;
+                self.build()?;
+                run(self)
+            }
+            other => other,
+        }
+    }
+
+    /// Repairs the mesh, measures areas and perimeters and computes forces (SIMD
+    /// kernels); returns the total energy.
     pub fn evaluate(&mut self) -> Result<f64, MeshError> {
-        geometry::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
+        self.update()?;
         forces::forces(
             &self.mesh,
             &self.bx,
@@ -156,6 +173,8 @@ impl Tissue {
         )
     }
 
+    /// Measures and computes forces with the scalar reference kernels, on the mesh as
+    /// it is (no repair).
     /// As [`Tissue::evaluate`], with the scalar reference kernels.
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         geometry::reference::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;

@@ -193,7 +193,10 @@ pub fn relaxed_tissue(n: usize, p0: f64, steps: usize, seed: u64) -> Tissue {
     for _ in 0..steps {
         t.evaluate().unwrap();
         for i in 0..n {
-            let (x, y) = t.bx.wrap(t.cells.x[i] + 0.05 * t.cells.fx[i], t.cells.y[i] + 0.05 * t.cells.fy[i]);
+            let (x, y) = t.bx.wrap(
+                t.cells.x[i] + 0.05 * t.cells.fx[i],
+                t.cells.y[i] + 0.05 * t.cells.fy[i],
+            );
             t.cells.x[i] = x;
             t.cells.y[i] = y;
         }

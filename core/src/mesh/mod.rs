@@ -23,6 +23,8 @@ mod build;
 mod check;
 mod flip;
 mod repair;
+pub(crate) use flip::he;
+pub(crate) use repair::{Flipper, check_triangles, flip_limit};
 
 pub use build::{BuildReport, BuildWorkspace, PlanarPoint};
 pub use repair::RepairReport;

@@ -12,16 +12,93 @@ pub struct RepairReport {
     pub flips: u32,
     /// Sweeps over all edges (more than one only when the flip stack overflowed).
     pub passes: u32,
+    /// Edges and triangles the floating-point filter could not certify, which went to
+    /// the exact predicates ([`crate::update::update`] only).
+    pub exact_tests: u32,
+}
+
+/// Lawson's flip algorithm over borrowed mesh parts, with exact predicates.
+pub(crate) struct Flipper<'a> {
+    pub bx: &'a PeriodicBox,
+    pub x: &'a [f64],
+    pub y: &'a [f64],
+    pub tri: &'a mut [[u32; 3]],
+    pub adj: &'a mut [[u32; 3]],
+    pub cell_tri: &'a mut [u32],
+    pub stack: &'a mut [u32],
+    pub flips: u32,
+    pub limit: u32,
+    /// Set when the stack was too short to hold every edge a flip made suspect.
+    pub overflow: bool,
+}
+
+impl Flipper<'_> {
+    /// Tests half-edge `h` and, after each flip, the four edges around it.
+    /// `on_flip(t, u)` is told of every pair of triangles rewritten.
+    pub fn legalize(&mut self, h: u32, mut on_flip: impl FnMut(u32, u32)) -> Result<(), MeshError> {
+        let mut depth = 0usize;
+        let mut next = Some(h);
+        while let Some(h) = next {
+            let (t, m) = (h / 3, (h % 3) as usize);
+            if let Some(u) = self.try_flip(t, m) {
+                on_flip(t, u);
+                self.flips += 1;
+                if self.flips > self.limit {
+                    return Err(MeshError::FlipLimit { flips: self.flips });
+                }
+                for h in [he(t, 0), he(t, 2), he(u, 0), he(u, 1)] {
+                    if depth < self.stack.len() {
+                        self.stack[depth] = h;
+                        depth += 1;
+                    } else {
+                        self.overflow = true;
+                    }
+                }
+            }
+            next = if depth > 0 {
+                depth -= 1;
+                Some(self.stack[depth])
+            } else {
+                None
+            };
+        }
+        Ok(())
+    }
+
+    /// Flips edge `m` of `t` if it is not locally Delaunay; returns the other triangle.
+    #[inline]
+    fn try_flip(&mut self, t: u32, m: usize) -> Option<u32> {
+        let v = self.tri[t as usize];
+        let h = self.adj[t as usize][m];
+        let (u, j) = ((h / 3) as usize, (h % 3) as usize);
+        let d = self.tri[u][(j + 2) % 3];
+        let q = [v[m], v[(m + 1) % 3], v[(m + 2) % 3], d];
+        if !edge_flips(self.bx, self.x, self.y, q) {
+            return None;
+        }
+        let u = flip(self.tri, self.adj, t, m);
+        // t = (a, d, c), u = (d, b, c)
+        self.cell_tri[q[0] as usize] = t;
+        self.cell_tri[q[1] as usize] = u;
+        self.cell_tri[q[2] as usize] = t;
+        self.cell_tri[q[3] as usize] = u;
+        Some(u)
+    }
 }
 
 impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
-    /// Makes the mesh Delaunay again for the new positions by Lawson edge flips.
+    /// Makes the mesh Delaunay again for the new positions by Lawson edge flips,
+    /// testing every triangle and edge with the exact predicates.
     ///
     /// First every triangle is checked: if one is flat or inverted the move was too
     /// large for flips to repair, and [`MeshError::Inverted`] is returned with the mesh
     /// unchanged, so the caller can rebuild (or split the move). An edge spanning a
-    /// fraction [`EDGE_LIMIT`](super::EDGE_LIMIT) of the box gives [`MeshError::EdgeTooLong`]. `stack` is scratch of any
-    /// length (`3 * cells` never overflows in practice; a short one costs extra sweeps).
+    /// fraction [`EDGE_LIMIT`](super::EDGE_LIMIT) of the box gives
+    /// [`MeshError::EdgeTooLong`]. `stack` is scratch of any length (`3 * cells` never
+    /// overflows in practice; a short one costs extra sweeps).
+    ///
+    /// [`crate::update::update`] does the same job several times faster inside a
+    /// simulation step, by filtering with the geometry it measures anyway.
     pub fn repair(
         &mut self,
         bx: &PeriodicBox,
@@ -38,88 +115,64 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         self.check_positions(bx, x, y)?;
         let n = self.cells();
         let (tri, adj, cell_tri) = self.parts_mut();
-        for (t, &v) in tri.iter().enumerate() {
-            let (o, ok) = triangle_orient(bx, x, y, v);
-            if !ok {
-                return Err(MeshError::EdgeTooLong { a: v[0], b: v[1] });
-            }
-            if o <= 0.0 {
-                return Err(MeshError::Inverted { triangle: t as u32 });
-            }
-        }
-        let limit = 8 * n as u32 + 64;
+        check_triangles(bx, x, y, tri, |_| true)?;
+        let mut f = Flipper {
+            bx,
+            x,
+            y,
+            tri,
+            adj,
+            cell_tri,
+            stack,
+            flips: 0,
+            limit: flip_limit(n),
+            overflow: false,
+        };
         let mut report = RepairReport::default();
         loop {
             report.passes += 1;
-            let mut overflow = false;
-            for t in 0..tri.len() as u32 {
+            f.overflow = false;
+            for t in 0..f.tri.len() as u32 {
                 for m in 0..3 {
-                    if he(t, m) > adj[t as usize][m] {
-                        continue;
-                    }
-                    let mut depth = 0usize;
-                    let mut next = Some(he(t, m));
-                    while let Some(h) = next {
-                        let (t, m) = (h / 3, (h % 3) as usize);
-                        if try_flip(bx, x, y, tri, adj, cell_tri, t, m) {
-                            report.flips += 1;
-                            if report.flips > limit {
-                                return Err(MeshError::FlipLimit {
-                                    flips: report.flips,
-                                });
-                            }
-                            let u = adj[t as usize][1] / 3;
-                            for h in [he(t, 0), he(t, 2), he(u, 0), he(u, 1)] {
-                                if depth < stack.len() {
-                                    stack[depth] = h;
-                                    depth += 1;
-                                } else {
-                                    overflow = true;
-                                }
-                            }
-                        }
-                        next = if depth > 0 {
-                            depth -= 1;
-                            Some(stack[depth])
-                        } else {
-                            None
-                        };
+                    if he(t, m) < f.adj[t as usize][m] {
+                        f.legalize(he(t, m), |_, _| {})?;
                     }
                 }
             }
-            if !overflow {
+            if !f.overflow {
+                report.flips = f.flips;
                 return Ok(report);
             }
         }
     }
 }
 
-/// Flips edge `m` of `t` if it is not locally Delaunay; returns whether it did.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn try_flip(
+/// Flip budget of one repair.
+pub(crate) fn flip_limit(cells: usize) -> u32 {
+    8 * cells as u32 + 64
+}
+
+/// Exact orientation and edge-length check of the triangles `select` picks.
+pub(crate) fn check_triangles(
     bx: &PeriodicBox,
     x: &[f64],
     y: &[f64],
-    tri: &mut [[u32; 3]],
-    adj: &mut [[u32; 3]],
-    cell_tri: &mut [u32],
-    t: u32,
-    m: usize,
-) -> bool {
-    let v = tri[t as usize];
-    let h = adj[t as usize][m];
-    let (u, j) = ((h / 3) as usize, (h % 3) as usize);
-    let d = tri[u][(j + 2) % 3];
-    let q = [v[m], v[(m + 1) % 3], v[(m + 2) % 3], d];
-    if !edge_flips(bx, x, y, q) {
-        return false;
+    tri: &[[u32; 3]],
+    mut select: impl FnMut(usize) -> bool,
+) -> Result<u32, MeshError> {
+    let mut tested = 0;
+    for (t, &v) in tri.iter().enumerate() {
+        if !select(t) {
+            continue;
+        }
+        tested += 1;
+        let (o, ok) = triangle_orient(bx, x, y, v);
+        if !ok {
+            return Err(MeshError::EdgeTooLong { a: v[0], b: v[1] });
+        }
+        if o <= 0.0 {
+            return Err(MeshError::Inverted { triangle: t as u32 });
+        }
     }
-    let u = flip(tri, adj, t, m);
-    // t = (a, d, c), u = (d, b, c)
-    cell_tri[q[0] as usize] = t;
-    cell_tri[q[1] as usize] = u;
-    cell_tri[q[2] as usize] = t;
-    cell_tri[q[3] as usize] = u;
-    true
+    Ok(tested)
 }

@@ -1,0 +1,165 @@
+//! One pass that restores the Delaunay property and measures the geometry.
+//!
+//! After a move, [`update`] measures every triangle (the SIMD geometry kernel),
+//! which yields each edge's signed Voronoi length `s = σ + σ'` with a rigorous error
+//! bound. `s` has the sign of the in-circle determinant, so an edge with `s` above
+//! its bound is certainly locally Delaunay and a triangle with a certainly positive
+//! area is certainly not inverted. Only the rest (edges within rounding of
+//! co-circular, and real flips) go to the exact predicates, and only the cells
+//! around a flip are measured again. The result is the same mesh and the same bits
+//! as [`Mesh::repair`] followed by [`geometry::measure`], at a fraction of the cost.
+
+use crate::cells::Cells;
+use crate::error::MeshError;
+use crate::geometry::{self, contribution, load_shape};
+use crate::mesh::{Buffer, Flipper, Mesh, RepairReport, check_triangles, flip_limit, he};
+use crate::periodic::PeriodicBox;
+
+/// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
+const MAX_FAN: usize = 64;
+
+/// Repairs the mesh for the cells' current positions and measures `area`,
+/// `perimeter` and the per-triangle records `sigma`.
+///
+/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the mesh is unchanged and
+/// the caller rebuilds it (then calls `update` again). `stack` is scratch of any
+/// length (`3 * cells` never overflows in practice).
+pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    mesh: &mut Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut Cells<B>,
+    sigma: &mut [[f64; 4]],
+    stack: &mut [u32],
+) -> Result<RepairReport, MeshError> {
+    mesh.check_positions(bx, cells.x.as_ref(), cells.y.as_ref())?;
+    geometry::measure(mesh, bx, cells, sigma)?;
+    let n = mesh.cells();
+    let Cells {
+        x,
+        y,
+        area,
+        perimeter,
+        ..
+    } = cells;
+    let (x, y) = (x.as_ref(), y.as_ref());
+    let (tri, adj, cell_tri) = mesh.parts_mut();
+    let mut report = RepairReport {
+        passes: 1,
+        ..RepairReport::default()
+    };
+    // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
+    report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
+    let mut f = Flipper {
+        bx,
+        x,
+        y,
+        tri,
+        adj,
+        cell_tri,
+        stack,
+        flips: 0,
+        limit: flip_limit(n),
+        overflow: false,
+    };
+    for t in 0..f.tri.len() as u32 {
+        for m in 0..3 {
+            let h = f.adj[t as usize][m];
+            if he(t, m) > h {
+                continue;
+            }
+            let (u, j) = ((h / 3) as usize, (h % 3) as usize);
+            let (rt, ru) = (sigma[t as usize], sigma[u]);
+            // NaN slack marks a triangle rewritten by a flip: never certified.
+            if rt[m] + ru[j] > rt[3] + ru[3] {
+                continue;
+            }
+            report.exact_tests += 1;
+            f.legalize(he(t, m), |t, u| {
+                sigma[t as usize][3] = f64::NAN;
+                sigma[u as usize][3] = f64::NAN;
+            })?;
+        }
+    }
+    report.flips = f.flips;
+    let overflow = f.overflow;
+    if overflow {
+        // Some suspect edges were not re-tested: finish with full exact sweeps.
+        let more = mesh.repair(bx, x, y, stack)?;
+        report.flips += more.flips;
+        report.passes += more.passes;
+    }
+    if report.flips == 0 {
+        return Ok(report);
+    }
+    let refreshed = !overflow && {
+        let (tri, adj, cell_tri) = (mesh.triangles(), mesh.adjacency(), mesh.cell_triangles());
+        refresh(
+            tri,
+            adj,
+            cell_tri,
+            bx,
+            x,
+            y,
+            sigma,
+            area.as_mut(),
+            perimeter.as_mut(),
+        )
+    };
+    if !refreshed {
+        geometry::measure(mesh, bx, cells, sigma)?;
+    }
+    Ok(report)
+}
+
+/// Re-measures the triangles marked by a NaN slack and every cell they touch, summing
+/// each cell's contributions in ascending triangle order exactly as `measure` does,
+/// so the bits equal a full measure. Returns false if a fan was too large.
+#[allow(clippy::too_many_arguments)]
+fn refresh(
+    tri: &[[u32; 3]],
+    adj: &[[u32; 3]],
+    cell_tri: &[u32],
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    sigma: &mut [[f64; 4]],
+    area: &mut [f64],
+    perimeter: &mut [f64],
+) -> bool {
+    for t in 0..tri.len() {
+        if !sigma[t][3].is_nan() {
+            continue;
+        }
+        sigma[t] = contribution(&load_shape::<f64>(tri, bx, x, y, t), bx).record;
+        for &v in &tri[t] {
+            let mut fan = [0u32; MAX_FAN];
+            let mut len = 0;
+            let start = cell_tri[v as usize];
+            let mut s = start;
+            loop {
+                if len == MAX_FAN {
+                    return false;
+                }
+                fan[len] = s;
+                len += 1;
+                let k = tri[s as usize].iter().position(|&c| c == v).unwrap_or(0);
+                s = adj[s as usize][(k + 2) % 3] / 3;
+                if s == start {
+                    break;
+                }
+            }
+            let fan = &mut fan[..len];
+            fan.sort_unstable();
+            let (mut a, mut p) = (0.0, 0.0);
+            for &s in fan.iter() {
+                let c = contribution(&load_shape::<f64>(tri, bx, x, y, s as usize), bx);
+                let k = tri[s as usize].iter().position(|&c| c == v).unwrap_or(0);
+                p += c.dp[k];
+                a += c.da[k];
+            }
+            area[v as usize] = a;
+            perimeter[v as usize] = p;
+        }
+    }
+    true
+}
