@@ -17,6 +17,7 @@
 #![warn(missing_docs)]
 
 pub mod cells;
+pub mod dynamics;
 pub mod error;
 pub mod forces;
 pub mod geometry;
@@ -24,6 +25,7 @@ mod lanes;
 pub mod mesh;
 pub mod periodic;
 pub mod predicates;
+pub mod rng;
 pub mod update;
 
 pub use cells::Cells;

@@ -1,7 +1,9 @@
 //! confluent: the std side of the simulator: buffers, input and output, the CLI.
 
 pub mod cli;
+pub mod config;
 pub mod io;
+pub mod substrate;
 pub mod tissue;
 
 pub use tissue::Tissue;
