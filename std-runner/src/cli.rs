@@ -1,6 +1,8 @@
 //! Argument parsing and the only code that prints.
 
+use crate::config::Scene;
 use crate::io::{fmt_f64, parse_point_file};
+use crate::run::RunOptions;
 use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -18,6 +20,31 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Runs one simulation: relaxation, then production with MSD sampling.
+    ///
+    /// With no SCENE it runs the built-in default scene (substrate disorder,
+    /// N = 1024, about half a minute). Writes scene.toml, summary.json, msd.csv,
+    /// positions.npy, p0.npy, area.npy, perimeter.npy, theta.npy and
+    /// checkpoint.json to --out.
+    Run {
+        /// Scene file (TOML); keys not given take their defaults.
+        scene: Option<PathBuf>,
+        /// Override a scene key, e.g. `--set tissue.cells=256` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output directory.
+        #[arg(long, default_value = "confluent-run")]
+        out: PathBuf,
+        /// Continue the run in --out from its checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        /// Print the resolved scene as TOML and exit.
+        #[arg(long)]
+        print_scene: bool,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -53,6 +80,49 @@ pub fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+        Command::Run {
+            scene,
+            set,
+            out,
+            resume,
+            quiet,
+            print_scene,
+        } => {
+            if resume && (scene.is_some() || !set.is_empty()) {
+                bail!(
+                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set"
+                );
+            }
+            let text = match &scene {
+                Some(p) => std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?,
+                None => String::new(),
+            };
+            let scene = Scene::with_overrides(&text, &set).with_context(|| match &scene {
+                Some(p) => format!("in {}", p.display()),
+                None => "in the default scene".to_string(),
+            })?;
+            if print_scene {
+                print!("{}", scene.to_toml());
+                return Ok(());
+            }
+            let opts = RunOptions {
+                out: out.clone(),
+                resume,
+                progress: !quiet,
+            };
+            let s = crate::run::run(scene, &opts)?;
+            println!(
+                "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
+                s.d,
+                s.d_stderr,
+                s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),
+                s.cell_steps_per_second,
+                s.wall_seconds,
+                out.display()
+            );
+            Ok(())
+        }
     }
 }
 

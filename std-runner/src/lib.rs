@@ -3,6 +3,9 @@
 pub mod cli;
 pub mod config;
 pub mod io;
+pub mod output;
+pub mod run;
+pub mod simulation;
 pub mod substrate;
 pub mod tissue;
 

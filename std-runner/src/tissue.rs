@@ -160,6 +160,18 @@ impl Tissue {
         }
     }
 
+    /// Forces for the geometry last measured by [`Tissue::update`]; returns the
+    /// total energy.
+    pub fn forces(&mut self) -> Result<f64, MeshError> {
+        forces::forces(
+            &self.mesh,
+            &self.bx,
+            &self.moduli,
+            &mut self.cells,
+            &self.sigma,
+        )
+    }
+
     /// Repairs the mesh, measures areas and perimeters and computes forces (SIMD
     /// kernels); returns the total energy.
     pub fn evaluate(&mut self) -> Result<f64, MeshError> {

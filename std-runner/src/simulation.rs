@@ -1,0 +1,403 @@
+//! One simulation: a scene's tissue, its disorder and its dynamics, stepped.
+
+use crate::config::{DisorderKind, Scene};
+use crate::substrate::Field;
+use crate::tissue::Tissue;
+use anyhow::{Context, Result, bail};
+use confluent_core::dynamics::{
+    Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate, integrate,
+};
+use confluent_core::rng::{Purpose, Stream};
+use confluent_core::{Cells, MeshError, Moduli, PeriodicBox};
+use serde::{Deserialize, Serialize};
+
+/// One production sample.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Time since the start of production.
+    pub t: f64,
+    /// Mean squared (unwrapped) displacement since the start of production.
+    pub msd: f64,
+    /// Mean observed shape index `<P_i / sqrt(A_i)>` (NaN without mechanics).
+    pub q: f64,
+    /// Energy per cell (NaN without mechanics).
+    pub energy: f64,
+}
+
+/// Mesh maintenance counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshCounters {
+    /// Edge flips.
+    pub flips: u64,
+    /// Full rebuilds after a move inverted a triangle.
+    pub rebuilds: u64,
+    /// Edges and triangles sent to the exact predicates by the filter.
+    pub exact_tests: u64,
+}
+
+/// A running simulation.
+pub struct Simulation {
+    /// The scene (validated).
+    pub scene: Scene,
+    /// Cells, mesh and buffers.
+    pub tissue: Tissue,
+    /// Polarities and unwrapped displacements.
+    pub motion: Motion<Vec<f64>>,
+    /// The substrate the cells sit on (substrate scenes), already averaged.
+    pub substrate: Option<Field>,
+    /// Tiles in the substrate's averaging disk.
+    pub substrate_disk: usize,
+    /// The noise stream.
+    pub noise: Stream,
+    /// Steps done, relaxation included.
+    pub step: u64,
+    /// Production samples so far.
+    pub samples: Vec<Sample>,
+    /// Mesh maintenance counters.
+    pub counters: MeshCounters,
+}
+
+/// Everything that determines the future of a run (the rest is rebuilt from the
+/// scene): what a checkpoint holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    /// Format version.
+    pub version: u32,
+    /// The scene.
+    pub scene: Scene,
+    /// Steps done.
+    pub step: u64,
+    /// Positions.
+    pub x: Vec<f64>,
+    /// Positions.
+    pub y: Vec<f64>,
+    /// Preferred perimeters.
+    pub p0: Vec<f64>,
+    /// Polarities.
+    pub theta: Vec<f64>,
+    /// Unwrapped displacements.
+    pub dx: Vec<f64>,
+    /// Unwrapped displacements.
+    pub dy: Vec<f64>,
+    /// Noise generator.
+    pub noise: rand_xoshiro::Xoshiro256PlusPlus,
+    /// Samples so far.
+    pub samples: Vec<Sample>,
+    /// Counters so far.
+    pub counters: MeshCounters,
+}
+
+const STATE_VERSION: u32 = 1;
+
+fn moduli(scene: &Scene) -> Moduli {
+    Moduli {
+        area: scene.tissue.area_modulus,
+        perimeter: scene.tissue.perimeter_modulus,
+        preferred_area: scene.tissue.preferred_area,
+    }
+}
+
+fn substrate_of(scene: &Scene) -> (Option<Field>, usize) {
+    if scene.disorder.kind != DisorderKind::Substrate {
+        return (None, 0);
+    }
+    let d = &scene.disorder;
+    let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);
+    let raw = Field::gaussian(
+        scene.tiles_per_side(),
+        d.tile,
+        scene.tissue.shape_index,
+        d.sigma,
+        &mut rng,
+    );
+    let (field, n) = raw.disk_average(d.xi);
+    (Some(field), n)
+}
+
+impl Simulation {
+    /// A fresh run of `scene`: random positions and polarities, disorder drawn, mesh
+    /// built. Everything is drawn from the run's streams, so it is reproducible.
+    pub fn new(scene: Scene) -> Result<Self> {
+        scene.validate()?;
+        let n = scene.tissue.cells;
+        let l = scene.box_side();
+        let bx = PeriodicBox::new(l, l)?;
+        let mut init = Stream::new(scene.run.seed, scene.run.index, Purpose::Initial);
+        let (substrate, substrate_disk) = substrate_of(&scene);
+        let p0 = match scene.disorder.kind {
+            DisorderKind::Cell => {
+                let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);
+                (0..n)
+                    .map(|_| scene.tissue.shape_index + scene.disorder.sigma * rng.normal())
+                    .collect()
+            }
+            _ => vec![scene.tissue.shape_index; n],
+        };
+        let theta: Vec<f64> = (0..n)
+            .map(|_| std::f64::consts::TAU * init.uniform())
+            .collect();
+        // Uniform random centres now and then leave a hole too large for a small box;
+        // redraw (deterministically, from the same stream) rather than fail.
+        let mut tries = 0;
+        let tissue = loop {
+            let x: Vec<f64> = (0..n).map(|_| bx.wrap(l * init.uniform(), 0.0).0).collect();
+            let y: Vec<f64> = (0..n).map(|_| bx.wrap(0.0, l * init.uniform()).1).collect();
+            match Tissue::new(bx, x, y, p0.clone(), moduli(&scene)) {
+                Ok(t) => break t,
+                Err(MeshError::EdgeTooLong { .. }) if tries < 100 => tries += 1,
+                Err(e) => return Err(e).context("building the initial mesh"),
+            }
+        };
+        let mut sim = Self {
+            tissue,
+            motion: Motion {
+                theta,
+                dx: vec![0.0; n],
+                dy: vec![0.0; n],
+            },
+            substrate,
+            substrate_disk,
+            noise: Stream::new(scene.run.seed, scene.run.index, Purpose::Noise),
+            step: 0,
+            samples: Vec::new(),
+            counters: MeshCounters::default(),
+            scene,
+        };
+        sim.refresh_shape();
+        Ok(sim)
+    }
+
+    /// Resumes from a checkpointed state.
+    pub fn from_state(state: State) -> Result<Self> {
+        if state.version != STATE_VERSION {
+            bail!(
+                "checkpoint format {} is not the supported {}",
+                state.version,
+                STATE_VERSION
+            );
+        }
+        let scene = state.scene;
+        scene.validate()?;
+        let n = scene.tissue.cells;
+        for (name, len) in [
+            ("x", state.x.len()),
+            ("y", state.y.len()),
+            ("p0", state.p0.len()),
+            ("theta", state.theta.len()),
+            ("dx", state.dx.len()),
+            ("dy", state.dy.len()),
+        ] {
+            if len != n {
+                bail!("checkpoint column `{name}` has {len} entries for {n} cells");
+            }
+        }
+        let l = scene.box_side();
+        let bx = PeriodicBox::new(l, l)?;
+        let tissue = Tissue::new(bx, state.x, state.y, state.p0, moduli(&scene))
+            .context("rebuilding the mesh from the checkpoint")?;
+        let (substrate, substrate_disk) = substrate_of(&scene);
+        Ok(Self {
+            tissue,
+            motion: Motion {
+                theta: state.theta,
+                dx: state.dx,
+                dy: state.dy,
+            },
+            substrate,
+            substrate_disk,
+            noise: Stream::from_generator(state.noise),
+            step: state.step,
+            samples: state.samples,
+            counters: state.counters,
+            scene,
+        })
+    }
+
+    /// The state a checkpoint needs.
+    pub fn state(&self) -> State {
+        let c = &self.tissue.cells;
+        State {
+            version: STATE_VERSION,
+            scene: self.scene.clone(),
+            step: self.step,
+            x: c.x.clone(),
+            y: c.y.clone(),
+            p0: c.p0.clone(),
+            theta: self.motion.theta.clone(),
+            dx: self.motion.dx.clone(),
+            dy: self.motion.dy.clone(),
+            noise: self.noise.generator().clone(),
+            samples: self.samples.clone(),
+            counters: self.counters,
+        }
+    }
+
+    /// Total steps of the run: relaxation plus production.
+    pub fn total_steps(&self) -> u64 {
+        self.scene.run.relax_steps + self.scene.run.steps
+    }
+
+    /// Whether the run has taken all its steps and its last sample.
+    pub fn is_done(&self) -> bool {
+        self.step > self.total_steps()
+    }
+
+    fn refresh_shape(&mut self) {
+        if let Some(f) = &self.substrate {
+            let bx = self.tissue.bx;
+            let c = &mut self.tissue.cells;
+            Substrate::new(&bx, &f.values, f.n, f.n)
+                .expect("field sized by the scene")
+                .refresh(&c.x, &c.y, &mut c.p0);
+        }
+    }
+
+    /// Steps until `target` steps are done (capped at the end of the run, where it
+    /// takes the final sample). `hook` may add forces (or change shape indices)
+    /// between the force evaluation and the move of every step: the embedding point
+    /// for a host simulator.
+    pub fn run_until(
+        &mut self,
+        target: u64,
+        hook: &mut dyn FnMut(&mut Cells<Vec<f64>>),
+    ) -> Result<()> {
+        let m = &self.scene.motility;
+        let (v0, dr) = (m.v0, m.rotational_diffusion);
+        let field = self.substrate.take();
+        let result = match (&field, v0 == 0.0, dr == 0.0) {
+            (None, true, _) => self.advance(&Fixed, &Passive, target, hook),
+            (None, false, true) => self.advance(&Fixed, &Ballistic { v0 }, target, hook),
+            (None, false, false) => self.advance(
+                &Fixed,
+                &Active {
+                    v0,
+                    rotational_diffusion: dr,
+                },
+                target,
+                hook,
+            ),
+            (Some(f), v0_zero, dr_zero) => {
+                let s = Substrate::new(&self.tissue.bx, &f.values, f.n, f.n)?;
+                match (v0_zero, dr_zero) {
+                    (true, _) => self.advance(&s, &Passive, target, hook),
+                    (false, true) => self.advance(&s, &Ballistic { v0 }, target, hook),
+                    (false, false) => self.advance(
+                        &s,
+                        &Active {
+                            v0,
+                            rotational_diffusion: dr,
+                        },
+                        target,
+                        hook,
+                    ),
+                }
+            }
+        };
+        self.substrate = field;
+        result
+    }
+
+    /// The step loop, monomorphised for the scene's effects.
+    fn advance<S: ShapeIndex, A: Activity>(
+        &mut self,
+        shape: &S,
+        activity: &A,
+        target: u64,
+        hook: &mut dyn FnMut(&mut Cells<Vec<f64>>),
+    ) -> Result<()> {
+        let (relax, total) = (self.scene.run.relax_steps, self.total_steps());
+        let (dt, mobility, every) = (
+            self.scene.run.dt,
+            self.scene.motility.mobility,
+            self.scene.run.msd_every,
+        );
+        let mechanics = self.scene.has_mechanics();
+        let target = target.min(total + 1);
+        while self.step < target {
+            let s = self.step;
+            if s == relax {
+                self.motion.reset_displacement();
+            }
+            {
+                let c = &mut self.tissue.cells;
+                shape.refresh(&c.x, &c.y, &mut c.p0);
+            }
+            if mechanics {
+                let before = self.tissue.rebuilds;
+                let report = self.tissue.update().with_context(|| format!("step {s}"))?;
+                self.counters.flips += u64::from(report.flips);
+                self.counters.exact_tests += u64::from(report.exact_tests);
+                self.counters.rebuilds += self.tissue.rebuilds - before;
+                self.tissue.forces().with_context(|| format!("step {s}"))?;
+            }
+            if s >= relax && (s - relax).is_multiple_of(every) {
+                self.samples.push(self.sample(s - relax, mechanics));
+            }
+            self.step += 1;
+            if s == total {
+                break;
+            }
+            hook(&mut self.tissue.cells);
+            let bx = self.tissue.bx;
+            integrate(
+                &bx,
+                &mut self.tissue.cells,
+                &mut self.motion,
+                activity,
+                dt,
+                mobility,
+                &mut self.noise,
+            );
+        }
+        Ok(())
+    }
+
+    fn sample(&self, k: u64, mechanics: bool) -> Sample {
+        let c = &self.tissue.cells;
+        let n = c.x.len() as f64;
+        let (q, energy) = if mechanics {
+            let q = c
+                .perimeter
+                .iter()
+                .zip(&c.area)
+                .map(|(p, a)| p / a.sqrt())
+                .sum::<f64>()
+                / n;
+            (
+                q,
+                confluent_core::forces::energy(c, &self.tissue.moduli) / n,
+            )
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        Sample {
+            t: k as f64 * self.scene.run.dt,
+            msd: self.motion.msd(),
+            q,
+            energy,
+        }
+    }
+}
+
+/// Least-squares fit of `msd = a + 4 D t` over the samples with `t >= t_min`:
+/// returns `(D, standard error of D)`.
+pub fn fit_diffusion(samples: &[Sample], t_min: f64) -> (f64, f64) {
+    let pts: Vec<(f64, f64)> = samples
+        .iter()
+        .filter(|s| s.t >= t_min)
+        .map(|s| (s.t, s.msd))
+        .collect();
+    let n = pts.len() as f64;
+    if pts.len() < 3 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let slope = sxy / sxx;
+    let a = my - slope * mx;
+    let ssr: f64 = pts.iter().map(|p| (p.1 - a - slope * p.0).powi(2)).sum();
+    let se = (ssr / (n - 2.0) / sxx).sqrt();
+    (slope / 4.0, se / 4.0)
+}
