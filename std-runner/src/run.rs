@@ -122,7 +122,8 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Summary> {
     Ok(summary)
 }
 
-fn checkpoint(out: &Path, sim: &Simulation, wall_seconds: f64) -> Result<()> {
+/// Writes `out/checkpoint.json` for `sim` (what `--resume` reads).
+pub fn checkpoint(out: &Path, sim: &Simulation, wall_seconds: f64) -> Result<()> {
     let cp = Checkpoint {
         state: sim.state(),
         wall_seconds,

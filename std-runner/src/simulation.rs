@@ -81,6 +81,9 @@ pub struct State {
     pub dy: Vec<f64>,
     /// Noise generator.
     pub noise: rand_xoshiro::Xoshiro256PlusPlus,
+    /// Mesh storage (triangles, adjacency, one triangle per cell), restored as saved
+    /// so that every later sum runs in the same order.
+    pub mesh: (Vec<[u32; 3]>, Vec<[u32; 3]>, Vec<u32>),
     /// Samples so far.
     pub samples: Vec<Sample>,
     /// Counters so far.
@@ -193,8 +196,19 @@ impl Simulation {
         }
         let l = scene.box_side();
         let bx = PeriodicBox::new(l, l)?;
-        let tissue = Tissue::new(bx, state.x, state.y, state.p0, moduli(&scene))
+        let mut tissue = Tissue::new(bx, state.x, state.y, state.p0, moduli(&scene))
             .context("rebuilding the mesh from the checkpoint")?;
+        let (tri, adj, cell_tri) = &state.mesh;
+        {
+            let (t, a, c) = tissue.mesh.storage_mut();
+            if t.len() != tri.len() || a.len() != adj.len() || c.len() != cell_tri.len() {
+                bail!("checkpoint mesh does not have the sizes of {n} cells");
+            }
+            t.copy_from_slice(tri);
+            a.copy_from_slice(adj);
+            c.copy_from_slice(cell_tri);
+        }
+        tissue.mesh.restore().context("checkpoint mesh")?;
         let (substrate, substrate_disk) = substrate_of(&scene);
         Ok(Self {
             tissue,
@@ -227,6 +241,11 @@ impl Simulation {
             dx: self.motion.dx.clone(),
             dy: self.motion.dy.clone(),
             noise: self.noise.generator().clone(),
+            mesh: (
+                self.tissue.mesh.triangles().to_vec(),
+                self.tissue.mesh.adjacency().to_vec(),
+                self.tissue.mesh.cell_triangles().to_vec(),
+            ),
             samples: self.samples.clone(),
             counters: self.counters,
         }

@@ -12,19 +12,28 @@ fn invalid(what: &'static str, index: usize) -> MeshError {
 }
 
 impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
-    /// Checks every invariant of a periodic Delaunay triangulation of `(x, y)`:
-    /// vertex indices in range and distinct per triangle; adjacency symmetric with
-    /// matching edge ends; each cell's triangles forming one closed fan (so the
-    /// triangles number `2N`, the edges `3N`, and Euler's characteristic is zero);
-    /// every triangle counter-clockwise with edges shorter than [`super::EDGE_LIMIT`]; the
-    /// triangle areas summing to the box area (the torus is covered once); every edge
-    /// locally Delaunay under the tie rule. On a once-covered torus, locally Delaunay
-    /// everywhere means every circumcircle is empty. Costs O(N).
-    pub fn validate(&self, bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Result<(), MeshError> {
+    /// Adopts a triangulation written through [`Mesh::storage_mut`] (from a
+    /// checkpoint) after checking its topology ([`Mesh::validate_topology`]); the
+    /// next repair or update makes it Delaunay for the current positions. Restoring
+    /// the saved storage, rather than rebuilding, keeps the triangle order and so
+    /// every later sum bit for bit.
+    pub fn restore(&mut self) -> Result<(), MeshError> {
+        self.set_ready(true);
+        let result = self.validate_topology();
+        if result.is_err() {
+            self.set_ready(false);
+        }
+        result
+    }
+
+    /// Checks the combinatorial invariants alone (no positions needed): vertex
+    /// indices in range and distinct per triangle; adjacency symmetric with matching
+    /// edge ends; each cell's triangles forming one closed fan, so the triangles number
+    /// `2N`, the edges `3N`, and Euler's characteristic is zero.
+    pub fn validate_topology(&self) -> Result<(), MeshError> {
         if !self.is_ready() {
             return Err(invalid("mesh not built", 0));
         }
-        self.check_positions(bx, x, y)?;
         let n = self.cells();
         let tri = self.triangles();
         let adj = self.adjacency();
@@ -68,6 +77,22 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                 0,
             ));
         }
+        Ok(())
+    }
+
+    /// Checks every invariant of a periodic Delaunay triangulation of `(x, y)`:
+    /// vertex indices in range and distinct per triangle; adjacency symmetric with
+    /// matching edge ends; each cell's triangles forming one closed fan (so the
+    /// triangles number `2N`, the edges `3N`, and Euler's characteristic is zero);
+    /// every triangle counter-clockwise with edges shorter than [`super::EDGE_LIMIT`]; the
+    /// triangle areas summing to the box area (the torus is covered once); every edge
+    /// locally Delaunay under the tie rule. On a once-covered torus, locally Delaunay
+    /// everywhere means every circumcircle is empty. Costs O(N).
+    pub fn validate(&self, bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Result<(), MeshError> {
+        self.validate_topology()?;
+        self.check_positions(bx, x, y)?;
+        let tri = self.triangles();
+        let adj = self.adjacency();
         let mut area = 0.0;
         for (t, &v) in tri.iter().enumerate() {
             let (o, ok) = triangle_orient(bx, x, y, v);

@@ -206,6 +206,13 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         })
     }
 
+    /// The storage, to fill from a saved triangulation before [`Mesh::restore`].
+    /// Writing through it marks the mesh unbuilt until `restore` or `build` succeeds.
+    pub fn storage_mut(&mut self) -> (&mut [[u32; 3]], &mut [[u32; 3]], &mut [u32]) {
+        self.ready = false;
+        self.parts_mut()
+    }
+
     pub(crate) fn parts_mut(&mut self) -> (&mut [[u32; 3]], &mut [[u32; 3]], &mut [u32]) {
         (self.tri.as_mut(), self.adj.as_mut(), self.cell_tri.as_mut())
     }

@@ -1,0 +1,341 @@
+//! The dynamics: random streams, the integrator, active Brownian motion, the
+//! homogeneous tissue's solid and fluid, determinism and restarts.
+
+use confluent::config::Scene;
+use confluent::simulation::Simulation;
+use confluent_core::rng::{Purpose, Stream};
+
+fn scene(sets: &[&str]) -> Scene {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    Scene::with_overrides("", &sets).unwrap()
+}
+
+fn no_hook() -> impl FnMut(&mut confluent_core::Cells<Vec<f64>>) {
+    |_| {}
+}
+
+fn run(sim: &mut Simulation) {
+    let end = sim.total_steps() + 1;
+    sim.run_until(end, &mut no_hook()).unwrap();
+}
+
+/// The standard normal generator: moments, and the Kolmogorov-Smirnov distance to
+/// the normal CDF over 10^6 draws (1% critical value 1.63 / sqrt(n)).
+#[test]
+fn gaussian_deviates_are_standard_normal() {
+    let mut rng = Stream::new(42, 0, Purpose::Noise);
+    let n = 1_000_000;
+    let mut v: Vec<f64> = (0..n).map(|_| rng.normal()).collect();
+    let mean = v.iter().sum::<f64>() / n as f64;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+    let skew = v.iter().map(|x| (x - mean).powi(3)).sum::<f64>() / n as f64 / var.powf(1.5);
+    let kurt = v.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n as f64 / (var * var);
+    assert!(mean.abs() < 4.0 / (n as f64).sqrt(), "mean {mean}");
+    assert!(
+        (var - 1.0).abs() < 4.0 * (2.0 / n as f64).sqrt(),
+        "var {var}"
+    );
+    assert!(skew.abs() < 4.0 * (6.0 / n as f64).sqrt(), "skew {skew}");
+    assert!(
+        (kurt - 3.0).abs() < 4.0 * (24.0 / n as f64).sqrt(),
+        "kurtosis {kurt}"
+    );
+    v.sort_by(f64::total_cmp);
+    let cdf = |x: f64| 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2);
+    let ks = v
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| {
+            let f = cdf(x);
+            (f - i as f64 / n as f64)
+                .abs()
+                .max(((i + 1) as f64 / n as f64 - f).abs())
+        })
+        .fold(0.0, f64::max);
+    assert!(ks < 1.63 / (n as f64).sqrt(), "KS distance {ks}");
+}
+
+#[test]
+fn streams_are_reproducible_and_distinct() {
+    let draw = |seed, run, p| {
+        let mut s = Stream::new(seed, run, p);
+        (0..8).map(|_| s.uniform().to_bits()).collect::<Vec<_>>()
+    };
+    assert_eq!(draw(1, 0, Purpose::Noise), draw(1, 0, Purpose::Noise));
+    assert_ne!(draw(1, 0, Purpose::Noise), draw(1, 1, Purpose::Noise));
+    assert_ne!(draw(1, 0, Purpose::Noise), draw(1, 0, Purpose::Initial));
+    assert_ne!(draw(1, 0, Purpose::Noise), draw(2, 0, Purpose::Noise));
+}
+
+/// Without propulsion and without forces nothing moves, bit for bit.
+#[test]
+fn no_motion_without_propulsion_or_forces() {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=256",
+        "tissue.area_modulus=0",
+        "tissue.perimeter_modulus=0",
+        "motility.v0=0",
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        "run.relax_steps=0",
+        "run.steps=500",
+        "run.fit_from_step=100",
+    ]))
+    .unwrap();
+    let (x0, y0) = (sim.tissue.cells.x.clone(), sim.tissue.cells.y.clone());
+    run(&mut sim);
+    assert_eq!(sim.tissue.cells.x, x0);
+    assert_eq!(sim.tissue.cells.y, y0);
+    assert!(sim.samples.iter().all(|s| s.msd == 0.0));
+}
+
+/// The host hook adds forces between the force evaluation and the move: a constant
+/// pull moves every cell by mu F dt per step.
+#[test]
+fn host_hook_forces_move_cells() {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=256",
+        "tissue.area_modulus=0",
+        "tissue.perimeter_modulus=0",
+        "motility.v0=0",
+        "motility.mobility=2",
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        "run.relax_steps=0",
+        "run.steps=1000",
+        "run.fit_from_step=100",
+    ]))
+    .unwrap();
+    let mut hook = |c: &mut confluent_core::Cells<Vec<f64>>| c.fx.iter_mut().for_each(|f| *f = 0.5);
+    sim.run_until(sim.total_steps() + 1, &mut hook).unwrap();
+    // 1000 steps of 2 * 0.5 * 0.01 = 10 in x.
+    for (&dx, &dy) in sim.motion.dx.iter().zip(&sim.motion.dy) {
+        assert!((dx - 10.0).abs() < 1e-9 && dy == 0.0);
+    }
+}
+
+/// Rotational noise: increments have mean 0 and variance 2 D_r dt.
+#[test]
+fn angle_increments_have_variance_2_dr_dt() {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=4096",
+        "tissue.area_modulus=0",
+        "tissue.perimeter_modulus=0",
+        "motility.rotational_diffusion=0.7",
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        "run.relax_steps=0",
+        "run.steps=100",
+        "run.msd_every=10",
+        "run.fit_from_step=10",
+    ]))
+    .unwrap();
+    let mut incs = Vec::new();
+    for s in 1..=50 {
+        let before = sim.motion.theta.clone();
+        sim.run_until(s, &mut no_hook()).unwrap();
+        incs.extend(sim.motion.theta.iter().zip(&before).map(|(a, b)| a - b));
+    }
+    let n = incs.len() as f64;
+    let mean = incs.iter().sum::<f64>() / n;
+    let var = incs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / n;
+    let want = 2.0 * 0.7 * 0.01;
+    assert!(mean.abs() < 4.0 * (want / n).sqrt(), "mean {mean}");
+    assert!(
+        (var / want - 1.0).abs() < 4.0 * (2.0 / n).sqrt(),
+        "var {var} vs {want}"
+    );
+}
+
+/// With the mechanics off the cells are active Brownian particles. For the
+/// Euler-Maruyama scheme the MSD after k steps is exactly
+/// `v0² dt² Σ_{j,l<k} exp(-D_r dt |j - l|)`, which tends to
+/// `2 (v0/D_r)² (D_r t - 1 + exp(-D_r t))` as dt -> 0. 4096 particles: the
+/// statistical error of the MSD is about 1/sqrt(N) = 1.6%.
+#[test]
+fn active_gas_msd_is_abp() {
+    let (v0, dr, dt) = (1.0, 1.0, 0.01);
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=4096",
+        "tissue.area_modulus=0",
+        "tissue.perimeter_modulus=0",
+        "motility.v0=1",
+        "motility.rotational_diffusion=1",
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        "run.relax_steps=0",
+        "run.steps=1000",
+        "run.msd_every=10",
+        "run.fit_from_step=500",
+    ]))
+    .unwrap();
+    run(&mut sim);
+    let rho = f64::exp(-dr * dt);
+    for s in sim.samples.iter().skip(1) {
+        let k = (s.t / dt).round() as i64;
+        let sum: f64 = k as f64
+            + 2.0
+                * (1..k)
+                    .map(|m| (k - m) as f64 * rho.powi(m as i32))
+                    .sum::<f64>();
+        let exact = v0 * v0 * dt * dt * sum;
+        let t = s.t;
+        let continuum = 2.0 * (v0 / dr).powi(2) * (dr * t - 1.0 + (-dr * t).exp());
+        assert!(
+            (s.msd / exact - 1.0).abs() < 0.07,
+            "t {t}: msd {} vs {exact}",
+            s.msd
+        );
+        assert!(
+            (exact / continuum - 1.0).abs() < 0.01,
+            "discretisation at t {t}"
+        );
+    }
+}
+
+fn homogeneous(p0: f64) -> Simulation {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=256",
+        &format!("tissue.shape_index={p0}"),
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        "run.relax_steps=5000",
+        "run.steps=50000",
+        "run.msd_every=500",
+        "run.fit_from_step=10000",
+        "run.seed=3",
+    ]))
+    .unwrap();
+    run(&mut sim);
+    sim
+}
+
+/// Bi et al. 2016: below p0* ~ 3.81 the tissue is a solid (caged cells, MSD
+/// saturates, observed shape index q stays near 3.81); above it flows and q follows
+/// p0.
+#[test]
+fn homogeneous_tissue_solid_and_fluid() {
+    use confluent::simulation::fit_diffusion;
+    let solid = homogeneous(3.6);
+    let fluid = homogeneous(4.0);
+    let (d_solid, _) = fit_diffusion(&solid.samples, 100.0);
+    let (d_fluid, se_fluid) = fit_diffusion(&fluid.samples, 100.0);
+    let last = |s: &Simulation| s.samples.last().unwrap().msd;
+    let q = |s: &Simulation| s.samples.iter().map(|x| x.q).sum::<f64>() / s.samples.len() as f64;
+    eprintln!(
+        "solid: D {d_solid:e} msd {} q {}; fluid: D {d_fluid:e} ± {se_fluid:e} msd {} q {}",
+        last(&solid),
+        q(&solid),
+        last(&fluid),
+        q(&fluid)
+    );
+    assert!(
+        last(&solid) < 0.2,
+        "caged cells move less than a cell radius"
+    );
+    assert!(d_fluid > 10.0 * se_fluid && d_fluid > 20.0 * d_solid.abs());
+    assert!(
+        last(&fluid) > 1.0,
+        "fluid cells travel more than a cell size"
+    );
+    assert!((q(&solid) - 3.81).abs() < 0.05, "solid q {}", q(&solid));
+    assert!((q(&fluid) - 4.0).abs() < 0.05, "fluid q {}", q(&fluid));
+    solid.tissue.validate().unwrap_or_else(|e| panic!("{e}"));
+}
+
+fn small(sets: &[&str]) -> Scene {
+    let mut all = vec![
+        "tissue.cells=256",
+        "run.relax_steps=300",
+        "run.steps=1200",
+        "run.msd_every=50",
+        "run.fit_from_step=400",
+    ];
+    all.extend_from_slice(sets);
+    scene(&all)
+}
+
+fn assert_same(a: &Simulation, b: &Simulation) {
+    // Compared through a hash-like digest first so a failure prints a line, not MBs.
+    assert_eq!(a.step, b.step);
+    assert_eq!(a.samples, b.samples, "samples differ");
+    assert!(a.state() == b.state(), "states differ");
+    assert_eq!(a.tissue.cells.area, b.tissue.cells.area);
+    assert_eq!(a.tissue.mesh.triangles(), b.tissue.mesh.triangles());
+}
+
+#[test]
+fn same_scene_and_seed_give_identical_runs() {
+    for kind in [
+        &["disorder.kind=substrate", "disorder.xi=0.5"][..],
+        &["disorder.kind=cell"],
+        &["disorder.kind=none", "disorder.sigma=0"],
+    ] {
+        let mut a = Simulation::new(small(kind)).unwrap();
+        let mut b = Simulation::new(small(kind)).unwrap();
+        run(&mut a);
+        run(&mut b);
+        assert_same(&a, &b);
+        let mut c = Simulation::new(small(&[kind, &["run.seed=2"][..]].concat())).unwrap();
+        run(&mut c);
+        assert_ne!(a.state().x, c.state().x, "another seed is another run");
+    }
+}
+
+/// Stopping anywhere, saving the state through its JSON form, and continuing gives
+/// the uninterrupted run bit for bit (the mesh is rebuilt: the tie rule makes it
+/// unique, so it is the same mesh).
+#[test]
+fn checkpoint_restart_is_bit_identical() {
+    let sc = small(&["disorder.kind=substrate", "disorder.xi=0.25"]);
+    let mut whole = Simulation::new(sc.clone()).unwrap();
+    run(&mut whole);
+    for stop in [1, 299, 300, 301, 777, 1500] {
+        let mut first = Simulation::new(sc.clone()).unwrap();
+        first.run_until(stop, &mut no_hook()).unwrap();
+        let json = serde_json::to_string(&first.state()).unwrap();
+        let mut second = Simulation::from_state(serde_json::from_str(&json).unwrap()).unwrap();
+        run(&mut second);
+        assert_same(&whole, &second);
+    }
+}
+
+/// The same through `confluent run --resume`: outputs equal an uninterrupted run's.
+#[test]
+fn resumed_run_writes_the_same_outputs() {
+    use confluent::run::{RunOptions, checkpoint, run as run_scene};
+    let base = std::env::temp_dir().join(format!("confluent-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let sc = small(&["disorder.kind=cell", "run.checkpoint_every=400"]);
+    let opts = |d: &str, resume| RunOptions {
+        out: base.join(d),
+        resume,
+        progress: false,
+    };
+    let whole = run_scene(sc.clone(), &opts("whole", false)).unwrap();
+    // A run killed after 700 steps: its last checkpoint.
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(700, &mut no_hook()).unwrap();
+    std::fs::create_dir_all(base.join("resumed")).unwrap();
+    checkpoint(&base.join("resumed"), &part, 0.0).unwrap();
+    let resumed = run_scene(sc.clone(), &opts("resumed", true)).unwrap();
+    assert_eq!(whole.d.to_bits(), resumed.d.to_bits());
+    for f in [
+        "msd.csv",
+        "positions.npy",
+        "p0.npy",
+        "area.npy",
+        "perimeter.npy",
+        "theta.npy",
+    ] {
+        assert_eq!(
+            std::fs::read(base.join("whole").join(f)).unwrap(),
+            std::fs::read(base.join("resumed").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // A finished run is never overwritten.
+    let again = run_scene(sc, &opts("whole", false)).unwrap_err();
+    assert!(format!("{again}").contains("already holds a run"));
+    std::fs::remove_dir_all(&base).unwrap();
+}
