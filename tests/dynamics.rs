@@ -339,3 +339,16 @@ fn resumed_run_writes_the_same_outputs() {
     assert!(format!("{again}").contains("already holds a run"));
     std::fs::remove_dir_all(&base).unwrap();
 }
+
+#[test]
+fn shipped_scenes_are_valid() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/scenes");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        Scene::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+        n += 1;
+    }
+    assert_eq!(n, 4);
+}
