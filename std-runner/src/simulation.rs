@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use confluent_core::dynamics::{
     Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate, integrate,
 };
+use confluent_core::mesh::hilbert_key;
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::{Cells, MeshError, Moduli, PeriodicBox};
 use serde::{Deserialize, Serialize};
@@ -145,6 +146,13 @@ impl Simulation {
         let tissue = loop {
             let x: Vec<f64> = (0..n).map(|_| bx.wrap(l * init.uniform(), 0.0).0).collect();
             let y: Vec<f64> = (0..n).map(|_| bx.wrap(0.0, l * init.uniform()).1).collect();
+            // Cells are numbered along a Hilbert curve through their initial positions
+            // (cells are statistically identical before their disorder is assigned), so
+            // neighbours sit close in memory.
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by_key(|&i| (hilbert_key(&bx, x[i], y[i]), i));
+            let x: Vec<f64> = order.iter().map(|&i| x[i]).collect();
+            let y: Vec<f64> = order.iter().map(|&i| y[i]).collect();
             match Tissue::new(bx, x, y, p0.clone(), moduli(&scene)) {
                 Ok(t) => break t,
                 Err(MeshError::EdgeTooLong { .. }) if tries < 100 => tries += 1,

@@ -392,6 +392,15 @@ fn fill_points(
     k
 }
 
+/// Position of the point `(x, y)` (wrapped into the box) along a Hilbert curve
+/// through a 2^16 x 2^16 grid over the box. Sorting cells by it before building
+/// keeps neighbours close in memory, which the kernels' gathers reward at large N.
+pub fn hilbert_key(bx: &PeriodicBox, x: f64, y: f64) -> u32 {
+    let hx = ((x / bx.lx() * 65536.0) as u32).min(65535);
+    let hy = ((y / bx.ly() * 65536.0) as u32).min(65535);
+    hilbert(hx, hy)
+}
+
 /// Index of `(x, y)` along a Hilbert curve on a 2^16 x 2^16 grid.
 fn hilbert(mut x: u32, mut y: u32) -> u32 {
     const N: u32 = 1 << 16;

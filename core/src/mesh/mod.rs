@@ -26,7 +26,7 @@ mod repair;
 pub(crate) use flip::he;
 pub(crate) use repair::{Flipper, check_triangles, flip_limit};
 
-pub use build::{BuildReport, BuildWorkspace, PlanarPoint};
+pub use build::{BuildReport, BuildWorkspace, PlanarPoint, hilbert_key};
 pub use repair::RepairReport;
 
 use crate::error::MeshError;
