@@ -15,6 +15,7 @@ use crate::error::MeshError;
 use crate::mesh::Buffer;
 use crate::periodic::PeriodicBox;
 use crate::rng::Stream;
+use wide::f64x4;
 
 /// Per-cell motion columns.
 #[derive(Clone, Debug, PartialEq)]
@@ -178,6 +179,10 @@ impl Activity for Active {
 /// Needs `fx`, `fy` for the current positions. A non-finite force or a move of more
 /// than a box leaves a position the next [`crate::update::update`] refuses, so a
 /// broken step stops the run rather than continuing on garbage.
+///
+/// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
+/// class library's polynomial, within an ulp or two of `libm`); the last block is
+/// padded, so every cell goes through the same arithmetic whatever N is.
 pub fn integrate<A: Activity, B: Buffer<f64>>(
     bx: &PeriodicBox,
     cells: &mut Cells<B>,
@@ -192,19 +197,104 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
     let (fx, fy) = (cells.fx.as_ref(), cells.fy.as_ref());
     let theta = motion.theta.as_mut();
     let (ux, uy) = (motion.dx.as_mut(), motion.dy.as_mut());
-    for i in 0..x.len() {
-        let (mut vx, mut vy) = (mobility * fx[i], mobility * fy[i]);
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
+    for i in (0..x.len()).step_by(4) {
+        let len = (x.len() - i).min(4);
+        let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
+        // Compiled out for `Passive`, whose speed is the constant 0.
         if v0 != 0.0 {
-            let (s, c) = libm::sincos(theta[i]);
-            vx += v0 * c;
-            vy += v0 * s;
+            let (s, c) = load(theta, i, len).sin_cos();
+            vx += v04 * c;
+            vy += v04 * s;
         }
-        let (ddx, ddy) = (dt * vx, dt * vy);
-        let (nx, ny) = bx.wrap(x[i] + ddx, y[i] + ddy);
-        x[i] = nx;
-        y[i] = ny;
-        ux[i] += ddx;
-        uy[i] += ddy;
+        let (ddx, ddy) = (dt4 * vx, dt4 * vy);
+        store(x, i, len, wrap4(load(x, i, len) + ddx, lx));
+        store(y, i, len, wrap4(load(y, i, len) + ddy, ly));
+        store(ux, i, len, load(ux, i, len) + ddx);
+        store(uy, i, len, load(uy, i, len) + ddy);
     }
     activity.rotate(theta, dt, rng);
+}
+
+#[inline(always)]
+fn load(a: &[f64], i: usize, len: usize) -> f64x4 {
+    if len == 4 {
+        f64x4::new([a[i], a[i + 1], a[i + 2], a[i + 3]])
+    } else {
+        let mut v = [0.0; 4];
+        v[..len].copy_from_slice(&a[i..i + len]);
+        f64x4::new(v)
+    }
+}
+
+#[inline(always)]
+fn store(a: &mut [f64], i: usize, len: usize, v: f64x4) {
+    a[i..i + len].copy_from_slice(&v.as_array()[..len]);
+}
+
+/// [`PeriodicBox::wrap`], four lanes at a time.
+#[inline(always)]
+fn wrap4(x: f64x4, l: f64) -> f64x4 {
+    let l4 = f64x4::splat(l);
+    let w = x
+        .simd_lt(f64x4::ZERO)
+        .select(x + l4, x.simd_ge(l4).select(x - l4, x));
+    // x + l can round up to exactly l for tiny negative x.
+    w.simd_ge(l4).select(f64x4::ZERO, w)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::rng::Purpose;
+    use std::vec::Vec;
+
+    /// The vector integrator against the scalar equations with `libm`'s sine and
+    /// cosine: agreement to a few ulps, and exactly the same wrapping.
+    #[test]
+    fn integrate_matches_scalar_equations() {
+        let bx = PeriodicBox::new(7.0, 5.0).unwrap();
+        let mut rng = Stream::new(1, 0, Purpose::Initial);
+        for n in [1usize, 3, 4, 5, 17] {
+            let col = |rng: &mut Stream, s: f64, o: f64| {
+                (0..n).map(|_| o + s * rng.uniform()).collect::<Vec<f64>>()
+            };
+            let mut cells = Cells {
+                x: col(&mut rng, 7.0, 0.0),
+                y: col(&mut rng, 5.0, 0.0),
+                p0: col(&mut rng, 0.0, 3.8),
+                area: col(&mut rng, 0.0, 1.0),
+                perimeter: col(&mut rng, 0.0, 3.8),
+                fx: col(&mut rng, 200.0, -100.0),
+                fy: col(&mut rng, 200.0, -100.0),
+            };
+            cells.x[0] = 1e-18; // wraps through the rounding guard
+            let mut motion = Motion {
+                theta: col(&mut rng, 2000.0, -1000.0),
+                dx: col(&mut rng, 0.0, 0.5),
+                dy: col(&mut rng, 0.0, -0.5),
+            };
+            let before = (cells.clone(), motion.clone());
+            let mut noise = Stream::new(1, 0, Purpose::Noise);
+            let act = Ballistic { v0: 0.3 };
+            integrate(&bx, &mut cells, &mut motion, &act, 0.01, 1.5, &mut noise);
+            for i in 0..n {
+                let (c0, m0) = (&before.0, &before.1);
+                let (s, c) = libm::sincos(m0.theta[i]);
+                let ddx = 0.01 * (1.5 * c0.fx[i] + 0.3 * c);
+                let ddy = 0.01 * (1.5 * c0.fy[i] + 0.3 * s);
+                let (wx, wy) = bx.wrap(c0.x[i] + ddx, c0.y[i] + ddy);
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * (1.0 + b.abs());
+                assert!(close(motion.dx[i] - m0.dx[i], ddx) && close(motion.dy[i] - m0.dy[i], ddy));
+                assert!(
+                    close(cells.x[i], wx) && close(cells.y[i], wy),
+                    "{} vs {wx}",
+                    cells.x[i]
+                );
+                assert!(bx.contains(cells.x[i], cells.y[i]));
+            }
+        }
+    }
 }
