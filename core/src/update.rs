@@ -61,16 +61,24 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         limit: flip_limit(n),
         overflow: false,
     };
+    // An edge is certain when its Voronoi length exceeds both triangles' slack; NaN
+    // slack marks a triangle rewritten by a flip, never certain. The sums are
+    // symmetric, so both triangles beside an edge agree; testing all three edges of
+    // a triangle at once leaves one well-predicted branch per triangle.
+    let certain = |sigma: &[[f64; 4]], rt: [f64; 4], h: u32, m: usize| {
+        let ru = sigma[(h / 3) as usize];
+        rt[m] + ru[(h % 3) as usize] > rt[3] + ru[3]
+    };
     for t in 0..f.tri.len() as u32 {
+        let (rt, a) = (sigma[t as usize], f.adj[t as usize]);
+        if certain(sigma, rt, a[0], 0) & certain(sigma, rt, a[1], 1) & certain(sigma, rt, a[2], 2) {
+            continue;
+        }
         for m in 0..3 {
             let h = f.adj[t as usize][m];
-            if he(t, m) > h {
-                continue;
-            }
-            let (u, j) = ((h / 3) as usize, (h % 3) as usize);
-            let (rt, ru) = (sigma[t as usize], sigma[u]);
-            // NaN slack marks a triangle rewritten by a flip: never certified.
-            if rt[m] + ru[j] > rt[3] + ru[3] {
+            // Each edge once: from its lower half-edge (the other side saw the same
+            // sums, and a flip since re-tests its surroundings itself).
+            if he(t, m) > h || certain(sigma, sigma[t as usize], h, m) {
                 continue;
             }
             report.exact_tests += 1;
