@@ -12,7 +12,7 @@
 use crate::cells::Cells;
 use crate::error::MeshError;
 use crate::geometry::{self, contribution, load_shape};
-use crate::mesh::{Buffer, Flipper, Mesh, RepairReport, check_triangles, flip_limit, he};
+use crate::mesh::{Buffer, Flipper, Mesh, RepairReport, check_triangles, he};
 use crate::periodic::PeriodicBox;
 
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
@@ -49,18 +49,7 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     };
     // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
     report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
-    let mut f = Flipper {
-        bx,
-        x,
-        y,
-        tri,
-        adj,
-        cell_tri,
-        stack,
-        flips: 0,
-        limit: flip_limit(n),
-        overflow: false,
-    };
+    let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
     // An edge is certain when its Voronoi length exceeds both triangles' slack; NaN
     // slack marks a triangle rewritten by a flip, never certain. The sums are
     // symmetric, so both triangles beside an edge agree; testing all three edges of

@@ -24,7 +24,7 @@ mod check;
 mod flip;
 mod repair;
 pub(crate) use flip::he;
-pub(crate) use repair::{Flipper, check_triangles, flip_limit};
+pub(crate) use repair::{Flipper, check_triangles};
 
 pub use build::{BuildReport, BuildWorkspace, PlanarPoint, hilbert_key};
 pub use repair::RepairReport;

@@ -32,7 +32,33 @@ pub(crate) struct Flipper<'a> {
     pub overflow: bool,
 }
 
-impl Flipper<'_> {
+impl<'a> Flipper<'a> {
+    /// A flipper over the mesh parts with the flip budget of `cells` cells.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        bx: &'a PeriodicBox,
+        x: &'a [f64],
+        y: &'a [f64],
+        tri: &'a mut [[u32; 3]],
+        adj: &'a mut [[u32; 3]],
+        cell_tri: &'a mut [u32],
+        stack: &'a mut [u32],
+        cells: usize,
+    ) -> Self {
+        Self {
+            bx,
+            x,
+            y,
+            tri,
+            adj,
+            cell_tri,
+            stack,
+            flips: 0,
+            limit: 8 * cells as u32 + 64,
+            overflow: false,
+        }
+    }
+
     /// Tests half-edge `h` and, after each flip, the four edges around it.
     /// `on_flip(t, u)` is told of every pair of triangles rewritten.
     pub fn legalize(&mut self, h: u32, mut on_flip: impl FnMut(u32, u32)) -> Result<(), MeshError> {
@@ -116,18 +142,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         let n = self.cells();
         let (tri, adj, cell_tri) = self.parts_mut();
         check_triangles(bx, x, y, tri, |_| true)?;
-        let mut f = Flipper {
-            bx,
-            x,
-            y,
-            tri,
-            adj,
-            cell_tri,
-            stack,
-            flips: 0,
-            limit: flip_limit(n),
-            overflow: false,
-        };
+        let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
         let mut report = RepairReport::default();
         loop {
             report.passes += 1;
@@ -145,11 +160,6 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             }
         }
     }
-}
-
-/// Flip budget of one repair.
-pub(crate) fn flip_limit(cells: usize) -> u32 {
-    8 * cells as u32 + 64
 }
 
 /// Exact orientation and edge-length check of the triangles `select` picks.
