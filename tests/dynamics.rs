@@ -352,3 +352,12 @@ fn shipped_scenes_are_valid() {
     }
     assert_eq!(n, 4);
 }
+
+/// A time step far too large for the moduli stops the run with an error that says
+/// so, rather than continuing on garbage.
+#[test]
+fn blow_up_is_an_error() {
+    let mut sim = Simulation::new(small(&["tissue.area_modulus=1e6", "run.dt=0.1"])).unwrap();
+    let e = sim.run_until(100, &mut no_hook()).unwrap_err();
+    assert!(format!("{e:#}").contains("blew up"), "{e:#}");
+}

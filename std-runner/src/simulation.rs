@@ -351,7 +351,7 @@ impl Simulation {
             }
             if mechanics {
                 let before = self.tissue.rebuilds;
-                let report = self.tissue.update().with_context(|| format!("step {s}"))?;
+                let report = self.tissue.update().map_err(|e| blew_up(e, s))?;
                 self.counters.flips += u64::from(report.flips);
                 self.counters.exact_tests += u64::from(report.exact_tests);
                 self.counters.rebuilds += self.tissue.rebuilds - before;
@@ -403,6 +403,18 @@ impl Simulation {
             q,
             energy,
         }
+    }
+}
+
+/// Explains a mesh error met at step `s`: a cell that left the box or became
+/// non-finite after a move means the dynamics blew up.
+fn blew_up(e: MeshError, s: u64) -> anyhow::Error {
+    match e {
+        MeshError::OutsideBox { cell } | MeshError::NonFinite { cell } if s > 0 => anyhow::anyhow!(
+            "step {s}: the dynamics blew up (cell {cell} moved by more than the box in one step, or to a non-finite position): \
+             the time step is too large for these moduli and speeds; reduce run.dt"
+        ),
+        e => anyhow::Error::new(e).context(format!("step {s}")),
     }
 }
 
