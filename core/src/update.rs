@@ -49,33 +49,55 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     };
     // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
     report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
-    let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
-    // An edge is certain when its Voronoi length exceeds both triangles' slack; NaN
-    // slack marks a triangle rewritten by a flip, never certain. The sums are
-    // symmetric, so both triangles beside an edge agree; testing all three edges of
-    // a triangle at once leaves one well-predicted branch per triangle.
-    let certain = |sigma: &[[f64; 4]], rt: [f64; 4], h: u32, m: usize| {
-        let ru = sigma[(h / 3) as usize];
-        rt[m] + ru[(h % 3) as usize] > rt[3] + ru[3]
-    };
-    for t in 0..f.tri.len() as u32 {
-        let (rt, a) = (sigma[t as usize], f.adj[t as usize]);
-        if certain(sigma, rt, a[0], 0) & certain(sigma, rt, a[1], 1) & certain(sigma, rt, a[2], 2) {
+    // Candidates: edges where this side's σ is within its slack. An edge whose two σ
+    // both exceed their triangles' slacks is certain (the sum exceeds the sum), so
+    // every uncertain edge has a candidate side, and this pass reads each triangle's
+    // own record only, sequentially; twins are gathered for candidates alone.
+    let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
+    let mut count = 0;
+    let mut complete = true;
+    for (t, rt) in sigma.iter().enumerate() {
+        if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
             continue;
         }
         for m in 0..3 {
-            let h = f.adj[t as usize][m];
-            // Each edge once: from its lower half-edge (the other side saw the same
-            // sums, and a flip since re-tests its surroundings itself).
-            if he(t, m) > h || certain(sigma, sigma[t as usize], h, m) {
+            if rt[m] > rt[3] {
                 continue;
             }
-            report.exact_tests += 1;
-            f.legalize(he(t, m), |t, u| {
-                sigma[t as usize][3] = f64::NAN;
-                sigma[u as usize][3] = f64::NAN;
-            })?;
+            if count == candidates.len() {
+                complete = false;
+                break;
+            }
+            // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
+            candidates[count] = he(t as u32, m).min(adj[t][m]);
+            count += 1;
         }
+    }
+    let candidates = &mut candidates[..count];
+    candidates.sort_unstable();
+    let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
+    // Certain: the Voronoi length exceeds both slacks. NaN slack marks a triangle
+    // rewritten by a flip, never certain.
+    let certain = |sigma: &[[f64; 4]], t: u32, m: usize, h: u32| {
+        let (rt, ru) = (sigma[t as usize], sigma[(h / 3) as usize]);
+        rt[m] + ru[(h % 3) as usize] > rt[3] + ru[3]
+    };
+    let all = (0..3 * f.tri.len() as u32).filter(|_| !complete);
+    let mut last = u32::MAX;
+    for h in candidates.iter().copied().filter(|_| complete).chain(all) {
+        let (t, m) = (h / 3, (h % 3) as usize);
+        let twin = f.adj[t as usize][m];
+        // A slot rewritten by a flip since detection had its edges tested by that
+        // flip's cascade; so had an edge whose lower side moved.
+        if h == last || h > twin || sigma[t as usize][3].is_nan() || certain(sigma, t, m, twin) {
+            continue;
+        }
+        last = h;
+        report.exact_tests += 1;
+        f.legalize(h, |t, u| {
+            sigma[t as usize][3] = f64::NAN;
+            sigma[u as usize][3] = f64::NAN;
+        })?;
     }
     report.flips = f.flips;
     let overflow = f.overflow;
