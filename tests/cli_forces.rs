@@ -42,8 +42,13 @@ fn shipped_example_is_a_perfect_hexagonal_tissue() {
 #[test]
 fn output_round_trips_exactly() {
     let mut rng = Rng::new(31);
-    let p = Points::uniform(200, &mut rng);
-    let mut text = format!("# random\n{} {}\n", p.len(), p.bx.lx());
+    let p = Points::hexagonal(16, 12).jitter(0.3, &mut rng);
+    let mut text = format!(
+        "# shaken lattice\n{} {} {}\n",
+        p.len(),
+        p.bx.lx(),
+        p.bx.ly()
+    );
     for i in 0..p.len() {
         text.push_str(&format!(
             "{} {} {}\n",
@@ -62,7 +67,7 @@ fn output_round_trips_exactly() {
         p.bx,
         p.x.clone(),
         p.y.clone(),
-        (0..200).map(|i| 3.7 + 0.01 * i as f64).collect(),
+        (0..p.len()).map(|i| 3.7 + 0.01 * i as f64).collect(),
         moduli,
     )
     .unwrap();
@@ -113,4 +118,46 @@ fn errors_name_the_problem() {
         e.contains("too few cells for a periodic box") || e.contains("degenerate"),
         "{e}"
     );
+}
+
+/// Random garbage, truncations and mutations of a valid file never panic: they
+/// either parse (and evaluate) or give an error message.
+#[test]
+fn mangled_inputs_never_panic() {
+    let valid = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/data/hex64.txt"
+    ))
+    .unwrap();
+    let mut rng = Rng::new(77);
+    let alphabet: Vec<char> = "0123456789.-+eE nan inf#\n\t".chars().collect();
+    for case in 0..400 {
+        let mut text: Vec<char> = valid.chars().collect();
+        match case % 4 {
+            0 => text.truncate(rng.below(text.len())),
+            1 => {
+                for _ in 0..1 + rng.below(8) {
+                    let i = rng.below(text.len());
+                    text[i] = alphabet[rng.below(alphabet.len())];
+                }
+            }
+            2 => {
+                let i = rng.below(text.len());
+                text.insert(i, alphabet[rng.below(alphabet.len())]);
+            }
+            _ => {
+                text = (0..rng.below(200))
+                    .map(|_| alphabet[rng.below(alphabet.len())])
+                    .collect()
+            }
+        }
+        let text: String = text.into_iter().collect();
+        let result = std::panic::catch_unwind(|| {
+            forces_report(&text, "mangled", Moduli::default()).map(|_| ())
+        });
+        let outcome = result.unwrap_or_else(|_| panic!("case {case} panicked on {text:?}"));
+        if let Err(e) = outcome {
+            assert!(!format!("{e:#}").is_empty());
+        }
+    }
 }

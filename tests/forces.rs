@@ -243,7 +243,7 @@ fn square_lattice_is_finite_symmetric_and_stable() {
 fn rectangular_boxes_work() {
     let mut rng = Rng::new(11);
     for _ in 0..10 {
-        let (lx, ly) = (8.0 + 24.0 * rng.uniform(), 8.0 + 24.0 * rng.uniform());
+        let (lx, ly) = (16.0 + 24.0 * rng.uniform(), 16.0 + 24.0 * rng.uniform());
         let n = (lx * ly) as usize;
         let bx = PeriodicBox::new(lx, ly).unwrap();
         let x = (0..n).map(|_| rng.uniform() * lx).collect();

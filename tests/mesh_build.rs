@@ -19,7 +19,7 @@ fn uniform_points_match_oracle() {
     let mut rng = Rng::new(1);
     let mut refused = 0;
     for case in 0..400 {
-        let n = [64, 100, 256, 500][case % 4];
+        let n = [64, 256, 500, 1000][case % 4];
         let p = Points::uniform(n, &mut rng);
         match try_tissue(&p) {
             Ok(t) => {
@@ -31,6 +31,10 @@ fn uniform_points_match_oracle() {
         }
     }
     eprintln!("refused {refused}");
+    assert!(
+        refused < 120,
+        "only small uniform sets may be refused ({refused})"
+    );
 }
 
 /// Lattices shaken by amounts from 1e-12 to 1e-2: nearly co-circular everywhere.

@@ -152,3 +152,49 @@ fn filtered_update_on_degenerate_lattice() {
     );
     assert_eq!(before, t.mesh.triangles());
 }
+
+/// Near-degenerate configurations, where float Voronoi lengths sit within a few
+/// ulps of zero: the filter must never certify an edge the exact predicates would
+/// flip. Lattices shaken by 1e-15..1e-9 and moved by as little again, updated by
+/// the filter and checked with the exact predicates.
+#[test]
+fn filter_is_safe_near_degeneracy() {
+    let mut rng = Rng::new(24);
+    let mut exact = 0;
+    for case in 0..120 {
+        let amp = 10f64.powi(-9 - (case % 7) as i32);
+        let p = if case % 2 == 0 {
+            Points::square(12 + case % 5)
+        } else {
+            Points::hexagonal(12, 12)
+        };
+        let mut a = p.jitter(amp, &mut rng).tissue(3.8);
+        let mut b = fresh(&a);
+        for _ in 0..5 {
+            let moves: Vec<(f64, f64)> = (0..a.len())
+                .map(|_| (amp * rng.normal(), amp * rng.normal()))
+                .collect();
+            for t in [&mut a, &mut b] {
+                for (i, &(dx, dy)) in moves.iter().enumerate() {
+                    let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
+                    t.cells.x[i] = x;
+                    t.cells.y[i] = y;
+                }
+            }
+            exact += a.update().unwrap().exact_tests;
+            b.repair().unwrap();
+            if let Err(e) = a.validate() {
+                panic!(
+                    "case {case} amp {amp:e}: {e}; exact repair: {:?}; rebuild: {:?}",
+                    b.validate(),
+                    fresh(&a).validate()
+                );
+            }
+            assert_eq!(mesh_triangles(&a), mesh_triangles(&b), "case {case}");
+        }
+    }
+    assert!(
+        exact > 1000,
+        "the filter should have deferred many edges ({exact})"
+    );
+}

@@ -85,22 +85,23 @@ pub(crate) struct Contribution<R> {
 
 /// Error bound of each `σ_m`, or infinity where the triangle must be checked exactly.
 ///
-/// Both the kernels' frame (vertex 0) and the predicates' canonical frame are within
-/// `2 ε M` per coordinate of the exact geometry (`M` the longest edge), and the
-/// formula `σ = ℓ dot / D` adds a few roundings. Perturbing the relative vectors by
-/// `δ = 4 ε M` moves `dot` by at most `16 ε M²` and `D` by `32 ε M²`, so `σ` moves by
-/// at most `16 ε M³/D (1 + 2 M²/D)` plus rounding of the same order. The slack used,
-/// `128 ε M q (1 + 2q)` with `q = M²/D`, is over twice that.
+/// The kernels' frame (vertex 0) is within `2 ε M` per coordinate of the exact
+/// geometry (`M` the longest edge), the predicates' frame (a base up to two edges
+/// away) within `4 ε M`; the formula `σ = ℓ dot / D` adds a few roundings. Perturbing
+/// the relative vectors by `δ = 12 ε M` moves `dot` by at most `48 ε M²` and `D` by
+/// `96 ε M²`, so `σ` moves by at most `48 ε M³/D (1 + 2 M²/D)` plus rounding of a
+/// smaller order. The slack used, `512 ε M q (1 + 2q)` with `q = M²/D`, is over
+/// four times that.
 #[inline(always)]
 fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
     let eps = f64::EPSILON;
     let m = s.len[0].max(s.len[1]).max(s.len[2]);
     let m2 = m * m;
     let q = m2 * s.inv_d;
-    let bound = R::splat(128.0 * eps) * m * q * (R::splat(1.0) + R::splat(2.0) * q);
+    let bound = R::splat(512.0 * eps) * m * q * (R::splat(1.0) + R::splat(2.0) * q);
     let inf = R::splat(f64::INFINITY);
-    // Orientation is certain only well above the rounding of D (about 40 ε M²).
-    let bound = s.d.select_gt(R::splat(64.0 * eps) * m2, bound, inf);
+    // Orientation is certain only well above the rounding of D (about 100 ε M²).
+    let bound = s.d.select_gt(R::splat(256.0 * eps) * m2, bound, inf);
     let (a, b) = (s.a, s.b);
     let span_x = a.x.abs().max(b.x.abs()).max((b.x - a.x).abs());
     let span_y = a.y.abs().max(b.y.abs()).max((b.y - a.y).abs());

@@ -499,7 +499,10 @@ impl Planar<'_> {
             );
             return det > 0.0;
         }
-        let base = if self.key(a) < self.key(b) { a } else { b };
+        // The quadrilateral's frame, as on the torus (`edge_flips`).
+        let base = [b, c, d]
+            .into_iter()
+            .fold(a, |m, i| if self.key(i) < self.key(m) { i } else { m });
         in_circle(
             [
                 self.frame(base, a),

@@ -12,12 +12,12 @@
 //! - `cell_triangle[i]`: one triangle incident on cell `i`, the start of walks around
 //!   it.
 //!
-//! Geometry is minimum-image: every predicate and kernel measures its points from a
-//! vertex they all share an edge with, so each displacement is a Delaunay edge, and
-//! the minimum image is the right one while edges span less than half the box. The
-//! mesh demands less than [`EDGE_LIMIT`] of the box in x and in y, leaving a margin
-//! for the cells to move between two repairs. `build`, `repair` and `validate`
-//! check it.
+//! Geometry is minimum-image: every predicate and kernel measures its points from
+//! one base point at most two Delaunay edges away (a triangle from its lowest vertex,
+//! an in-circle test from the lowest of the quadrilateral's four), so with every edge
+//! spanning less than [`EDGE_LIMIT`] = a quarter of the box in x and in y, each
+//! displacement is under half a box and its minimum image is the right one.
+//! `build`, `repair` and `validate` check the limit.
 
 mod build;
 mod check;
@@ -294,8 +294,9 @@ pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> 
 }
 
 /// Largest span of a Delaunay edge, in x and in y, as a fraction of the box side.
-/// Minimum images are unambiguous below one half; the rest is room for moves.
-pub const EDGE_LIMIT: f64 = 0.375;
+/// Two edges then span less than half the box: the in-circle frame, based at the
+/// lowest of a quadrilateral's four cells, reaches the opposite corner unambiguously.
+pub const EDGE_LIMIT: f64 = 0.25;
 
 /// Whether a relative displacement satisfies the edge condition.
 #[inline]
@@ -326,11 +327,15 @@ pub(crate) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3
 
 /// Whether the edge `(a, b)` with `c` on its left and `d` on its right should be
 /// flipped: `d` strictly inside the circle through `(a, b, c)`, ties by cell index.
-/// The frame's base is the lower-indexed end of the edge, so both triangles beside
-/// the edge compute the same answer from the same bits.
+///
+/// The frame's base is the lowest-indexed of the four cells: a function of the
+/// quadrilateral, not of the diagonal asked about. Both triangles beside an edge,
+/// and the two diagonals of a quadrilateral, then evaluate one determinant from the
+/// same bits, so exactly one diagonal is Delaunay even within rounding of
+/// co-circular (a frame per diagonal let both claim to flip, and repair oscillate).
 #[inline]
 pub(crate) fn edge_flips(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) -> bool {
-    let base = q[0].min(q[1]);
+    let base = q[0].min(q[1]).min(q[2]).min(q[3]);
     let p = [
         rel(bx, x, y, base, q[0]),
         rel(bx, x, y, base, q[1]),
