@@ -155,6 +155,9 @@ impl Default for Scene {
     }
 }
 
+/// Fewest cells a scene accepts.
+pub const MIN_SCENE_CELLS: usize = 64;
+
 fn check(ok: bool, key: &str, allowed: &str, value: impl std::fmt::Display) -> Result<()> {
     if ok {
         Ok(())
@@ -186,11 +189,14 @@ impl Scene {
     /// Checks every key; the error names the key and its allowed range.
     pub fn validate(&self) -> Result<()> {
         let t = &self.tissue;
-        let min = confluent_core::mesh::MIN_CELLS;
+        // Random initial positions in a smaller box rarely keep every Delaunay edge under
+        // a quarter of the box, the mesh's minimum-image limit.
         check(
-            (min..=1 << 26).contains(&t.cells),
+            (MIN_SCENE_CELLS..=1 << 26).contains(&t.cells),
             "tissue.cells",
-            &format!("an integer from {min} (the smallest periodic mesh) to 2^26"),
+            &format!(
+                "an integer from {MIN_SCENE_CELLS} to 2^26 (fewer random cells cannot keep every Delaunay edge under a quarter of the periodic box)"
+            ),
             t.cells,
         )?;
         check(
@@ -396,6 +402,7 @@ mod tests {
     #[test]
     fn every_bad_key_is_named() {
         assert!(err("", &["tissue.cells=8"]).contains("tissue.cells"));
+        assert!(err("", &["tissue.cells=63", "disorder.kind=cell"]).contains("tissue.cells"));
         assert!(err("", &["tissue.shape_index=-1"]).contains("tissue.shape_index"));
         assert!(err("", &["tissue.area_modulus=nan"]).contains("tissue.area_modulus"));
         assert!(err("", &["tissue.perimeter_modulus=-1"]).contains("tissue.perimeter_modulus"));
