@@ -211,3 +211,29 @@ fn bad_inputs_get_named_errors() {
     assert!(confluent_core::PeriodicBox::new(0.0, 1.0).is_err());
     assert!(confluent_core::PeriodicBox::new(f64::NAN, 1.0).is_err());
 }
+
+/// The neighbour and edge queries agree with each other and with the counts of a
+/// torus triangulation: 3N edges, degrees summing to 6N, neighbourship symmetric.
+#[test]
+fn neighbour_queries_are_consistent() {
+    let mut rng = Rng::new(6);
+    let p = Points::uniform(500, &mut rng);
+    let t = try_tissue(&p).unwrap();
+    let edges: Vec<(u32, u32)> = t.mesh.edges().collect();
+    assert_eq!(edges.len(), 3 * 500);
+    let mut set = std::collections::HashSet::new();
+    for &(a, b) in &edges {
+        assert!(set.insert((a.min(b), a.max(b))), "edge {a}-{b} listed twice");
+    }
+    let mut degree_sum = 0;
+    for c in 0..500u32 {
+        let nb: Vec<u32> = t.mesh.neighbors(c).collect();
+        degree_sum += nb.len();
+        for &d in &nb {
+            assert!(set.contains(&(c.min(d), c.max(d))));
+            assert!(t.mesh.neighbors(d).any(|e| e == c));
+        }
+    }
+    assert_eq!(degree_sum, 6 * 500);
+    assert_eq!(t.mesh.neighbors(10_000).count(), 0, "out-of-range cell: no neighbours");
+}
