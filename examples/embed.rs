@@ -110,7 +110,7 @@ fn main() -> Result<(), MeshError> {
             dt,
             mobility,
             &mut noise,
-        );
+        )?;
     }
     Ok(())
 }

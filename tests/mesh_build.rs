@@ -223,7 +223,10 @@ fn neighbour_queries_are_consistent() {
     assert_eq!(edges.len(), 3 * 500);
     let mut set = std::collections::HashSet::new();
     for &(a, b) in &edges {
-        assert!(set.insert((a.min(b), a.max(b))), "edge {a}-{b} listed twice");
+        assert!(
+            set.insert((a.min(b), a.max(b))),
+            "edge {a}-{b} listed twice"
+        );
     }
     let mut degree_sum = 0;
     for c in 0..500u32 {
@@ -235,5 +238,9 @@ fn neighbour_queries_are_consistent() {
         }
     }
     assert_eq!(degree_sum, 6 * 500);
-    assert_eq!(t.mesh.neighbors(10_000).count(), 0, "out-of-range cell: no neighbours");
+    assert_eq!(
+        t.mesh.neighbors(10_000).count(),
+        0,
+        "out-of-range cell: no neighbours"
+    );
 }

@@ -183,6 +183,8 @@ impl Activity for Active {
 /// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
 /// class library's polynomial, within an ulp or two of `libm`); the last block is
 /// padded, so every cell goes through the same arithmetic whatever N is.
+///
+/// Errors (and moves nothing) if a column's length differs from the cells'.
 pub fn integrate<A: Activity, B: Buffer<f64>>(
     bx: &PeriodicBox,
     cells: &mut Cells<B>,
@@ -191,7 +193,21 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
     dt: f64,
     mobility: f64,
     rng: &mut Stream,
-) {
+) -> Result<(), MeshError> {
+    let n = cells.len()?;
+    for (buffer, found) in [
+        ("theta", motion.theta.as_ref().len()),
+        ("dx", motion.dx.as_ref().len()),
+        ("dy", motion.dy.as_ref().len()),
+    ] {
+        if found != n {
+            return Err(MeshError::BufferLength {
+                buffer,
+                expected: n,
+                found,
+            });
+        }
+    }
     let v0 = activity.speed();
     let (x, y) = (cells.x.as_mut(), cells.y.as_mut());
     let (fx, fy) = (cells.fx.as_ref(), cells.fy.as_ref());
@@ -215,6 +231,7 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
         store(uy, i, len, load(uy, i, len) + ddy);
     }
     activity.rotate(theta, dt, rng);
+    Ok(())
 }
 
 #[inline(always)]
@@ -279,7 +296,14 @@ mod tests {
             let before = (cells.clone(), motion.clone());
             let mut noise = Stream::new(1, 0, Purpose::Noise);
             let act = Ballistic { v0: 0.3 };
-            integrate(&bx, &mut cells, &mut motion, &act, 0.01, 1.5, &mut noise);
+            integrate(&bx, &mut cells, &mut motion, &act, 0.01, 1.5, &mut noise).unwrap();
+            let mut short = motion.clone();
+            short.dx.pop();
+            let e = integrate(&bx, &mut cells, &mut short, &act, 0.01, 1.5, &mut noise);
+            assert!(matches!(
+                e,
+                Err(MeshError::BufferLength { buffer: "dx", .. })
+            ));
             for i in 0..n {
                 let (c0, m0) = (&before.0, &before.1);
                 let (s, c) = libm::sincos(m0.theta[i]);

@@ -32,6 +32,9 @@ pub struct Stream {
 impl Stream {
     /// The stream for `purpose` of run `run` under master seed `seed`.
     ///
+    /// Costs `run` long jumps (about a microsecond each): keep run indices below a
+    /// few million.
+    ///
     /// ```
     /// use confluent_core::rng::{Purpose, Stream};
     /// let mut a = Stream::new(7, 3, Purpose::Noise);

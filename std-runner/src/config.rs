@@ -293,6 +293,13 @@ impl Scene {
             r.dt,
         )?;
         check(r.steps >= 1, "run.steps", ">= 1", r.steps)?;
+        // Each index is a long jump of the generator (about a microsecond).
+        check(
+            r.index < 1 << 20,
+            "run.index",
+            "below 2^20 = 1048576",
+            r.index,
+        )?;
         check(
             r.msd_every >= 1 && r.msd_every <= r.steps,
             "run.msd_every",
@@ -422,6 +429,7 @@ mod tests {
         assert!(err("", &["run.dt=0"]).contains("run.dt"));
         assert!(err("", &["run.dt=1"]).contains("run.dt"));
         assert!(err("", &["run.steps=0"]).contains("run.steps"));
+        assert!(err("", &["run.index=2000000"]).contains("run.index"));
         assert!(err("", &["run.msd_every=0"]).contains("run.msd_every"));
         assert!(err("", &["run.fit_from_step=200000"]).contains("run.fit_from_step"));
         assert!(

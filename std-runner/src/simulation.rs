@@ -374,7 +374,7 @@ impl Simulation {
                 dt,
                 mobility,
                 &mut self.noise,
-            );
+            )?;
         }
         Ok(())
     }
