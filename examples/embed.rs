@@ -87,7 +87,8 @@ fn main() -> Result<(), MeshError> {
             }
         }
         // 3. SPV forces.
-        let energy = forces::forces(&mesh, &bx, &moduli, &mut cells, &sigma)?;
+        forces::forces(&mesh, &bx, &moduli, &mut cells, &sigma)?;
+        let energy = forces::energy(&cells, &moduli);
         // 4. The host's own force: a harmonic trap on cell 0.
         let (dx, dy) = bx.min_image(trap.0 - cells.x[0], trap.1 - cells.y[0]);
         cells.fx[0] += 0.5 * dx;

@@ -17,15 +17,21 @@ fn fresh(t: &Tissue) -> Tissue {
     .unwrap()
 }
 
-fn move_all(t: &mut Tissue, rng: &mut Rng, amp: f64) {
-    for i in 0..t.len() {
-        let (x, y) = t.bx.wrap(
-            t.cells.x[i] + amp * rng.normal(),
-            t.cells.y[i] + amp * rng.normal(),
-        );
+/// Moves cell `i` by `moves[i]` and wraps it.
+fn shift(t: &mut Tissue, moves: &[(f64, f64)]) {
+    for (i, &(dx, dy)) in moves.iter().enumerate() {
+        let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
         t.cells.x[i] = x;
         t.cells.y[i] = y;
     }
+}
+
+/// Moves every cell by a Gaussian step of width `amp`.
+fn move_all(t: &mut Tissue, rng: &mut Rng, amp: f64) {
+    let moves: Vec<(f64, f64)> = (0..t.len())
+        .map(|_| (amp * rng.normal(), amp * rng.normal()))
+        .collect();
+    shift(t, &moves);
 }
 
 #[test]
@@ -118,13 +124,8 @@ fn filtered_update_equals_exact_repair_and_measure() {
             let moves: Vec<(f64, f64)> = (0..a.len())
                 .map(|_| (amp * rng.normal(), amp * rng.normal()))
                 .collect();
-            for t in [&mut a, &mut b] {
-                for (i, &(dx, dy)) in moves.iter().enumerate() {
-                    let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
-                    t.cells.x[i] = x;
-                    t.cells.y[i] = y;
-                }
-            }
+            shift(&mut a, &moves);
+            shift(&mut b, &moves);
             flips += a.update().unwrap().flips;
             b.repair().unwrap();
             confluent_core::geometry::measure(&b.mesh, &b.bx, &mut b.cells, &mut b.sigma).unwrap();
@@ -174,13 +175,8 @@ fn filter_is_safe_near_degeneracy() {
             let moves: Vec<(f64, f64)> = (0..a.len())
                 .map(|_| (amp * rng.normal(), amp * rng.normal()))
                 .collect();
-            for t in [&mut a, &mut b] {
-                for (i, &(dx, dy)) in moves.iter().enumerate() {
-                    let (x, y) = t.bx.wrap(t.cells.x[i] + dx, t.cells.y[i] + dy);
-                    t.cells.x[i] = x;
-                    t.cells.y[i] = y;
-                }
-            }
+            shift(&mut a, &moves);
+            shift(&mut b, &moves);
             exact += a.update().unwrap().exact_tests;
             b.repair().unwrap();
             if let Err(e) = a.validate() {

@@ -143,7 +143,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     moduli: &Moduli,
     cells: &mut Cells<B>,
     sigma: &[[f64; 4]],
-) -> Result<f64, MeshError> {
+) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let Cells {
@@ -176,20 +176,22 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
             tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, fx, fy,
         );
     }
-    Ok(energy(cells, moduli))
+    Ok(())
 }
 
-/// Writes `fx`, `fy` = `-dE/dr` for every cell and returns the total energy.
+/// Writes `fx`, `fy` = `-dE/dr` for every cell.
 ///
 /// Needs `area`, `perimeter` and `sigma` from [`crate::geometry::measure`] at the same
-/// positions. SIMD over four triangles; bit-identical to [`reference::forces`].
+/// positions. SIMD over four triangles; bit-identical to [`reference::forces`]. The
+/// energy itself is [`energy`], a separate pass, since a dynamics step has no use
+/// for it.
 pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut Cells<B>,
     sigma: &[[f64; 4]],
-) -> Result<f64, MeshError> {
+) -> Result<(), MeshError> {
     forces_with::<f64x4, T, C, B>(mesh, bx, moduli, cells, sigma)
 }
 
@@ -204,7 +206,7 @@ pub mod reference {
         moduli: &Moduli,
         cells: &mut Cells<B>,
         sigma: &[[f64; 4]],
-    ) -> Result<f64, MeshError> {
+    ) -> Result<(), MeshError> {
         forces_with::<f64, T, C, B>(mesh, bx, moduli, cells, sigma)
     }
 }

@@ -160,9 +160,8 @@ impl Tissue {
         }
     }
 
-    /// Forces for the geometry last measured by [`Tissue::update`]; returns the
-    /// total energy.
-    pub fn forces(&mut self) -> Result<f64, MeshError> {
+    /// Forces for the geometry last measured by [`Tissue::update`].
+    pub fn forces(&mut self) -> Result<(), MeshError> {
         forces::forces(
             &self.mesh,
             &self.bx,
@@ -176,18 +175,12 @@ impl Tissue {
     /// kernels); returns the total energy.
     pub fn evaluate(&mut self) -> Result<f64, MeshError> {
         self.update()?;
-        forces::forces(
-            &self.mesh,
-            &self.bx,
-            &self.moduli,
-            &mut self.cells,
-            &self.sigma,
-        )
+        self.forces()?;
+        Ok(forces::energy(&self.cells, &self.moduli))
     }
 
     /// Measures and computes forces with the scalar reference kernels, on the mesh as
-    /// it is (no repair).
-    /// As [`Tissue::evaluate`], with the scalar reference kernels.
+    /// it is (no repair); returns the total energy.
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         geometry::reference::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
         forces::reference::forces(
@@ -196,7 +189,8 @@ impl Tissue {
             &self.moduli,
             &mut self.cells,
             &self.sigma,
-        )
+        )?;
+        Ok(forces::energy(&self.cells, &self.moduli))
     }
 
     /// Total energy at the current positions with the current mesh (measures only).
