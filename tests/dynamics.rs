@@ -361,3 +361,36 @@ fn blow_up_is_an_error() {
     let e = sim.run_until(100, &mut no_hook()).unwrap_err();
     assert!(format!("{e:#}").contains("blew up"), "{e:#}");
 }
+
+/// In a substrate scene each cell's shape index is, at every step, the value of the
+/// tile under its centre (and the disorder is fixed in space, not carried along).
+#[test]
+fn substrate_scene_reads_the_tile_under_each_cell() {
+    let mut sim = Simulation::new(small(&[
+        "disorder.kind=substrate",
+        "disorder.xi=0.25",
+        "disorder.sigma=0.3",
+    ]))
+    .unwrap();
+    let field = sim.substrate.clone().unwrap();
+    let (n, l) = (field.n, sim.tissue.bx.lx());
+    let mut checked = 0;
+    let mut hook = |c: &mut confluent_core::Cells<Vec<f64>>| {
+        for i in 0..c.x.len() {
+            let ti = ((c.x[i] / l * n as f64) as usize).min(n - 1);
+            let tj = ((c.y[i] / l * n as f64) as usize).min(n - 1);
+            assert_eq!(c.p0[i], field.values[tj * n + ti]);
+            checked += 1;
+        }
+    };
+    sim.run_until(200, &mut hook).unwrap();
+    assert_eq!(checked, 200 * 256);
+    // The averaged field keeps the mean and shrinks the spread by sqrt(n): a disk of
+    // diameter 0.25 over tiles of 1/32 holds the 45 tiles with di² + dj² < 16.
+    let (mean, sd) = field.stats();
+    assert_eq!(sim.substrate_disk, 45);
+    assert!(
+        (mean - 3.85).abs() < 0.01 && (sd / (0.3 / 45f64.sqrt()) - 1.0).abs() < 0.1,
+        "{mean} {sd}"
+    );
+}
