@@ -41,6 +41,34 @@ pub struct Summary {
     pub substrate: Option<SubstrateSummary>,
     /// The scene, resolved.
     pub scene: Scene,
+    /// What produced the numbers: bits are reproducible for the same scene, version
+    /// and build (the vector kernels use FMA where the build enables it).
+    pub build: Build,
+}
+
+/// Provenance of a run's numbers.
+#[derive(Clone, Debug, Serialize)]
+pub struct Build {
+    /// confluent's version.
+    pub version: &'static str,
+    /// Target architecture.
+    pub arch: &'static str,
+    /// Whether fused multiply-add and AVX2 were enabled at compile time.
+    pub fma: bool,
+    /// See `fma`.
+    pub avx2: bool,
+}
+
+impl Build {
+    /// This binary's build.
+    pub fn current() -> Self {
+        Self {
+            version: env!("CARGO_PKG_VERSION"),
+            arch: std::env::consts::ARCH,
+            fma: cfg!(target_feature = "fma"),
+            avx2: cfg!(target_feature = "avx2"),
+        }
+    }
 }
 
 /// Substrate statistics in the summary.
@@ -169,6 +197,7 @@ fn summarize(sim: &Simulation, wall: f64, steps_here: u64) -> Summary {
             }
         }),
         scene: sim.scene.clone(),
+        build: Build::current(),
     }
 }
 
