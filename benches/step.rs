@@ -14,7 +14,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 fn scene(n: usize, sets: &[&str]) -> Scene {
     let mut all: Vec<String> = vec![
         format!("tissue.cells={n}"),
-        "run.relax_steps=0".into(),
+        "run.relax_steps=2000".into(),
         "run.steps=1000000000".into(),
         "run.msd_every=1000".into(),
         "run.fit_from_step=0".into(),

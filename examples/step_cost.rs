@@ -18,11 +18,18 @@ fn main() -> anyhow::Result<()> {
     let steps: u64 = args.get(1).map_or(Ok(100), |a| a.parse())?;
     let mut sets = vec![
         format!("tissue.cells={n}"),
-        "run.relax_steps=0".to_string(),
+        "run.relax_steps=500".to_string(),
         "run.steps=1000000".to_string(),
         "run.msd_every=1000".to_string(),
         "run.fit_from_step=0".to_string(),
     ];
+    // Keys given on the command line replace these.
+    let given: Vec<&str> = args
+        .iter()
+        .skip(2)
+        .filter_map(|a| a.split('=').next())
+        .collect();
+    sets.retain(|s| !given.contains(&s.split('=').next().unwrap_or("")));
     sets.extend(args.iter().skip(2).cloned());
     let mut sim = Simulation::new(Scene::with_overrides("", &sets)?)?;
     let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};

@@ -251,6 +251,12 @@ fn small(sets: &[&str]) -> Scene {
         "run.msd_every=50",
         "run.fit_from_step=400",
     ];
+    // Keys given in `sets` replace the small defaults (a key may be set only once).
+    all.retain(|d| {
+        !sets
+            .iter()
+            .any(|s| s.split('=').next() == d.split('=').next())
+    });
     all.extend_from_slice(sets);
     scene(&all)
 }
@@ -303,22 +309,28 @@ fn checkpoint_restart_is_bit_identical() {
 /// The same through `confluent run --resume`: outputs equal an uninterrupted run's.
 #[test]
 fn resumed_run_writes_the_same_outputs() {
-    use confluent::run::{RunOptions, checkpoint, run as run_scene};
+    use confluent::run::{Outcome, RunOptions, checkpoint, run as run_scene};
     let base = std::env::temp_dir().join(format!("confluent-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
     let sc = small(&["disorder.kind=cell", "run.checkpoint_every=400"]);
     let opts = |d: &str, resume| RunOptions {
         out: base.join(d),
         resume,
+        force: false,
         progress: false,
     };
-    let whole = run_scene(sc.clone(), &opts("whole", false)).unwrap();
+    let ran = |o: Outcome| match o {
+        Outcome::Ran(s) => s,
+        Outcome::AlreadyFinished(_) => panic!("the run was not done yet"),
+    };
+    let whole = ran(run_scene(sc.clone(), &opts("whole", false)).unwrap());
     // A run killed after 700 steps: its last checkpoint.
     let mut part = Simulation::new(sc.clone()).unwrap();
     part.run_until(700, &mut no_hook()).unwrap();
     std::fs::create_dir_all(base.join("resumed")).unwrap();
+    std::fs::write(base.join("resumed/scene.toml"), sc.to_toml()).unwrap();
     checkpoint(&base.join("resumed"), &part, 0.0).unwrap();
-    let resumed = run_scene(sc.clone(), &opts("resumed", true)).unwrap();
+    let resumed = ran(run_scene(sc.clone(), &opts("resumed", true)).unwrap());
     assert_eq!(whole.d.to_bits(), resumed.d.to_bits());
     for f in [
         "msd.csv",
@@ -335,8 +347,8 @@ fn resumed_run_writes_the_same_outputs() {
         );
     }
     // A finished run is never overwritten.
-    let again = run_scene(sc, &opts("whole", false)).unwrap_err();
-    assert!(format!("{again}").contains("already holds a run"));
+    let again = run_scene(sc, &opts("whole", false)).err().unwrap();
+    assert!(format!("{again}").contains("finished run"), "{again}");
     std::fs::remove_dir_all(&base).unwrap();
 }
 
@@ -353,13 +365,95 @@ fn shipped_scenes_are_valid() {
     assert_eq!(n, 4);
 }
 
-/// A time step far too large for the moduli stops the run with an error that says
-/// so, rather than continuing on garbage.
+/// A time step too large for the moduli (but not refused up front) stops the run
+/// with an error that names the step, the cell and the likely cause, rather than
+/// continuing on garbage.
 #[test]
 fn blow_up_is_an_error() {
-    let mut sim = Simulation::new(small(&["tissue.area_modulus=1e6", "run.dt=0.1"])).unwrap();
-    let e = sim.run_until(100, &mut no_hook()).unwrap_err();
-    assert!(format!("{e:#}").contains("blew up"), "{e:#}");
+    let mut sim = Simulation::new(small(&["tissue.area_modulus=45"])).unwrap();
+    let e = format!("{:#}", sim.run_until(400, &mut no_hook()).unwrap_err());
+    assert!(
+        e.starts_with("production step 1: the dynamics blew up: cell")
+            && e.contains("reduce run.dt"),
+        "{e}"
+    );
+    // Far beyond, the scene is refused before it starts, naming the key written.
+    let e = format!(
+        "{:#}",
+        Scene::with_overrides("", &["tissue.area_modulus=1e6".into(), "run.dt=0.1".into()])
+            .unwrap_err()
+    );
+    assert!(
+        e.starts_with("`run.dt` = 0.1 (from --set)") && e.contains("unstable"),
+        "{e}"
+    );
+}
+
+/// Every random start runs: uniform centres put some pairs almost on top of each
+/// other, and the capped relaxation moves them apart without throwing them across
+/// the box. Seeds and indices that blew up in the first steps before are among them.
+#[test]
+fn every_random_start_relaxes() {
+    let mut started = 0;
+    for (cells, seeds) in [(1024usize, 0..12u64), (256, 0..40), (400, 0..40)] {
+        for seed in seeds {
+            let sc = scene(&[
+                &format!("tissue.cells={cells}"),
+                &format!("run.seed={seed}"),
+                "run.relax_steps=60",
+                "run.steps=40",
+                "disorder.kind=cell",
+            ]);
+            let mut sim = Simulation::new(sc).unwrap();
+            sim.run_until(101, &mut no_hook())
+                .unwrap_or_else(|e| panic!("N = {cells}, seed {seed}: {e:#}"));
+            sim.tissue.validate().unwrap();
+            started += 1;
+        }
+    }
+    let sc = scene(&["run.seed=28", "run.relax_steps=100", "run.steps=100"]);
+    Simulation::new(sc)
+        .unwrap()
+        .run_until(201, &mut no_hook())
+        .unwrap();
+    let sc = scene(&["run.index=18", "run.relax_steps=100", "run.steps=100"]);
+    Simulation::new(sc)
+        .unwrap()
+        .run_until(201, &mut no_hook())
+        .unwrap();
+    assert_eq!(started, 92);
+}
+
+/// The shape index is dimensionless: with A0 = 4 (lengths doubled), K_A / 4 and
+/// 2 v0, the run is the A0 = 1 run with every length doubled, bit for bit (scaling
+/// by 2 is exact in binary), and the shape indices are the same numbers.
+#[test]
+fn a_larger_preferred_area_is_the_same_tissue_scaled() {
+    let base = small(&["disorder.kind=cell", "run.relax_steps=100"]);
+    let mut scaled = base.clone();
+    scaled.tissue.preferred_area = 4.0;
+    scaled.tissue.area_modulus = 0.25;
+    scaled.motility.v0 = 0.2;
+    let (mut a, mut b) = (
+        Simulation::new(base).unwrap(),
+        Simulation::new(scaled).unwrap(),
+    );
+    run(&mut a);
+    run(&mut b);
+    let (ca, cb) = (&a.tissue.cells, &b.tissue.cells);
+    assert_eq!(ca.p0, cb.p0);
+    for i in 0..ca.x.len() {
+        assert_eq!(
+            (2.0 * ca.x[i], 2.0 * ca.y[i]),
+            (cb.x[i], cb.y[i]),
+            "cell {i}"
+        );
+        assert_eq!(4.0 * ca.area[i], cb.area[i]);
+        assert_eq!(2.0 * ca.perimeter[i], cb.perimeter[i]);
+    }
+    for (sa, sb) in a.samples.iter().zip(&b.samples) {
+        assert_eq!((4.0 * sa.msd, sa.q), (sb.msd, sb.q));
+    }
 }
 
 /// In a substrate scene each cell's shape index is, at every step, the value of the

@@ -5,7 +5,7 @@ use confluent::Tissue;
 use confluent_core::{Moduli, PeriodicBox};
 use confluent_suite::{Points, Rng};
 
-/// Random tissue with per-cell preferred perimeters and non-default moduli. Uniform
+/// Random tissue with per-cell shape indices and non-default moduli. Uniform
 /// random points now and then leave a hole too wide for a small box; those draws are
 /// skipped (the refusal itself is tested in `mesh_build`).
 fn random_tissue(n: usize, seed: u64) -> Tissue {
@@ -41,7 +41,8 @@ fn energy_moved(t: &mut Tissue, i: usize, dx: f64, dy: f64) -> f64 {
     let m = t.moduli;
     let cell_energy = |j: usize| {
         let da = t.cells.area[j] - m.preferred_area;
-        let dp = t.cells.perimeter[j] - t.cells.p0[j];
+        // The model's definition: the preferred perimeter is p0 sqrt(A0).
+        let dp = t.cells.perimeter[j] - t.cells.p0[j] * m.preferred_area.sqrt();
         m.area * da * da + m.perimeter * dp * dp
     };
     cell_energy(i)
@@ -253,5 +254,42 @@ fn rectangular_boxes_work() {
         t.evaluate().unwrap();
         let total: f64 = t.cells.area.iter().sum();
         assert!((total - lx * ly).abs() < 1e-12 * lx * ly);
+    }
+}
+
+/// The shape index is dimensionless: scaling every length by `s` with `A_0 = s²`
+/// and `K_A / s²` scales areas by `s²`, perimeters and forces by `s` and the energy
+/// by `s²`, for the same shape indices (the model's units, `P0 = p0 sqrt(A_0)`).
+#[test]
+fn shape_index_is_dimensionless() {
+    for seed in 0..4 {
+        let mut t = random_tissue(200, 900 + seed);
+        let e = t.evaluate().unwrap();
+        for s in [2.0, 0.37] {
+            let m = Moduli {
+                area: t.moduli.area / (s * s),
+                perimeter: t.moduli.perimeter,
+                preferred_area: t.moduli.preferred_area * s * s,
+            };
+            let bx = PeriodicBox::new(t.bx.lx() * s, t.bx.ly() * s).unwrap();
+            // (x s can round up to the box side: wrap it.)
+            let (x, y): (Vec<f64>, Vec<f64>) = t
+                .cells
+                .x
+                .iter()
+                .zip(&t.cells.y)
+                .map(|(&x, &y)| bx.wrap(x * s, y * s))
+                .unzip();
+            let mut u = Tissue::new(bx, x, y, t.cells.p0.clone(), m).unwrap();
+            let eu = u.evaluate().unwrap();
+            assert!((eu / (s * s * e) - 1.0).abs() < 1e-12, "energy {eu} vs {e}");
+            let fmax = t.cells.fx.iter().map(|f| f.abs()).fold(0.0, f64::max);
+            for i in 0..t.len() {
+                assert!((u.cells.area[i] - s * s * t.cells.area[i]).abs() < 1e-12 * s * s);
+                assert!((u.cells.perimeter[i] - s * t.cells.perimeter[i]).abs() < 1e-12 * s);
+                assert!((u.cells.fx[i] - s * t.cells.fx[i]).abs() < 1e-10 * s * fmax);
+                assert!((u.cells.fy[i] - s * t.cells.fy[i]).abs() < 1e-10 * s * fmax);
+            }
+        }
     }
 }

@@ -7,7 +7,7 @@ use crate::mesh::Buffer;
 ///
 /// Each column is its own buffer (a `Vec<f64>`, `&mut [f64]` or `[f64; N]`), so a
 /// kernel streams only the columns it uses. Inputs: `x`, `y` (wrapped into the box),
-/// `p0` (preferred perimeter of each cell). Outputs: `area`, `perimeter` (written by
+/// `p0` (shape index of each cell: its preferred perimeter is `p0 sqrt(A_0)`). Outputs: `area`, `perimeter` (written by
 /// [`crate::geometry::measure`]) and `fx`, `fy` (written by [`crate::forces::forces`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Cells<B> {
@@ -15,7 +15,8 @@ pub struct Cells<B> {
     pub x: B,
     /// Centre y.
     pub y: B,
-    /// Preferred perimeter `P0_i`.
+    /// Shape index `p0_i`, dimensionless: the preferred perimeter is
+    /// `P0_i = p0_i sqrt(A_0)` ([`crate::Moduli::preferred_area`]).
     pub p0: B,
     /// Voronoi area `A_i`.
     pub area: B,

@@ -43,7 +43,7 @@ impl<B: Buffer<f64>> Motion<B> {
     }
 }
 
-/// Where each cell's preferred perimeter comes from.
+/// Where each cell's shape index comes from.
 pub trait ShapeIndex {
     /// Updates `p0` for the current positions (no-op for fixed shape indices).
     fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]);
@@ -164,7 +164,8 @@ impl Activity for Active {
     fn speed(&self) -> f64 {
         self.v0
     }
-    #[inline]
+    // Inlined into the integrator, the generator's state stays in registers.
+    #[inline(always)]
     fn rotate(&self, theta: &mut [f64], dt: f64, rng: &mut Stream) {
         let amp = libm::sqrt(2.0 * self.rotational_diffusion * dt);
         for t in theta.iter_mut() {
@@ -176,15 +177,19 @@ impl Activity for Active {
 /// Moves every cell by `dt (μ F + v0 n)`, wraps it into the box, accumulates its
 /// unwrapped displacement, then advances the polarities.
 ///
-/// Needs `fx`, `fy` for the current positions. A non-finite force or a move of more
-/// than a box leaves a position the next [`crate::update::update`] refuses, so a
-/// broken step stops the run rather than continuing on garbage.
+/// Needs `fx`, `fy` for the current positions. A step that moves a cell by more
+/// than half the mean cell spacing `sqrt(area / N)`, or by a non-finite amount, is
+/// a blown-up integration, not dynamics: it returns [`MeshError::LargeMove`]
+/// naming the cell (after the move; the caller stops the run).
 ///
 /// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
 /// class library's polynomial, within an ulp or two of `libm`); the last block is
 /// padded, so every cell goes through the same arithmetic whatever N is.
 ///
 /// Errors (and moves nothing) if a column's length differs from the cells'.
+// Kept out of line: inlined into the caller's step loop, its vector loop compiled
+// to about 9 more instructions per cell.
+#[inline(never)]
 pub fn integrate<A: Activity, B: Buffer<f64>>(
     bx: &PeriodicBox,
     cells: &mut Cells<B>,
@@ -192,6 +197,49 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
     activity: &A,
     dt: f64,
     mobility: f64,
+    rng: &mut Stream,
+) -> Result<(), MeshError> {
+    integrate_with::<A, B, false>(
+        bx,
+        cells,
+        motion,
+        activity,
+        dt,
+        mobility,
+        f64::INFINITY,
+        rng,
+    )
+}
+
+/// [`integrate`] with every move longer than `max_move` shortened to `max_move`
+/// (same direction): a relaxation from a random start, where two centres drawn
+/// almost on top of each other feel forces that would throw them across the box.
+/// Only a non-finite move is an error here.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub fn integrate_capped<A: Activity, B: Buffer<f64>>(
+    bx: &PeriodicBox,
+    cells: &mut Cells<B>,
+    motion: &mut Motion<B>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+    max_move: f64,
+    rng: &mut Stream,
+) -> Result<(), MeshError> {
+    integrate_with::<A, B, true>(bx, cells, motion, activity, dt, mobility, max_move, rng)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
+    bx: &PeriodicBox,
+    cells: &mut Cells<B>,
+    motion: &mut Motion<B>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+    max_move: f64,
     rng: &mut Stream,
 ) -> Result<(), MeshError> {
     let n = cells.len()?;
@@ -215,6 +263,15 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
     let (ux, uy) = (motion.dx.as_mut(), motion.dy.as_mut());
     let (lx, ly) = (bx.lx(), bx.ly());
     let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
+    let limit = if CAPPED {
+        f64::INFINITY
+    } else {
+        0.5 * libm::sqrt(bx.area() / n.max(1) as f64)
+    };
+    let (limit2, cap) = (f64x4::splat(limit * limit), f64x4::splat(max_move));
+    // Lanes stay all-ones while every move is finite and within the limit; a NaN
+    // fails the comparison too.
+    let mut ok = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
     for i in (0..x.len()).step_by(4) {
         let len = (x.len() - i).min(4);
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
@@ -224,11 +281,41 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
             vx += v04 * c;
             vy += v04 * s;
         }
-        let (ddx, ddy) = (dt4 * vx, dt4 * vy);
+        let (mut ddx, mut ddy) = (dt4 * vx, dt4 * vy);
+        let d2 = ddx * ddx + ddy * ddy;
+        if CAPPED {
+            let long = d2.simd_gt(cap * cap);
+            let scale = long.select(cap / d2.sqrt(), f64x4::splat(1.0));
+            ddx *= scale;
+            ddy *= scale;
+        }
+        ok &= d2.simd_le(limit2);
         store(x, i, len, wrap4(load(x, i, len) + ddx, lx));
         store(y, i, len, wrap4(load(y, i, len) + ddy, ly));
         store(ux, i, len, load(ux, i, len) + ddx);
         store(uy, i, len, load(uy, i, len) + ddy);
+    }
+    if !ok.all() {
+        // The rare path: find the cell, recomputing its move (the polarities are not
+        // rotated yet).
+        let mut worst = (0u32, 0.0f64);
+        for i in 0..n {
+            let (s, c) = libm::sincos(theta[i]);
+            let (vx, vy) = (mobility * fx[i] + v0 * c, mobility * fy[i] + v0 * s);
+            let d = dt * libm::sqrt(vx * vx + vy * vy);
+            if !d.is_finite() {
+                worst = (i as u32, d);
+                break;
+            }
+            if d > worst.1 {
+                worst = (i as u32, d);
+            }
+        }
+        return Err(MeshError::LargeMove {
+            cell: worst.0,
+            distance: worst.1,
+            limit,
+        });
     }
     activity.rotate(theta, dt, rng);
     Ok(())
@@ -284,8 +371,8 @@ mod tests {
                 p0: col(&mut rng, 0.0, 3.8),
                 area: col(&mut rng, 0.0, 1.0),
                 perimeter: col(&mut rng, 0.0, 3.8),
-                fx: col(&mut rng, 200.0, -100.0),
-                fy: col(&mut rng, 200.0, -100.0),
+                fx: col(&mut rng, 20.0, -10.0),
+                fy: col(&mut rng, 20.0, -10.0),
             };
             cells.x[0] = 1e-18; // wraps through the rounding guard
             let mut motion = Motion {
@@ -320,5 +407,70 @@ mod tests {
                 assert!(bx.contains(cells.x[i], cells.y[i]));
             }
         }
+    }
+
+    /// A move of more than half the mean spacing is an error naming the cell; the
+    /// capped variant shortens it instead, keeping its direction.
+    #[test]
+    fn large_moves_are_refused_or_capped() {
+        let bx = PeriodicBox::new(4.0, 4.0).unwrap();
+        let n = 16;
+        let mut cells = Cells {
+            x: (0..n).map(|i| (i % 4) as f64 + 0.5).collect::<Vec<f64>>(),
+            y: (0..n).map(|i| (i / 4) as f64 + 0.5).collect(),
+            p0: std::vec![3.8; n],
+            area: std::vec![1.0; n],
+            perimeter: std::vec![3.8; n],
+            fx: std::vec![0.0; n],
+            fy: std::vec![0.0; n],
+        };
+        cells.fx[5] = 30.0;
+        cells.fy[5] = 40.0;
+        let mut motion = Motion {
+            theta: std::vec![0.0; n],
+            dx: std::vec![0.0; n],
+            dy: std::vec![0.0; n],
+        };
+        let mut noise = Stream::new(1, 0, Purpose::Noise);
+        let (c0, m0) = (cells.clone(), motion.clone());
+        let e = integrate(&bx, &mut cells, &mut motion, &Passive, 0.1, 1.0, &mut noise);
+        assert_eq!(
+            e,
+            Err(MeshError::LargeMove {
+                cell: 5,
+                distance: 5.0,
+                limit: 0.5
+            })
+        );
+        let (mut cells, mut motion) = (c0.clone(), m0.clone());
+        integrate_capped(
+            &bx,
+            &mut cells,
+            &mut motion,
+            &Passive,
+            0.1,
+            1.0,
+            0.05,
+            &mut noise,
+        )
+        .unwrap();
+        assert!((motion.dx[5] - 0.03).abs() < 1e-15 && (motion.dy[5] - 0.04).abs() < 1e-15);
+        assert_eq!(motion.dx[4], 0.0);
+        let (mut cells, mut motion) = (c0, m0);
+        cells.fx[2] = f64::NAN;
+        let e = integrate_capped(
+            &bx,
+            &mut cells,
+            &mut motion,
+            &Passive,
+            0.1,
+            1.0,
+            0.05,
+            &mut noise,
+        );
+        assert!(
+            matches!(e, Err(MeshError::LargeMove { cell: 2, .. })),
+            "{e:?}"
+        );
     }
 }

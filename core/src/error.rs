@@ -65,6 +65,16 @@ pub enum MeshError {
         /// Triangle index.
         triangle: u32,
     },
+    /// A time step moved a cell by more than `limit` (half the mean cell spacing),
+    /// or by a non-finite distance: the integration blew up.
+    LargeMove {
+        /// The cell that moved farthest (or first non-finitely).
+        cell: u32,
+        /// How far it moved in the step (NaN or infinite: a non-finite force).
+        distance: f64,
+        /// The largest move accepted.
+        limit: f64,
+    },
     /// The empty-circumcircle search did not converge within its flip budget.
     FlipLimit {
         /// Flips performed before giving up.
@@ -128,6 +138,20 @@ impl fmt::Display for MeshError {
             ),
             MeshError::Inverted { triangle } => {
                 write!(f, "triangle {triangle} is flat or inverted after the move")
+            }
+            MeshError::LargeMove {
+                cell,
+                distance,
+                limit,
+            } => {
+                if distance.is_finite() {
+                    write!(
+                        f,
+                        "cell {cell} moved by {distance:.3e} in one step, more than half the mean cell spacing ({limit:.3e})"
+                    )
+                } else {
+                    write!(f, "cell {cell} moved by a non-finite distance in one step")
+                }
             }
             MeshError::FlipLimit { flips } => {
                 write!(f, "Delaunay repair did not converge after {flips} flips")

@@ -1,7 +1,8 @@
 //! The SPV energy and its exact gradient.
 //!
-//! `E = Σ_i K_A (A_i - A_0)² + K_P (P_i - P0_i)²`. With `α_i = 2 K_A (A_i - A_0)` and
-//! `β_i = 2 K_P (P_i - P0_i)`, the force is `F_j = -Σ_t (∂E/∂h_t) · (∂h_t/∂r_j)` over
+//! `E = Σ_i K_A (A_i - A_0)² + K_P (P_i - P0_i)²`, where the preferred perimeter is
+//! `P0_i = p0_i sqrt(A_0)` for the dimensionless shape index `p0_i` held in
+//! [`Cells::p0`]. With `α_i = 2 K_A (A_i - A_0)` and `β_i = 2 K_P (P_i - P0_i)`, the force is `F_j = -Σ_t (∂E/∂h_t) · (∂h_t/∂r_j)` over
 //! the triangles `t` at cell `j`, `h_t` their circumcentres (the Voronoi vertices).
 //!
 //! For triangle `t` with edges `m = 0, 1, 2` (unit vectors `ê_m` along them, inward
@@ -33,8 +34,17 @@ pub struct Moduli {
     pub area: f64,
     /// Perimeter modulus `K_P`.
     pub perimeter: f64,
-    /// Preferred area `A_0`.
+    /// Preferred area `A_0`; it also sets the length unit of the shape index, so the
+    /// preferred perimeter of cell `i` is `p0_i sqrt(A_0)`.
     pub preferred_area: f64,
+}
+
+impl Moduli {
+    /// `sqrt(A_0)`: the preferred perimeter per unit of shape index.
+    #[inline]
+    pub fn perimeter_unit(&self) -> f64 {
+        libm::sqrt(self.preferred_area)
+    }
 }
 
 impl Default for Moduli {
@@ -50,6 +60,7 @@ impl Default for Moduli {
 
 /// Total energy from measured areas and perimeters (cells in index order).
 pub fn energy<B: Buffer<f64>>(cells: &Cells<B>, moduli: &Moduli) -> f64 {
+    let unit = moduli.perimeter_unit();
     let (a, p, p0) = (
         cells.area.as_ref(),
         cells.perimeter.as_ref(),
@@ -60,7 +71,7 @@ pub fn energy<B: Buffer<f64>>(cells: &Cells<B>, moduli: &Moduli) -> f64 {
         .zip(p0)
         .map(|((&a, &p), &p0)| {
             let da = a - moduli.preferred_area;
-            let dp = p - p0;
+            let dp = p - p0 * unit;
             moduli.area * da * da + moduli.perimeter * dp * dp
         })
         .sum()
@@ -92,9 +103,11 @@ fn force_block<R: Lanes>(
     let two_ka = R::splat(2.0 * moduli.area);
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = R::splat(moduli.preferred_area);
+    // `unit` is 1 in the study's units, where the product is exact: same bits as P0 = p0.
+    let unit = R::splat(moduli.perimeter_unit());
     let alpha: [R; 3] = core::array::from_fn(|k| two_ka * (R::gather(|l| area[v(l, k)]) - a0));
     let beta: [R; 3] = core::array::from_fn(|k| {
-        two_kp * (R::gather(|l| perimeter[v(l, k)]) - R::gather(|l| p0[v(l, k)]))
+        two_kp * (R::gather(|l| perimeter[v(l, k)]) - R::gather(|l| p0[v(l, k)]) * unit)
     });
     let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
     let (a, b) = (sh.a, sh.b);

@@ -2,15 +2,16 @@
 
 use crate::config::Scene;
 use crate::io::{fmt_f64, parse_point_file};
-use crate::run::RunOptions;
+use crate::run::{Outcome, RunOptions};
 use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use confluent_core::{MeshError, Moduli};
 use std::io::{Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-/// Self-Propelled Voronoi tissue simulator.
+/// Self-Propelled Voronoi tissue simulator: runs one scene (`run`), or computes the
+/// areas, perimeters and forces of a configuration (`forces`).
 #[derive(Parser, Debug)]
 #[command(name = "confluent", version, about)]
 pub struct Cli {
@@ -25,55 +26,91 @@ enum Command {
     /// With no SCENE it runs the built-in default scene (substrate disorder,
     /// N = 1024, about half a minute). Writes scene.toml, summary.json, msd.csv,
     /// positions.npy, p0.npy, area.npy, perimeter.npy, theta.npy and
-    /// checkpoint.json to --out.
+    /// checkpoint.json to --out (failed.json if the run fails).
     Run {
-        /// Scene file (TOML); keys not given take their defaults.
+        /// Scene file (TOML), or `-` for standard input; keys not given take their
+        /// defaults.
         scene: Option<PathBuf>,
-        /// Override a scene key, e.g. `--set tissue.cells=256` (repeatable).
+        /// Override a scene key, e.g. `--set tissue.cells=256` (repeatable, each key
+        /// once).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
-        /// Output directory.
+        /// Output directory (new or empty, or a run of ours to --resume or --force).
         #[arg(long, default_value = "confluent-run")]
         out: PathBuf,
-        /// Continue the run in --out from its checkpoint.
+        /// Continue the run in --out from its checkpoint (a finished run: nothing to do).
         #[arg(long)]
         resume: bool,
+        /// Replace a failed or unfinished run in --out (never a finished one).
+        #[arg(long, conflicts_with = "resume")]
+        force: bool,
         /// No progress output.
-        #[arg(long)]
+        #[arg(short, long)]
         quiet: bool,
-        /// Print the resolved scene as TOML and exit.
+        /// Print the resolved scene (with --resume: the checkpoint's) as TOML and exit.
         #[arg(long)]
         print_scene: bool,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
-    /// `x y p0`. Prints N lines `area perimeter fx fy` (full precision), then
-    /// `# E <total energy>`.
+    /// `x y p0`, p0 the shape index (preferred perimeter p0 sqrt(a0)). Prints N lines
+    /// `area perimeter fx fy` (shortest round-trip decimals), then `# E <total energy>`.
     Forces {
         /// Input file, or `-` for standard input.
         file: PathBuf,
         /// Area modulus K_A.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         ka: f64,
         /// Perimeter modulus K_P.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         kp: f64,
         /// Preferred area A_0.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         a0: f64,
     },
 }
 
+/// The scene keys and their defaults, for `run --help`.
+fn keys_help() -> String {
+    let mut s = String::from(
+        "Scene keys (for a SCENE file's tables and --set), with their defaults; some defaults\n\
+         follow from other keys (see the README), and --print-scene shows the resolved scene:\n\n",
+    );
+    s.push_str(&Scene::default().to_toml());
+    s
+}
+
+/// Writes to stderr, ignoring failure: a closed stderr must not stop a run.
+pub fn say(line: &str) {
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
 /// Runs the command line; returns the process exit code.
 pub fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let command = Cli::command().mut_subcommand("run", |c| c.after_long_help(keys_help()));
+    let cli = match Cli::from_arg_matches(&command.get_matches()) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("confluent: error: {e:#}");
+            say(&format!("confluent: error: {e:#}"));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+fn read_input(path: &Path) -> Result<String> {
+    if path.as_os_str() == "-" {
+        let mut s = String::new();
+        std::io::stdin()
+            .read_to_string(&mut s)
+            .context("reading standard input")?;
+        Ok(s)
+    } else {
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
     }
 }
 
@@ -85,42 +122,69 @@ fn run(cli: Cli) -> Result<()> {
             set,
             out,
             resume,
+            force,
             quiet,
             print_scene,
         } => {
             if resume && (scene.is_some() || !set.is_empty()) {
                 bail!(
-                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set"
+                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set (to change the scene, start again with --force)"
                 );
             }
-            let text = match &scene {
-                Some(p) => std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?,
-                None => String::new(),
+            let scene = if resume {
+                match crate::run::inspect(&out)? {
+                    crate::run::Folder::Finished if !print_scene => None,
+                    _ => Some(crate::run::checkpoint_scene(&out).with_context(|| {
+                        format!("{} holds no checkpoint to resume", out.display())
+                    })?),
+                }
+            } else {
+                let text = match &scene {
+                    Some(p) => read_input(p)?,
+                    None => String::new(),
+                };
+                Some(
+                    Scene::with_overrides(&text, &set).with_context(|| match &scene {
+                        Some(p) if p.as_os_str() == "-" => {
+                            "in the scene from standard input".into()
+                        }
+                        Some(p) => format!("in {}", p.display()),
+                        None => "in the scene".to_string(),
+                    })?,
+                )
             };
-            let scene = Scene::with_overrides(&text, &set).with_context(|| match &scene {
-                Some(p) => format!("in {}", p.display()),
-                None => "in the default scene".to_string(),
-            })?;
             if print_scene {
-                print!("{}", scene.to_toml());
+                let text = scene.map(|s| s.to_toml()).unwrap_or_default();
+                let mut o = std::io::stdout().lock();
+                o.write_all(text.as_bytes())
+                    .and_then(|()| o.flush())
+                    .context("writing standard output")?;
                 return Ok(());
             }
             let opts = RunOptions {
                 out: out.clone(),
                 resume,
+                force,
                 progress: !quiet,
             };
-            let s = crate::run::run(scene, &opts)?;
-            println!(
-                "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
-                s.d,
-                s.d_stderr,
-                s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),
-                s.cell_steps_per_second,
-                s.wall_seconds,
-                out.display()
-            );
+            let line = match crate::run::run(scene.unwrap_or_default(), &opts)? {
+                Outcome::Ran(s) => format!(
+                    "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
+                    s.d,
+                    s.d_stderr,
+                    s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),
+                    s.cell_steps_per_second,
+                    s.wall_seconds,
+                    out.display()
+                ),
+                Outcome::AlreadyFinished(s) => format!(
+                    "the run in {} is finished (D = {}): nothing to do",
+                    out.display(),
+                    s.get("D").map_or("?".into(), |d| d.to_string())
+                ),
+            };
+            // The run is written; a closed stdout loses nothing.
+            let _ = writeln!(std::io::stdout(), "{line}");
             Ok(())
         }
     }
@@ -133,26 +197,18 @@ fn modulus(name: &str, v: f64) -> Result<f64> {
     Ok(v)
 }
 
-fn forces(file: &PathBuf, ka: f64, kp: f64, a0: f64) -> Result<()> {
+fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {
     let moduli = Moduli {
         area: modulus("ka", ka)?,
         perimeter: modulus("kp", kp)?,
         preferred_area: modulus("a0", a0)?,
     };
-    let text = if file.as_os_str() == "-" {
-        let mut s = String::new();
-        std::io::stdin()
-            .read_to_string(&mut s)
-            .context("reading standard input")?;
-        s
-    } else {
-        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
-    };
+    let text = read_input(file)?;
     let report = forces_report(&text, &file.display().to_string(), moduli)?;
     let mut out = std::io::stdout().lock();
-    out.write_all(report.as_bytes())?;
-    out.flush()?;
-    Ok(())
+    out.write_all(report.as_bytes())
+        .and_then(|()| out.flush())
+        .context("writing standard output")
 }
 
 /// The `forces` output for input `text` (named `name` in error messages).

@@ -91,6 +91,10 @@ pub struct RunConfig {
     pub fit_from_step: u64,
     /// Steps between checkpoints (0: only at the end).
     pub checkpoint_every: u64,
+    /// Largest move of a cell in one relaxation step, in units of sqrt(A_0): a
+    /// random start puts some centres almost on top of each other, and their forces
+    /// would throw them across the box. Production moves are never capped.
+    pub relax_max_move: f64,
 }
 
 impl Default for TissueConfig {
@@ -137,6 +141,7 @@ impl Default for RunConfig {
             msd_every: 100,
             fit_from_step: 50_000,
             checkpoint_every: 0,
+            relax_max_move: 0.05,
         }
     }
 }
@@ -158,16 +163,83 @@ impl Default for Scene {
 /// Fewest cells a scene accepts.
 pub const MIN_SCENE_CELLS: usize = 64;
 
-fn check(ok: bool, key: &str, allowed: &str, value: impl std::fmt::Display) -> Result<()> {
-    if ok {
-        Ok(())
-    } else {
-        bail!("`{key}` = {value} is out of range: {allowed}")
+/// Where a key's value came from, so that an error blames only what the user wrote.
+#[derive(Clone, Debug, Default)]
+pub struct Provenance {
+    file: Vec<String>,
+    set: Vec<String>,
+}
+
+impl Provenance {
+    /// Every key counts as written by the user (a checkpoint's scene).
+    fn all_written() -> Self {
+        Self {
+            file: vec!["*".into()],
+            set: Vec::new(),
+        }
+    }
+
+    fn written(&self, key: &str) -> bool {
+        self.set.iter().any(|k| k == key) || self.file.iter().any(|k| k == key || k == "*")
+    }
+
+    /// How an error names the origin of `key`'s value.
+    fn origin(&self, key: &str) -> &'static str {
+        if self.set.iter().any(|k| k == key) {
+            " (from --set)"
+        } else if self.written(key) {
+            ""
+        } else {
+            " (a default)"
+        }
     }
 }
 
 fn finite(v: f64) -> bool {
     v.is_finite()
+}
+
+/// Tiles per side for a box of side `l`: the tiling nearest to tiles of 1/32 (the
+/// study's), at most 16384 per side.
+fn default_tiles(l: f64) -> usize {
+    ((l * 32.0).round() as usize).clamp(1, 16384)
+}
+
+/// Default steps between samples: 100, or about a hundredth of a short run.
+fn default_msd_every(steps: u64) -> u64 {
+    (steps / 100).clamp(1, 100)
+}
+
+struct Checker<'a> {
+    prov: &'a Provenance,
+}
+
+impl Checker<'_> {
+    /// Errors naming `key` (and its origin) unless `ok`.
+    fn check(
+        &self,
+        ok: bool,
+        key: &str,
+        allowed: &str,
+        value: impl std::fmt::Display,
+    ) -> Result<()> {
+        if ok {
+            return Ok(());
+        }
+        bail!(
+            "`{key}` = {value}{} is out of range: {allowed}",
+            self.prov.origin(key)
+        )
+    }
+
+    /// The first of `keys` the user wrote (the one to blame for a conflict), else the
+    /// first.
+    fn blame<'k>(&self, keys: &[&'k str]) -> &'k str {
+        keys.iter()
+            .copied()
+            .find(|k| self.prov.written(k))
+            .unwrap_or(keys[0])
+    }
 }
 
 impl Scene {
@@ -188,55 +260,56 @@ impl Scene {
 
     /// Checks every key; the error names the key and its allowed range.
     pub fn validate(&self) -> Result<()> {
+        self.validate_with(&Provenance::all_written())
+    }
+
+    fn validate_with(&self, prov: &Provenance) -> Result<()> {
+        let c = Checker { prov };
         let t = &self.tissue;
-        // Random initial positions in a smaller box rarely keep every Delaunay edge under
-        // a quarter of the box, the mesh's minimum-image limit.
-        check(
+        c.check(
             (MIN_SCENE_CELLS..=1 << 26).contains(&t.cells),
             "tissue.cells",
-            &format!(
-                "an integer from {MIN_SCENE_CELLS} to 2^26 (fewer random cells cannot keep every Delaunay edge under a quarter of the periodic box)"
-            ),
+            &format!("an integer from {MIN_SCENE_CELLS} to 2^26"),
             t.cells,
         )?;
-        check(
-            finite(t.shape_index) && t.shape_index > 0.0,
+        c.check(
+            finite(t.shape_index) && t.shape_index > 0.0 && t.shape_index <= 100.0,
             "tissue.shape_index",
-            "finite and > 0",
+            "finite, > 0 and <= 100 (it is dimensionless: P0 = p0 sqrt(A0))",
             t.shape_index,
         )?;
-        check(
+        c.check(
             finite(t.area_modulus) && t.area_modulus >= 0.0,
             "tissue.area_modulus",
             "finite and >= 0",
             t.area_modulus,
         )?;
-        check(
+        c.check(
             finite(t.perimeter_modulus) && t.perimeter_modulus >= 0.0,
             "tissue.perimeter_modulus",
             "finite and >= 0",
             t.perimeter_modulus,
         )?;
-        check(
-            finite(t.preferred_area) && t.preferred_area > 0.0,
+        c.check(
+            finite(t.preferred_area) && t.preferred_area >= 1e-100 && t.preferred_area <= 1e100,
             "tissue.preferred_area",
-            "finite and > 0",
+            "from 1e-100 to 1e100",
             t.preferred_area,
         )?;
         let m = &self.motility;
-        check(
+        c.check(
             finite(m.v0) && m.v0 >= 0.0,
             "motility.v0",
             "finite and >= 0",
             m.v0,
         )?;
-        check(
+        c.check(
             finite(m.rotational_diffusion) && m.rotational_diffusion >= 0.0,
             "motility.rotational_diffusion",
             "finite and >= 0",
             m.rotational_diffusion,
         )?;
-        check(
+        c.check(
             finite(m.mobility) && m.mobility > 0.0,
             "motility.mobility",
             "finite and > 0",
@@ -244,117 +317,182 @@ impl Scene {
         )?;
         let d = &self.disorder;
         let l = self.box_side();
-        check(
+        c.check(
             finite(d.sigma) && d.sigma >= 0.0,
             "disorder.sigma",
             "finite and >= 0",
             d.sigma,
         )?;
-        if d.kind == DisorderKind::None && d.sigma != 0.0 {
-            bail!(
-                "`disorder.sigma` = {} has no effect with disorder.kind = \"none\": set it to 0 or choose \"cell\" or \"substrate\"",
-                d.sigma
-            );
+        c.check(
+            finite(d.tile) && d.tile > 0.0 && d.tile <= l,
+            "disorder.tile",
+            &format!("finite, > 0 and <= the box side {l}"),
+            d.tile,
+        )?;
+        c.check(
+            finite(d.xi) && d.xi >= 0.0 && d.xi < l,
+            "disorder.xi",
+            &format!("finite, >= 0 and < the box side {l}"),
+            d.xi,
+        )?;
+        match d.kind {
+            DisorderKind::None if d.sigma != 0.0 => bail!(
+                "`disorder.sigma` = {}{} has no effect with disorder.kind = \"none\": set it to 0 or choose \"cell\" or \"substrate\"",
+                d.sigma,
+                prov.origin("disorder.sigma")
+            ),
+            DisorderKind::Cell | DisorderKind::Substrate
+                if t.shape_index - 5.0 * d.sigma <= 0.0 =>
+            {
+                let key = c.blame(&["disorder.sigma", "tissue.shape_index"]);
+                bail!(
+                    "`{key}`{}: shape indices drawn from a Gaussian of mean tissue.shape_index = {} and sd disorder.sigma = {} would include negative ones (a preferred perimeter below zero); keep sigma below mean / 5 = {}",
+                    prov.origin(key),
+                    t.shape_index,
+                    d.sigma,
+                    t.shape_index / 5.0
+                )
+            }
+            _ => {}
         }
         if d.kind == DisorderKind::Substrate {
-            check(
-                finite(d.tile) && d.tile > 0.0 && d.tile <= l,
-                "disorder.tile",
-                &format!("finite, > 0 and <= the box side {l}"),
-                d.tile,
-            )?;
             let n = l / d.tile;
-            check(
+            let key = c.blame(&["disorder.tile", "tissue.cells", "tissue.preferred_area"]);
+            c.check(
                 (n - n.round()).abs() < 1e-9 * n,
-                "disorder.tile",
+                key,
                 &format!(
-                    "a tile that tiles the box: box side {l} / tile must be an integer (it is {n})"
+                    "the substrate's tiles must tile the box: box side {l} / disorder.tile {} must be an integer (it is {n})",
+                    d.tile
                 ),
-                d.tile,
+                self.value_of(key),
             )?;
-            check(
+            c.check(
                 n.round() <= 16384.0,
-                "disorder.tile",
-                "at most 16384 tiles per side",
-                d.tile,
-            )?;
-            check(
-                finite(d.xi) && d.xi >= 0.0 && d.xi < l,
-                "disorder.xi",
-                &format!("finite, >= 0 and < the box side {l}"),
-                d.xi,
+                key,
+                "at most 16384 substrate tiles per side",
+                self.value_of(key),
             )?;
         }
         let r = &self.run;
-        check(
+        c.check(
             finite(r.dt) && r.dt > 0.0 && r.dt <= 0.1,
             "run.dt",
             "finite, > 0 and <= 0.1",
             r.dt,
         )?;
-        check(r.steps >= 1, "run.steps", ">= 1", r.steps)?;
+        // Overdamped Euler on a stiffness k is unstable once dt mu k exceeds 2; the
+        // tissue's stiffnesses are of order K_A A0 and K_P.
+        let stiffness = t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus;
+        let s = r.dt * m.mobility * stiffness;
+        if s > 0.5 {
+            let key = c.blame(&[
+                "run.dt",
+                "motility.mobility",
+                "tissue.area_modulus",
+                "tissue.preferred_area",
+                "tissue.perimeter_modulus",
+            ]);
+            bail!(
+                "`{key}` = {}{}: the time step is unstable for these moduli: run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {s:.3e} must be at most 0.5 (reduce run.dt)",
+                self.value_of(key),
+                prov.origin(key)
+            );
+        }
+        c.check(r.steps >= 1, "run.steps", ">= 1", r.steps)?;
         // Each index is a long jump of the generator (about a microsecond).
-        check(
+        c.check(
             r.index < 1 << 20,
             "run.index",
             "below 2^20 = 1048576",
             r.index,
         )?;
-        check(
+        c.check(
+            finite(r.relax_max_move) && r.relax_max_move > 0.0,
+            "run.relax_max_move",
+            "finite and > 0",
+            r.relax_max_move,
+        )?;
+        let key = c.blame(&["run.msd_every", "run.steps"]);
+        c.check(
             r.msd_every >= 1 && r.msd_every <= r.steps,
-            "run.msd_every",
-            &format!("from 1 to run.steps = {}", r.steps),
-            r.msd_every,
+            key,
+            &format!(
+                "run.msd_every = {} must be from 1 to run.steps = {}",
+                r.msd_every, r.steps
+            ),
+            self.value_of(key),
         )?;
         let fit_points =
             (r.steps / r.msd_every).saturating_sub(r.fit_from_step.div_ceil(r.msd_every)) + 1;
-        check(
+        let key = c.blame(&["run.fit_from_step", "run.steps", "run.msd_every"]);
+        c.check(
             r.fit_from_step < r.steps && fit_points >= 3,
-            "run.fit_from_step",
-            "below run.steps, leaving at least 3 MSD samples (run.msd_every apart) to fit",
-            r.fit_from_step,
+            key,
+            &format!(
+                "D is fitted to the samples (every run.msd_every = {} steps) from run.fit_from_step = {} to run.steps = {}: at least 3 are needed",
+                r.msd_every, r.fit_from_step, r.steps
+            ),
+            self.value_of(key),
         )?;
         Ok(())
     }
 
-    /// Parses a scene file (missing keys take the defaults) and validates it.
-    pub fn from_toml(text: &str) -> Result<Self> {
-        let value: toml::Table = toml::from_str(text).map_err(|e| anyhow!("scene file: {e}"))?;
-        Self::from_table(value)
+    /// The value of a dotted key, as TOML text (for error messages).
+    fn value_of(&self, key: &str) -> String {
+        let table = toml::Table::try_from(self).unwrap_or_default();
+        let mut parts = key.split('.');
+        let (Some(s), Some(k)) = (parts.next(), parts.next()) else {
+            return String::new();
+        };
+        table
+            .get(s)
+            .and_then(|t| t.get(k))
+            .map(|v| v.to_string())
+            .unwrap_or_default()
     }
 
-    fn from_table(table: toml::Table) -> Result<Self> {
-        let scene: Scene =
-            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-                let inner: &toml::de::Error = e.inner();
-                anyhow!("scene key `{}`: {}", e.path(), inner.message())
-            })?;
-        scene.validate()?;
-        Ok(scene)
+    /// Parses a scene file (missing keys take the defaults) and validates it.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        Self::with_overrides(text, &[])
     }
 
     /// Applies `KEY=VALUE` overrides (dotted keys, as in the file) to a scene file's
-    /// text (empty: the defaults), then parses and validates.
+    /// text (empty: the defaults), fills the defaults that follow from what was given
+    /// (see `resolve_defaults`), then parses and validates. Errors blame only
+    /// keys the file or an override wrote, and say which.
     pub fn with_overrides(text: &str, overrides: &[String]) -> Result<Self> {
         let mut table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow!("scene file: {e}"))?;
         let known = toml::Table::try_from(Scene::default())?;
+        let mut prov = Provenance::default();
+        for (section, v) in &table {
+            let Some(keys) = v.as_table() else {
+                bail!("scene file: `{section}` must be a table ([{section}])");
+            };
+            for k in keys.keys() {
+                prov.file.push(format!("{section}.{k}"));
+            }
+        }
         for o in overrides {
             let (key, raw) = o
                 .split_once('=')
                 .ok_or_else(|| anyhow!("--set `{o}`: expected KEY=VALUE"))?;
             let key = key.trim();
             let parts: Vec<&str> = key.split('.').collect();
-            if parts.len() != 2 || known.get(parts[0]).and_then(|s| s.get(parts[1])).is_none() {
+            let Some(default) = (parts.len() == 2)
+                .then(|| known.get(parts[0]).and_then(|s| s.get(parts[1])))
+                .flatten()
+            else {
                 bail!(
-                    "--set `{key}`: unknown key (keys are section.name, e.g. tissue.cells, disorder.kind)"
+                    "--set `{key}`: unknown key (keys are section.name, e.g. tissue.cells, disorder.kind; `confluent run --print-scene` lists them all)"
                 );
+            };
+            if prov.set.iter().any(|k| k == key) {
+                bail!("--set `{key}` is given twice: give each key once");
             }
-            let raw = raw.trim();
-            let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
-                .ok()
-                .and_then(|mut t| t.remove("v"))
-                .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+            let value = parse_value(raw.trim(), default)
+                .map_err(|e| anyhow!("--set `{key}={}`: {e}", raw.trim()))?;
             let section = table
                 .entry(parts[0])
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -362,13 +500,135 @@ impl Scene {
                 bail!("scene file: `{}` must be a table", parts[0]);
             };
             section.insert(parts[1].to_string(), value);
+            prov.set.push(key.to_string());
         }
-        Self::from_table(table)
+        coerce_integers(&mut table, &known);
+        resolve_defaults(&mut table, &prov);
+        let scene: Scene =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                let inner: &toml::de::Error = e.inner();
+                anyhow!("scene key `{}`: {}", e.path(), inner.message())
+            })?;
+        scene.validate_with(&prov)?;
+        Ok(scene)
     }
 
     /// The scene as TOML (every key, resolved).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a scene always serialises")
+    }
+}
+
+/// Reads a `--set` value as a user writes it: TOML (`0.01`, `"cell"`, `true`), or,
+/// where TOML is stricter than people are, a number in any form Rust reads (`.01`,
+/// `1e4`, `5.`), or a bare word for a string key.
+fn parse_value(raw: &str, default: &toml::Value) -> Result<toml::Value> {
+    let toml_value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"));
+    let number = raw.replace('_', "").parse::<f64>().ok();
+    Ok(match (default, toml_value, number) {
+        (toml::Value::String(_), Some(v @ toml::Value::String(_)), _) => v,
+        (toml::Value::String(_), _, _) => toml::Value::String(raw.to_string()),
+        (toml::Value::Float(_), Some(toml::Value::Integer(i)), _) => toml::Value::Float(i as f64),
+        (toml::Value::Float(_), Some(v @ toml::Value::Float(_)), _) => v,
+        (toml::Value::Float(_), _, Some(x)) => toml::Value::Float(x),
+        (toml::Value::Integer(_), Some(v @ toml::Value::Integer(_)), _) => v,
+        (toml::Value::Integer(_), _, Some(x)) => integral(x)
+            .map(toml::Value::Integer)
+            .ok_or_else(|| anyhow!("expected a whole number, got {raw}"))?,
+        (_, Some(v), _) => v,
+        (_, None, _) => bail!("`{raw}` is not a value (numbers as 0.01, words as cell)"),
+    })
+}
+
+/// `x` as an integer if it is one (`1e4`, `200000.0`).
+fn integral(x: f64) -> Option<i64> {
+    (x.fract() == 0.0 && x.abs() < 9e15).then_some(x as i64)
+}
+
+/// Whole numbers written as floats (`steps = 1e5`) for integer keys.
+fn coerce_integers(table: &mut toml::Table, known: &toml::Table) {
+    for (section, keys) in table.iter_mut() {
+        let Some(keys) = keys.as_table_mut() else {
+            continue;
+        };
+        for (k, v) in keys.iter_mut() {
+            let is_int = known
+                .get(section)
+                .and_then(|s| s.get(k))
+                .is_some_and(|d| d.is_integer());
+            if let (true, toml::Value::Float(x)) = (is_int, &*v)
+                && let Some(i) = integral(*x)
+            {
+                *v = toml::Value::Integer(i);
+            }
+        }
+    }
+}
+
+/// Fills the defaults that depend on other keys, when the user did not write them:
+/// - `disorder.sigma` is 0 without disorder (it has no effect there);
+/// - `run.msd_every` is 100, or `run.steps / 100` for runs shorter than 10^4 steps;
+/// - `run.fit_from_step` is a quarter of `run.steps`;
+/// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32 (at most
+///   16384 per side), and `disorder.xi` that tile (no averaging).
+///
+/// The resolved scene (`scene.toml`, `--print-scene`) shows the values chosen.
+fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
+    let d = Scene::default();
+    let get = |t: &toml::Table, s: &str, k: &str| t.get(s).and_then(|x| x.get(k)).cloned();
+    let int = |t: &toml::Table, s: &str, k: &str, dflt: u64| {
+        get(t, s, k)
+            .and_then(|v| v.as_integer())
+            .map_or(dflt, |v| v.max(0) as u64)
+    };
+    let float = |t: &toml::Table, s: &str, k: &str, dflt: f64| {
+        get(t, s, k).and_then(|v| v.as_float()).unwrap_or(dflt)
+    };
+    let set = |t: &mut toml::Table, s: &str, k: &str, v: toml::Value| {
+        if !prov.written(&format!("{s}.{k}"))
+            && let Some(sec) = t
+                .entry(s)
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+        {
+            sec.insert(k.to_string(), v);
+        }
+    };
+    let kind = get(table, "disorder", "kind").and_then(|v| v.as_str().map(String::from));
+    if kind.as_deref() == Some("none") {
+        set(table, "disorder", "sigma", toml::Value::Float(0.0));
+    }
+    let steps = int(table, "run", "steps", d.run.steps);
+    let every = if prov.written("run.msd_every") {
+        int(table, "run", "msd_every", d.run.msd_every)
+    } else {
+        default_msd_every(steps)
+    };
+    set(
+        table,
+        "run",
+        "msd_every",
+        toml::Value::Integer(every as i64),
+    );
+    set(
+        table,
+        "run",
+        "fit_from_step",
+        toml::Value::Integer((steps / 4) as i64),
+    );
+    let cells = int(table, "tissue", "cells", d.tissue.cells as u64);
+    let area = float(table, "tissue", "preferred_area", d.tissue.preferred_area);
+    let l = (cells as f64 * area).sqrt();
+    if l.is_finite() && l > 0.0 {
+        let tile = if prov.written("disorder.tile") {
+            float(table, "disorder", "tile", d.disorder.tile)
+        } else {
+            l / default_tiles(l) as f64
+        };
+        set(table, "disorder", "tile", toml::Value::Float(tile));
+        set(table, "disorder", "xi", toml::Value::Float(tile));
     }
 }
 
@@ -421,9 +681,9 @@ mod tests {
         );
         assert!(err("", &["motility.mobility=0"]).contains("motility.mobility"));
         assert!(err("", &["disorder.sigma=-0.1"]).contains("disorder.sigma"));
-        assert!(err("", &["disorder.kind=none"]).contains("disorder.sigma"));
+        assert!(err("", &["disorder.kind=none", "disorder.sigma=0.1"]).contains("disorder.sigma"));
         assert!(err("", &["disorder.kind=wobbly"]).contains("wobbly"));
-        assert!(err("", &["disorder.tile=0.3"]).contains("tiles the box"));
+        assert!(err("", &["disorder.tile=0.3"]).contains("must tile the box"));
         assert!(err("", &["disorder.tile=-1"]).contains("disorder.tile"));
         assert!(err("", &["disorder.xi=40"]).contains("disorder.xi"));
         assert!(err("", &["run.dt=0"]).contains("run.dt"));
@@ -441,5 +701,66 @@ mod tests {
         assert!(err("", &["cells"]).contains("KEY=VALUE"));
         assert!(err("[tissue]\ncels = 3\n", &[]).contains("cels"));
         assert!(err("[tissue\n", &[]).contains("scene file"));
+        assert!(err("", &["run.dt=1", "run.dt=2"]).contains("twice"));
+        assert!(err("", &["run.steps=1.5"]).contains("whole number"));
+        // Always validated, whatever the disorder.
+        for kind in ["none", "cell"] {
+            let k = format!("disorder.kind={kind}");
+            assert!(err("", &[&k, "disorder.tile=-1"]).contains("disorder.tile"));
+            assert!(err("", &[&k, "disorder.xi=nan"]).contains("disorder.xi"));
+        }
+        // Negative shape indices are refused, blaming what the user wrote.
+        let e = err("", &["disorder.sigma=2"]);
+        assert!(
+            e.starts_with("`disorder.sigma` (from --set)") && e.contains("negative"),
+            "{e}"
+        );
+        let e = err("[tissue]\nshape_index = 0.5\n", &[]);
+        assert!(e.starts_with("`tissue.shape_index`:"), "{e}");
+        // An unstable step blames the key the user wrote.
+        let e = err("", &["tissue.area_modulus=1e6"]);
+        assert!(
+            e.starts_with("`tissue.area_modulus` = 1000000.0 (from --set)"),
+            "{e}"
+        );
+        let e = err("", &["tissue.preferred_area=1e6"]);
+        assert!(e.starts_with("`tissue.preferred_area`"), "{e}");
+    }
+
+    /// Defaults that depend on other keys follow what the user set, so that no error
+    /// names a default the user never wrote.
+    #[test]
+    fn defaults_follow_what_was_set() {
+        let ok = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            Scene::with_overrides("", &sets).unwrap_or_else(|e| panic!("{sets:?}: {e:#}"))
+        };
+        assert_eq!(ok(&["disorder.kind=none"]).disorder.sigma, 0.0);
+        let s = ok(&["run.steps=1000"]);
+        assert_eq!((s.run.msd_every, s.run.fit_from_step), (10, 250));
+        let s = ok(&["run.steps=50"]);
+        assert_eq!((s.run.msd_every, s.run.fit_from_step), (1, 12));
+        let s = ok(&["run.steps=2"]);
+        assert_eq!((s.run.msd_every, s.run.fit_from_step), (1, 0));
+        let s = ok(&["run.steps=1e4", "run.dt=.005"]);
+        assert_eq!((s.run.steps, s.run.dt), (10_000, 0.005));
+        for cells in ["1000", "500", "4097", "64"] {
+            let s = ok(&[&format!("tissue.cells={cells}")]);
+            let n = s.box_side() / s.disorder.tile;
+            assert!((n - n.round()).abs() < 1e-9 && (s.disorder.tile * 32.0 - 1.0).abs() < 0.02);
+            assert_eq!(s.disorder.xi, s.disorder.tile);
+        }
+        let s = ok(&["tissue.preferred_area=2"]);
+        assert!((s.tiles_per_side() as f64 - s.box_side() * 32.0).abs() <= 0.5);
+        // The resolved scene reads back to itself.
+        assert_eq!(Scene::from_toml(&s.to_toml()).unwrap(), s);
+        // What the user wrote is kept, and then checked.
+        assert_eq!(ok(&["run.steps=1000", "run.msd_every=7"]).run.msd_every, 7);
+        assert!(
+            err("", &["run.steps=2", "run.msd_every=5"])
+                .contains("`run.msd_every` = 5 (from --set)")
+        );
+        let e = err("", &["run.steps=1"]);
+        assert!(e.starts_with("`run.steps` = 1 (from --set)"), "{e}");
     }
 }

@@ -12,7 +12,7 @@ pub struct PointFile {
     pub x: Vec<f64>,
     /// y, wrapped into the box.
     pub y: Vec<f64>,
-    /// Preferred perimeter of each cell.
+    /// Shape index of each cell (its preferred perimeter is `p0 sqrt(A_0)`).
     pub p0: Vec<f64>,
     /// 1-based line number of each cell, for error messages.
     pub lines: Vec<usize>,
@@ -88,12 +88,15 @@ pub fn parse_point_file(text: &str) -> Result<PointFile, ParseError> {
         lx
     };
     let bx = PeriodicBox::new(lx, ly).map_err(|e| err(hl, e.to_string()))?;
+    // Reserve for the rows the text can hold, not for what the header claims (a
+    // header of 2^64 - 1 cells must be an error, not an allocation failure).
+    let cap = n.min(text.len() / 6 + 1);
     let mut out = PointFile {
         bx,
-        x: Vec::with_capacity(n),
-        y: Vec::with_capacity(n),
-        p0: Vec::with_capacity(n),
-        lines: Vec::with_capacity(n),
+        x: Vec::with_capacity(cap),
+        y: Vec::with_capacity(cap),
+        p0: Vec::with_capacity(cap),
+        lines: Vec::with_capacity(cap),
     };
     for (ln, row) in rows {
         if out.x.len() == n {
@@ -157,6 +160,13 @@ mod tests {
             ("1 2\n0 1\n", 2, "expected"),
             ("1 2\n0 1 3\n1 1 3\n", 3, "more than"),
             ("2 2\n0 1 3\n", 0, "announces 2"),
+            (
+                "18446744073709551615 2\n0 1 3\n",
+                0,
+                "announces 18446744073709551615",
+            ),
+            ("5000000000 2\n0 1 3\n", 0, "announces 5000000000"),
+            ("184467440737095516150 2\n", 1, "cell count"),
         ];
         for (text, line, what) in cases {
             let e = parse_point_file(text).unwrap_err();

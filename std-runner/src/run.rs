@@ -5,7 +5,7 @@ use crate::output::{npy_f64, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -30,7 +30,8 @@ pub struct Summary {
     pub cells: usize,
     /// Wall-clock seconds over every process that worked on the run.
     pub wall_seconds: f64,
-    /// (relaxation + production steps) x cells / wall seconds.
+    /// (relaxation + production steps) x cells / wall seconds, both over every
+    /// process that worked on the run (work lost to a kill counts in neither).
     pub cell_steps_per_second: f64,
     /// Production samples (rows of msd.csv).
     pub samples: usize,
@@ -90,6 +91,8 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Continue the run in `out` from its checkpoint.
     pub resume: bool,
+    /// Replace a failed or unfinished run in `out` (never a finished one).
+    pub force: bool,
     /// Print progress to stderr.
     pub progress: bool,
 }
@@ -101,42 +104,242 @@ struct Checkpoint {
 }
 
 const CHECKPOINT: &str = "checkpoint.json";
+const SUMMARY: &str = "summary.json";
+const SCENE: &str = "scene.toml";
+const FAILED: &str = "failed.json";
 
-/// Runs (or resumes) a scene and writes its outputs; returns the summary.
-pub fn run(scene: Scene, opts: &RunOptions) -> Result<Summary> {
+/// Every file a run writes; a folder holding anything else is not a run of ours.
+const RUN_FILES: [&str; 10] = [
+    SCENE,
+    SUMMARY,
+    CHECKPOINT,
+    FAILED,
+    "msd.csv",
+    "positions.npy",
+    "p0.npy",
+    "area.npy",
+    "perimeter.npy",
+    "theta.npy",
+];
+
+/// What an output folder holds.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Folder {
+    /// Missing or empty: a run may start there.
+    Empty,
+    /// A finished run (its summary is written).
+    Finished,
+    /// A run that stopped with an error; `failed.json` says why.
+    Failed {
+        /// The error.
+        error: String,
+        /// The step of the last checkpoint, where `--resume` continues (none: no
+        /// checkpoint was written).
+        checkpoint_step: Option<u64>,
+    },
+    /// A run under way or killed: `Some(step)` of its last checkpoint, `None` when it
+    /// was stopped before writing one.
+    Unfinished(Option<u64>),
+    /// Files that no run of ours writes: never touched.
+    Foreign(Vec<String>),
+}
+
+#[derive(Serialize, serde::Deserialize)]
+struct Failure {
+    error: String,
+    failed_at_step: u64,
+    checkpoint_step: Option<u64>,
+}
+
+fn checkpoint_step(out: &Path) -> Option<u64> {
+    #[derive(serde::Deserialize)]
+    struct Head {
+        state: StepOnly,
+    }
+    #[derive(serde::Deserialize)]
+    struct StepOnly {
+        step: u64,
+    }
+    let text = std::fs::read_to_string(out.join(CHECKPOINT)).ok()?;
+    serde_json::from_str::<Head>(&text)
+        .ok()
+        .map(|h| h.state.step)
+}
+
+/// Looks at what `out` holds.
+pub fn inspect(out: &Path) -> Result<Folder> {
+    let entries = match std::fs::read_dir(out) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Folder::Empty),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", out.display())),
+    };
+    let mut names = Vec::new();
+    for e in entries {
+        let name = e
+            .with_context(|| format!("reading {}", out.display()))?
+            .file_name()
+            .to_string_lossy()
+            .into_owned();
+        // Temporary files of an interrupted atomic write.
+        let ours_tmp = name.starts_with('.')
+            && name.ends_with(".tmp")
+            && RUN_FILES.iter().any(|f| name == format!(".{f}.tmp"));
+        if !ours_tmp {
+            names.push(name);
+        }
+    }
+    if names.is_empty() {
+        return Ok(Folder::Empty);
+    }
+    let foreign: Vec<String> = names
+        .iter()
+        .filter(|n| !RUN_FILES.contains(&n.as_str()))
+        .cloned()
+        .collect();
+    if !foreign.is_empty() || !names.iter().any(|n| n == SCENE) {
+        let mut shown = if foreign.is_empty() { names } else { foreign };
+        shown.sort();
+        return Ok(Folder::Foreign(shown));
+    }
+    let has = |f: &str| names.iter().any(|n| n == f);
+    if has(SUMMARY) {
+        return Ok(Folder::Finished);
+    }
+    if has(FAILED) {
+        let text = std::fs::read_to_string(out.join(FAILED)).unwrap_or_default();
+        let error = serde_json::from_str::<Failure>(&text)
+            .map(|f| f.error)
+            .unwrap_or_else(|_| "unknown (failed.json is unreadable)".into());
+        return Ok(Folder::Failed {
+            error,
+            checkpoint_step: checkpoint_step(out),
+        });
+    }
+    Ok(Folder::Unfinished(
+        has(CHECKPOINT).then(|| checkpoint_step(out)).flatten(),
+    ))
+}
+
+/// Removes the files of a failed or unfinished run (only files a run writes).
+fn clear_run(out: &Path) -> Result<()> {
+    for f in RUN_FILES {
+        let p = out.join(f);
+        match std::fs::remove_file(&p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing {}", p.display())),
+        }
+    }
+    Ok(())
+}
+
+/// The scene of the run in `out`, from its checkpoint (what `--resume` continues).
+pub fn checkpoint_scene(out: &Path) -> Result<Scene> {
+    Ok(read_checkpoint(out)?.state.scene)
+}
+
+fn read_checkpoint(out: &Path) -> Result<Checkpoint> {
+    let path = out.join(CHECKPOINT);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// What became of a call to [`run`].
+pub enum Outcome {
+    /// The run went to its end; its summary.
+    Ran(Box<Summary>),
+    /// `--resume` found the run already finished and changed nothing; its summary
+    /// as written.
+    AlreadyFinished(serde_json::Value),
+}
+
+/// Checks that a fresh run may write to `out`, clearing a failed or unfinished run
+/// when `force` says so.
+fn prepare_fresh(out: &Path, force: bool) -> Result<()> {
+    let d = out.display();
+    match inspect(out)? {
+        Folder::Empty => Ok(()),
+        Folder::Finished => {
+            bail!("{d} holds a finished run, which is never overwritten: choose another --out")
+        }
+        Folder::Foreign(names) => bail!(
+            "{d} is not empty and holds no confluent run (it has {}): choose a new or empty --out",
+            names.join(", ")
+        ),
+        Folder::Failed { .. } | Folder::Unfinished(_) if force => clear_run(out),
+        Folder::Failed { error, .. } => {
+            bail!("{d} holds a run that failed ({error}): --force replaces it")
+        }
+        Folder::Unfinished(Some(k)) => bail!(
+            "{d} holds an unfinished run (last checkpoint at step {k}): --resume continues it, --force replaces it"
+        ),
+        Folder::Unfinished(None) => {
+            bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
+        }
+    }
+}
+
+/// Runs (or resumes) a scene and writes its outputs.
+///
+/// A fresh run refuses a folder that holds anything but a failed or unfinished run
+/// of ours (and those only with `force`); `resume` continues from the checkpoint and
+/// leaves a finished run untouched. A failure writes `failed.json` and keeps the last
+/// checkpoint.
+pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     let out = &opts.out;
     let (mut sim, mut wall) = if opts.resume {
-        let path = out.join(CHECKPOINT);
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let cp: Checkpoint =
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        match inspect(out)? {
+            Folder::Finished => {
+                let path = out.join(SUMMARY);
+                let text = std::fs::read_to_string(&path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                let value = serde_json::from_str(&text)
+                    .with_context(|| format!("parsing {}", path.display()))?;
+                return Ok(Outcome::AlreadyFinished(value));
+            }
+            Folder::Empty => bail!("{} holds no run to resume", out.display()),
+            Folder::Foreign(names) => bail!(
+                "{} holds no confluent run to resume (it has {})",
+                out.display(),
+                names.join(", ")
+            ),
+            Folder::Failed { error, .. } => bail!(
+                "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
+                out.display()
+            ),
+            Folder::Unfinished(None) => bail!(
+                "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
+                out.display()
+            ),
+            Folder::Unfinished(Some(_)) => {}
+        }
+        let cp = read_checkpoint(out)?;
         (Simulation::from_state(cp.state)?, cp.wall_seconds)
     } else {
-        if out.join("summary.json").exists() || out.join(CHECKPOINT).exists() {
-            bail!(
-                "{} already holds a run: choose another --out, or --resume it",
-                out.display()
-            );
-        }
+        prepare_fresh(out, opts.force)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        write_atomic(&out.join("scene.toml"), scene.to_toml().as_bytes())?;
-        (Simulation::new(scene)?, 0.0)
+        write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
+        let sim = Simulation::new(scene).inspect_err(|e| record_failure(out, 0, e))?;
+        (sim, 0.0)
     };
     let total = sim.total_steps() + 1;
     let every = match sim.scene.run.checkpoint_every {
         0 => u64::MAX,
         k => k,
     };
-    let mut progress = Progress::new(opts.progress, total, sim.step);
+    let mut progress = Progress::new(opts.progress, &sim);
     let start = Instant::now();
-    let started_at = sim.step;
     let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};
     while !sim.is_done() {
         let chunk = (total / 200).clamp(1, 10_000);
         let next_cp = (sim.step / every + 1).saturating_mul(every);
         let target = (sim.step + chunk).min(next_cp).min(total);
-        sim.run_until(target, &mut hook)?;
+        if let Err(e) = sim.run_until(target, &mut hook) {
+            progress.finish();
+            record_failure(out, sim.step, &e);
+            return Err(e);
+        }
         progress.update(sim.step);
         if sim.step == next_cp && !sim.is_done() {
             checkpoint(out, &sim, wall + start.elapsed().as_secs_f64())?;
@@ -144,10 +347,33 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Summary> {
     }
     progress.finish();
     wall += start.elapsed().as_secs_f64();
-    let summary = summarize(&sim, wall, sim.step - started_at);
-    write_outputs(out, &sim, &summary)?;
+    let summary = summarize(&sim, wall);
+    write_outputs(out, &sim)?;
     checkpoint(out, &sim, wall)?;
-    Ok(summary)
+    // The summary is written last: its presence marks the run finished.
+    write_atomic(
+        &out.join(SUMMARY),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    match std::fs::remove_file(out.join(FAILED)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(e).context("removing failed.json of the earlier attempt");
+        }
+        _ => {}
+    }
+    Ok(Outcome::Ran(Box::new(summary)))
+}
+
+/// Writes `failed.json` (best effort: the error itself is what the caller reports).
+fn record_failure(out: &Path, step: u64, e: &anyhow::Error) {
+    let f = Failure {
+        error: format!("{e:#}"),
+        failed_at_step: step,
+        checkpoint_step: checkpoint_step(out),
+    };
+    if let Ok(text) = serde_json::to_string_pretty(&f) {
+        let _ = write_atomic(&out.join(FAILED), text.as_bytes());
+    }
 }
 
 /// Writes `out/checkpoint.json` for `sim` (what `--resume` reads).
@@ -167,7 +393,7 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     (n > 0 && s.is_finite()).then(|| s / n as f64)
 }
 
-fn summarize(sim: &Simulation, wall: f64, steps_here: u64) -> Summary {
+fn summarize(sim: &Simulation, wall: f64) -> Summary {
     let r = &sim.scene.run;
     let (d, d_stderr) = fit_diffusion(&sim.samples, r.fit_from_step as f64 * r.dt);
     let n = sim.scene.tissue.cells;
@@ -181,7 +407,7 @@ fn summarize(sim: &Simulation, wall: f64, steps_here: u64) -> Summary {
         cells: n,
         wall_seconds: wall,
         cell_steps_per_second: if wall > 0.0 {
-            (steps_here as f64 * n as f64) / wall
+            (sim.total_steps() as f64 * n as f64) / wall
         } else {
             0.0
         },
@@ -201,7 +427,7 @@ fn summarize(sim: &Simulation, wall: f64, steps_here: u64) -> Summary {
     }
 }
 
-fn write_outputs(out: &Path, sim: &Simulation, summary: &Summary) -> Result<()> {
+fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
     let mut csv = String::from("t,msd,q,energy_per_cell\n");
     for s in &sim.samples {
         csv.push_str(&format!("{},{},{},{}\n", s.t, s.msd, s.q, s.energy));
@@ -225,50 +451,69 @@ fn write_outputs(out: &Path, sim: &Simulation, summary: &Summary) -> Result<()> 
         &out.join("perimeter.npy"),
         &npy_f64(&[n], &or_nan(&c.perimeter)),
     )?;
-    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta))?;
-    write_atomic(
-        &out.join("summary.json"),
-        serde_json::to_string_pretty(summary)?.as_bytes(),
-    )
+    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta))
 }
 
-/// A progress bar on a terminal, a line per 10% otherwise.
+/// A progress bar on a terminal, a line per 10% otherwise; counts steps as the
+/// scene states them (relaxation, then production). Never fails: a closed stderr
+/// must not stop a run.
 struct Progress {
     bar: Option<indicatif::ProgressBar>,
     on: bool,
-    total: u64,
+    relax: u64,
+    steps: u64,
     last_decile: u64,
 }
 
 impl Progress {
-    fn new(on: bool, total: u64, at: u64) -> Self {
+    fn new(on: bool, sim: &Simulation) -> Self {
+        let (relax, steps) = (sim.scene.run.relax_steps, sim.scene.run.steps);
+        let total = relax + steps;
         let bar = (on && std::io::stderr().is_terminal()).then(|| {
             let b = indicatif::ProgressBar::new(total);
             b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:40} {pos}/{len} steps  {per_sec}  ETA {eta}",
-                )
-                .expect("valid template"),
+                indicatif::ProgressStyle::with_template("{bar:40} {msg}  {per_sec}  ETA {eta}")
+                    .expect("valid template"),
             );
-            b.set_position(at);
             b
         });
-        Self {
+        let p = Self {
             bar,
             on,
-            total,
-            last_decile: at * 10 / total.max(1),
+            relax,
+            steps,
+            last_decile: sim.step.min(total) * 10 / total.max(1),
+        };
+        if let Some(b) = &p.bar {
+            b.set_position(sim.step.min(total));
+            b.set_message(p.phase(sim.step));
+        }
+        p
+    }
+
+    fn phase(&self, at: u64) -> String {
+        if at < self.relax {
+            format!("relaxation step {at} of {}", self.relax)
+        } else {
+            format!(
+                "production step {} of {}",
+                (at - self.relax).min(self.steps),
+                self.steps
+            )
         }
     }
 
     fn update(&mut self, at: u64) {
+        let total = self.relax + self.steps;
         if let Some(b) = &self.bar {
-            b.set_position(at);
+            b.set_position(at.min(total));
+            b.set_message(self.phase(at));
         } else if self.on {
-            let decile = at * 10 / self.total.max(1);
+            let decile = at.min(total) * 10 / total.max(1);
             if decile > self.last_decile {
                 self.last_decile = decile;
-                eprintln!("confluent: {}% ({at} of {} steps)", decile * 10, self.total);
+                let line = format!("confluent: {}%, {}\n", decile * 10, self.phase(at));
+                let _ = std::io::stderr().write_all(line.as_bytes());
             }
         }
     }

@@ -6,6 +6,7 @@ use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
 use confluent_core::dynamics::{
     Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate, integrate,
+    integrate_capped,
 };
 use confluent_core::mesh::hilbert_key;
 use confluent_core::rng::{Purpose, Stream};
@@ -72,7 +73,7 @@ pub struct State {
     pub x: Vec<f64>,
     /// Positions.
     pub y: Vec<f64>,
-    /// Preferred perimeters.
+    /// Shape indices.
     pub p0: Vec<f64>,
     /// Polarities.
     pub theta: Vec<f64>,
@@ -218,6 +219,14 @@ impl Simulation {
         }
         tissue.mesh.restore().context("checkpoint mesh")?;
         let (substrate, substrate_disk) = substrate_of(&scene);
+        if scene.has_mechanics() && state.step > scene.run.relax_steps + scene.run.steps {
+            // A finished run's areas and perimeters, which its outputs are written
+            // from: measured without repair (the last step measured these positions,
+            // so the mesh is theirs), in the same summation order as the update.
+            tissue
+                .energy()
+                .context("measuring the checkpoint's tissue")?;
+        }
         Ok(Self {
             tissue,
             motion: Motion {
@@ -339,6 +348,7 @@ impl Simulation {
             self.scene.run.msd_every,
         );
         let mechanics = self.scene.has_mechanics();
+        let max_move = self.scene.run.relax_max_move * self.scene.tissue.preferred_area.sqrt();
         let target = target.min(total + 1);
         while self.step < target {
             let s = self.step;
@@ -351,11 +361,11 @@ impl Simulation {
             }
             if mechanics {
                 let before = self.tissue.rebuilds;
-                let report = self.tissue.update().map_err(|e| blew_up(e, s))?;
+                let report = self.tissue.update().map_err(|e| self.blew_up(e, s))?;
                 self.counters.flips += u64::from(report.flips);
                 self.counters.exact_tests += u64::from(report.exact_tests);
                 self.counters.rebuilds += self.tissue.rebuilds - before;
-                self.tissue.forces().with_context(|| format!("step {s}"))?;
+                self.tissue.forces().map_err(|e| self.blew_up(e, s))?;
             }
             if s >= relax && (s - relax).is_multiple_of(every) {
                 self.samples.push(self.sample(s - relax, mechanics));
@@ -366,17 +376,58 @@ impl Simulation {
             }
             hook(&mut self.tissue.cells);
             let bx = self.tissue.bx;
-            integrate(
-                &bx,
-                &mut self.tissue.cells,
-                &mut self.motion,
-                activity,
-                dt,
-                mobility,
-                &mut self.noise,
-            )?;
+            let (cells, motion, noise) =
+                (&mut self.tissue.cells, &mut self.motion, &mut self.noise);
+            let moved = if s < relax {
+                integrate_capped(&bx, cells, motion, activity, dt, mobility, max_move, noise)
+            } else {
+                integrate(&bx, cells, motion, activity, dt, mobility, noise)
+            };
+            moved.map_err(|e| self.blew_up(e, s))?;
         }
         Ok(())
+    }
+
+    /// Explains a failure of step `s`: what happened, to which cell, and the likely
+    /// cause in terms of the scene's keys.
+    fn blew_up(&self, e: MeshError, s: u64) -> anyhow::Error {
+        let sc = &self.scene;
+        let (t, m, r) = (&sc.tissue, &sc.motility, &sc.run);
+        let phase = if s < r.relax_steps {
+            format!("relaxation step {s}")
+        } else {
+            format!("production step {}", s - r.relax_steps)
+        };
+        let MeshError::LargeMove { cell, distance, .. } = e else {
+            return anyhow::Error::new(e).context(format!("{phase} (step {s} of the run)"));
+        };
+        let c = &self.tissue.cells;
+        let i = cell as usize;
+        let (fx, fy) = (c.fx[i], c.fy[i]);
+        let what = if fx.is_finite() && fy.is_finite() {
+            format!(
+                "cell {cell} moved by {distance:.3e} in one step (more than half a cell; force {:.3e}, perimeter {:.3e}, area {:.3e})",
+                fx.hypot(fy),
+                c.perimeter[i],
+                c.area[i]
+            )
+        } else {
+            format!(
+                "the force on cell {cell} is not finite (perimeter {:.3e}, area {:.3e})",
+                c.perimeter[i], c.area[i]
+            )
+        };
+        let stiffness =
+            r.dt * m.mobility * (t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus);
+        let cause = if r.relax_steps == 0 && s < 1000 {
+            "production started from random positions (run.relax_steps = 0), where cells almost on top of each other feel huge forces: relax first".to_string()
+        } else {
+            format!(
+                "the Euler step is unstable for these moduli and speeds (run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {stiffness:.2e}, motility.v0 x run.dt = {:.2e}): reduce run.dt",
+                m.v0 * r.dt
+            )
+        };
+        anyhow::anyhow!("{phase}: the dynamics blew up: {what}. Likely cause: {cause}")
     }
 
     fn sample(&self, k: u64, mechanics: bool) -> Sample {
@@ -403,18 +454,6 @@ impl Simulation {
             q,
             energy,
         }
-    }
-}
-
-/// Explains a mesh error met at step `s`: a cell that left the box or became
-/// non-finite after a move means the dynamics blew up.
-fn blew_up(e: MeshError, s: u64) -> anyhow::Error {
-    match e {
-        MeshError::OutsideBox { cell } | MeshError::NonFinite { cell } if s > 0 => anyhow::anyhow!(
-            "step {s}: the dynamics blew up (cell {cell} moved by more than the box in one step, or to a non-finite position): \
-             the time step is too large for these moduli and speeds; reduce run.dt"
-        ),
-        e => anyhow::Error::new(e).context(format!("step {s}")),
     }
 }
 

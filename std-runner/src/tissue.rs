@@ -56,7 +56,7 @@ pub struct Tissue {
 }
 
 impl Tissue {
-    /// Cells at `(x, y)` (wrapped into the box) with preferred perimeters `p0`;
+    /// Cells at `(x, y)` (wrapped into the box) with shape indices `p0` (preferred perimeters `p0 sqrt(A_0)`);
     /// builds the mesh.
     pub fn new(
         bx: PeriodicBox,

@@ -1,0 +1,254 @@
+//! `confluent run`'s output folder: nothing written is lost, nothing foreign is
+//! touched, and a finished run is never changed.
+
+use confluent::config::Scene;
+use confluent::run::{Folder, Outcome, RunOptions, checkpoint, inspect, run};
+use confluent::simulation::Simulation;
+use std::path::{Path, PathBuf};
+
+fn scene(sets: &[&str]) -> Scene {
+    let mut all = vec![
+        "tissue.cells=256",
+        "disorder.kind=cell",
+        "run.relax_steps=100",
+        "run.steps=400",
+    ];
+    all.retain(|d| {
+        !sets
+            .iter()
+            .any(|s| s.split('=').next() == d.split('=').next())
+    });
+    all.extend_from_slice(sets);
+    let all: Vec<String> = all.iter().map(|s| s.to_string()).collect();
+    Scene::with_overrides("", &all).unwrap()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("confluent-folder-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn opts(out: &Path, resume: bool, force: bool) -> RunOptions {
+    RunOptions {
+        out: out.to_path_buf(),
+        resume,
+        force,
+        progress: false,
+    }
+}
+
+/// Every file of the folder with its bytes.
+fn snapshot(d: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read(&p).unwrap())
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn summary(d: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn resuming_a_finished_run_changes_nothing() {
+    let d = dir("finished");
+    let Outcome::Ran(_) = run(scene(&[]), &opts(&d, false, false)).unwrap() else {
+        panic!("a fresh run runs")
+    };
+    assert_eq!(inspect(&d).unwrap(), Folder::Finished);
+    let before = snapshot(&d);
+    let Outcome::AlreadyFinished(s) = run(Scene::default(), &opts(&d, true, false)).unwrap() else {
+        panic!("a finished run is not run again")
+    };
+    assert_eq!(s, summary(&d));
+    assert_eq!(
+        snapshot(&d),
+        before,
+        "resume of a finished run wrote something"
+    );
+    // Neither a fresh run nor --force touches it.
+    for force in [false, true] {
+        let e = run(scene(&[]), &opts(&d, false, force)).err().unwrap();
+        assert!(format!("{e}").contains("finished run"), "{e}");
+    }
+    assert_eq!(snapshot(&d), before);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A run killed after its last checkpoint but before its summary (the outputs may
+/// be there, half the set) resumes to the same outputs as an uninterrupted run.
+#[test]
+fn a_run_killed_at_the_end_resumes_to_the_same_outputs() {
+    let (whole, cut) = (dir("whole"), dir("cut"));
+    let sc = scene(&[]);
+    run(sc.clone(), &opts(&whole, false, false)).unwrap();
+    std::fs::create_dir_all(&cut).unwrap();
+    for f in ["scene.toml", "checkpoint.json", "positions.npy"] {
+        std::fs::copy(whole.join(f), cut.join(f)).unwrap();
+    }
+    assert!(matches!(
+        inspect(&cut).unwrap(),
+        Folder::Unfinished(Some(501))
+    ));
+    run(Scene::default(), &opts(&cut, true, false)).unwrap();
+    for f in [
+        "msd.csv",
+        "positions.npy",
+        "p0.npy",
+        "area.npy",
+        "perimeter.npy",
+        "theta.npy",
+    ] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(cut.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let area: Vec<u8> = std::fs::read(cut.join("area.npy")).unwrap();
+    assert!(
+        area[128..].iter().any(|&b| b != 0),
+        "areas are measured, not zeros"
+    );
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&cut).unwrap();
+}
+
+/// The speed in the summary is every step over every process's wall time.
+#[test]
+fn speed_after_a_resume_counts_every_step() {
+    let d = dir("speed");
+    let sc = scene(&["run.checkpoint_every=200"]);
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(300, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(&d, &part, 7.5).unwrap();
+    let Outcome::Ran(s) = run(sc, &opts(&d, true, false)).unwrap() else {
+        panic!()
+    };
+    assert!(s.wall_seconds > 7.5);
+    let all = (s.relax_steps + s.steps) as f64 * s.cells as f64;
+    assert!(
+        (s.cell_steps_per_second - all / s.wall_seconds).abs() < 1e-9 * s.cell_steps_per_second
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn a_folder_that_is_not_a_run_is_never_written() {
+    let sc = scene(&[]);
+    // The user's own files, even with names a run writes.
+    for files in [&["notes.txt"][..], &["msd.csv"], &["scene.toml", "data.h5"]] {
+        let d = dir("foreign");
+        std::fs::create_dir_all(&d).unwrap();
+        for f in files {
+            std::fs::write(d.join(f), b"mine").unwrap();
+        }
+        let before = snapshot(&d);
+        for (resume, force) in [(false, false), (false, true), (true, false)] {
+            let e = format!(
+                "{:#}",
+                run(sc.clone(), &opts(&d, resume, force)).err().unwrap()
+            );
+            assert!(e.contains("no confluent run"), "{files:?}: {e}");
+        }
+        assert_eq!(snapshot(&d), before);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+    // A file where the folder should be.
+    let f = dir("a-file");
+    std::fs::write(&f, b"mine").unwrap();
+    assert!(run(sc, &opts(&f, false, false)).is_err());
+    assert_eq!(std::fs::read(&f).unwrap(), b"mine");
+    std::fs::remove_file(&f).unwrap();
+}
+
+/// A failed run says so in its folder; it is not overwritten by accident, resuming
+/// it (which would fail again, bit for bit) is refused, and --force replaces it.
+#[test]
+fn a_failed_run_is_marked_and_can_be_replaced() {
+    let d = dir("failed");
+    let bad = scene(&["tissue.area_modulus=45", "run.checkpoint_every=100"]);
+    let e = format!(
+        "{:#}",
+        run(bad.clone(), &opts(&d, false, false)).err().unwrap()
+    );
+    assert!(e.contains("blew up"), "{e}");
+    let Folder::Failed {
+        error,
+        checkpoint_step,
+    } = inspect(&d).unwrap()
+    else {
+        panic!("not marked failed")
+    };
+    assert_eq!(error, e);
+    assert_eq!(
+        checkpoint_step,
+        Some(100),
+        "the last good checkpoint is kept"
+    );
+    let again = format!(
+        "{:#}",
+        run(bad.clone(), &opts(&d, false, false)).err().unwrap()
+    );
+    assert!(
+        again.contains("failed") && again.contains("--force"),
+        "{again}"
+    );
+    let resumed = format!("{:#}", run(bad, &opts(&d, true, false)).err().unwrap());
+    assert!(resumed.contains("repeat the failure"), "{resumed}");
+    let good = scene(&["tissue.area_modulus=45", "run.dt=0.005"]);
+    let Outcome::Ran(_) = run(good.clone(), &opts(&d, false, true)).unwrap() else {
+        panic!()
+    };
+    assert_eq!(inspect(&d).unwrap(), Folder::Finished);
+    assert!(!d.join("failed.json").exists());
+    assert_eq!(
+        Scene::from_toml(&std::fs::read_to_string(d.join("scene.toml")).unwrap()).unwrap(),
+        good
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// An unfinished run is not restarted by accident: --resume continues it, --force
+/// restarts it.
+#[test]
+fn an_unfinished_run_needs_resume_or_force() {
+    let d = dir("unfinished");
+    let sc = scene(&[]);
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(150, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(&d, &part, 1.0).unwrap();
+    let e = format!(
+        "{:#}",
+        run(sc.clone(), &opts(&d, false, false)).err().unwrap()
+    );
+    assert!(
+        e.contains("unfinished run (last checkpoint at step 150)") && e.contains("--resume"),
+        "{e}"
+    );
+    run(sc.clone(), &opts(&d, false, true)).unwrap();
+    assert_eq!(inspect(&d).unwrap(), Folder::Finished);
+    // Stopped before its first checkpoint.
+    let d2 = dir("no-checkpoint");
+    std::fs::create_dir_all(&d2).unwrap();
+    std::fs::write(d2.join("scene.toml"), sc.to_toml()).unwrap();
+    let e = format!(
+        "{:#}",
+        run(sc.clone(), &opts(&d2, true, false)).err().unwrap()
+    );
+    assert!(e.contains("no checkpoint"), "{e}");
+    run(sc, &opts(&d2, false, true)).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+    std::fs::remove_dir_all(&d2).unwrap();
+}
