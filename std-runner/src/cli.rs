@@ -161,6 +161,11 @@ fn run(cli: Cli) -> Result<()> {
                     .context("writing standard output")?;
                 return Ok(());
             }
+            if !resume && let Some(sc) = &scene {
+                for w in sc.warnings() {
+                    say(&format!("confluent: warning: {w}"));
+                }
+            }
             let opts = RunOptions {
                 out: out.clone(),
                 resume,

@@ -438,6 +438,41 @@ impl Scene {
         Ok(())
     }
 
+    /// Settings that are valid but cost more than a user may expect: one line each,
+    /// to print before the run starts.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        let k = self.run.checkpoint_every;
+        // Writing a checkpoint costs about 37 steps' time (measured: checkpoint_every
+        // = 1 ran 38 times slower).
+        if k > 0 && k < 370 {
+            w.push(format!(
+                "run.checkpoint_every = {k} writes the whole state every {k} steps: expect the run to take about {:.1} times as long as without",
+                1.0 + 37.0 / k as f64
+            ));
+        }
+        if self.disorder.kind == DisorderKind::Substrate {
+            let n = self.tiles_per_side() as f64;
+            let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
+            let bytes = 3.0 * 8.0 * n * n;
+            if bytes > 1e9 {
+                w.push(format!(
+                    "the substrate ({n} x {n} tiles) needs about {:.1} GB of memory",
+                    bytes / 1e9
+                ));
+            }
+            // About 1e8 tile-row lookups per second (measured: 1024² tiles and 1021
+            // rows took 13 s on this project's 2-core machine).
+            let seconds = n * n * rows / 1e8;
+            if rows > 1.0 && seconds > 2.0 {
+                w.push(format!(
+                    "averaging the substrate over disks of {rows} tile rows ({n} x {n} tiles) takes about {seconds:.0} s before the run starts"
+                ));
+            }
+        }
+        w
+    }
+
     /// The value of a dotted key, as TOML text (for error messages).
     fn value_of(&self, key: &str) -> String {
         let table = toml::Table::try_from(self).unwrap_or_default();
