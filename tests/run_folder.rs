@@ -252,3 +252,40 @@ fn an_unfinished_run_needs_resume_or_force() {
     std::fs::remove_dir_all(&d).unwrap();
     std::fs::remove_dir_all(&d2).unwrap();
 }
+
+/// An active gas (K_A = K_P = 0) keeps no tessellation: its outputs hold what is
+/// defined (positions, zero energy) and leave out what is not (q, areas,
+/// perimeters); it resumes like any run.
+#[test]
+fn an_active_gas_writes_what_is_defined() {
+    let (whole, cut) = (dir("gas"), dir("gas-cut"));
+    let sc = scene(&[
+        "tissue.area_modulus=0",
+        "tissue.perimeter_modulus=0",
+        "run.checkpoint_every=200",
+    ]);
+    run(sc.clone(), &opts(&whole, false, false)).unwrap();
+    assert!(!whole.join("area.npy").exists() && !whole.join("perimeter.npy").exists());
+    let csv = std::fs::read_to_string(whole.join("msd.csv")).unwrap();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!((f[2], f[3]), ("", "0"), "{line}");
+    }
+    let s = summary(&whole);
+    assert!(s["q_mean"].is_null() && s["energy_per_cell"] == 0.0, "{s}");
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(300, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(&cut).unwrap();
+    std::fs::write(cut.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(&cut, &part, 1.0).unwrap();
+    run(sc, &opts(&cut, true, false)).unwrap();
+    for f in ["msd.csv", "positions.npy", "theta.npy"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(cut.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&cut).unwrap();
+}

@@ -428,9 +428,18 @@ fn summarize(sim: &Simulation, wall: f64) -> Summary {
 }
 
 fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
+    // Without mechanics (an active gas) no tessellation is kept: q, areas and
+    // perimeters are undefined and left out (an empty CSV field, no .npy file); the
+    // energy is defined, and zero.
+    let mechanics = sim.scene.has_mechanics();
     let mut csv = String::from("t,msd,q,energy_per_cell\n");
     for s in &sim.samples {
-        csv.push_str(&format!("{},{},{},{}\n", s.t, s.msd, s.q, s.energy));
+        let q = if mechanics {
+            s.q.to_string()
+        } else {
+            String::new()
+        };
+        csv.push_str(&format!("{},{},{q},{}\n", s.t, s.msd, s.energy));
     }
     write_atomic(&out.join("msd.csv"), csv.as_bytes())?;
     let c = &sim.tissue.cells;
@@ -438,19 +447,10 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
     let positions: Vec<f64> = c.x.iter().zip(&c.y).flat_map(|(&x, &y)| [x, y]).collect();
     write_atomic(&out.join("positions.npy"), &npy_f64(&[n, 2], &positions))?;
     write_atomic(&out.join("p0.npy"), &npy_f64(&[n], &c.p0))?;
-    let mechanics = sim.scene.has_mechanics();
-    let or_nan = |v: &Vec<f64>| {
-        if mechanics {
-            v.clone()
-        } else {
-            vec![f64::NAN; n]
-        }
-    };
-    write_atomic(&out.join("area.npy"), &npy_f64(&[n], &or_nan(&c.area)))?;
-    write_atomic(
-        &out.join("perimeter.npy"),
-        &npy_f64(&[n], &or_nan(&c.perimeter)),
-    )?;
+    if mechanics {
+        write_atomic(&out.join("area.npy"), &npy_f64(&[n], &c.area))?;
+        write_atomic(&out.join("perimeter.npy"), &npy_f64(&[n], &c.perimeter))?;
+    }
     write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta))
 }
 

@@ -20,10 +20,17 @@ pub struct Sample {
     pub t: f64,
     /// Mean squared (unwrapped) displacement since the start of production.
     pub msd: f64,
-    /// Mean observed shape index `<P_i / sqrt(A_i)>` (NaN without mechanics).
+    /// Mean observed shape index `<P_i / sqrt(A_i)>` (NaN without mechanics: no
+    /// tessellation is kept; JSON writes it as null).
+    #[serde(deserialize_with = "nan_if_null")]
     pub q: f64,
-    /// Energy per cell (NaN without mechanics).
+    /// Energy per cell (zero without mechanics).
     pub energy: f64,
+}
+
+/// Reads JSON's null (how serde_json writes NaN) back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Mesh maintenance counters.
@@ -446,7 +453,8 @@ impl Simulation {
                 confluent_core::forces::energy(c, &self.tissue.moduli) / n,
             )
         } else {
-            (f64::NAN, f64::NAN)
+            // No tessellation is kept: q is undefined; the energy is zero exactly.
+            (f64::NAN, 0.0)
         };
         Sample {
             t: k as f64 * self.scene.run.dt,
