@@ -315,12 +315,15 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             Folder::Unfinished(Some(_)) => {}
         }
         let cp = read_checkpoint(out)?;
-        (Simulation::from_state(cp.state)?, cp.wall_seconds)
+        let report = preparing(opts.progress);
+        (Simulation::from_state_reporting(cp.state, &report)?, cp.wall_seconds)
     } else {
         prepare_fresh(out, opts.force)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
-        let sim = Simulation::new(scene).inspect_err(|e| record_failure(out, 0, e))?;
+        let report = preparing(opts.progress);
+        let sim = Simulation::new_reporting(scene, &report)
+            .inspect_err(|e| record_failure(out, 0, e))?;
         (sim, 0.0)
     };
     let total = sim.total_steps() + 1;
@@ -362,6 +365,18 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         _ => {}
     }
     Ok(Outcome::Ran(Box::new(summary)))
+}
+
+/// A reporter for long preparations: a line at every tenth done.
+fn preparing(on: bool) -> impl Fn(&str, usize, usize) + Sync {
+    let last = std::sync::atomic::AtomicUsize::new(0);
+    move |what: &str, done: usize, total: usize| {
+        let decile = done * 10 / total.max(1);
+        if on && decile > last.fetch_max(decile, std::sync::atomic::Ordering::Relaxed) {
+            let line = format!("confluent: {what}: {}% of {total} rows\n", decile * 10);
+            let _ = std::io::stderr().write_all(line.as_bytes());
+        }
+    }
 }
 
 /// Writes `failed.json` (best effort: the error itself is what the caller reports).

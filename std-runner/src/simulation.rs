@@ -109,7 +109,10 @@ fn moduli(scene: &Scene) -> Moduli {
     }
 }
 
-fn substrate_of(scene: &Scene) -> (Option<Field>, usize) {
+/// What a long preparation reports: `(what, done, total)`.
+pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
     if scene.disorder.kind != DisorderKind::Substrate {
         return (None, 0);
     }
@@ -122,7 +125,10 @@ fn substrate_of(scene: &Scene) -> (Option<Field>, usize) {
         d.sigma,
         &mut rng,
     );
-    let (field, n) = raw.disk_average(d.xi);
+    let rows = raw.n;
+    let (field, n) = raw.disk_average_reporting(d.xi, &|k| {
+        report("averaging the substrate", k, rows)
+    });
     (Some(field), n)
 }
 
@@ -130,12 +136,18 @@ impl Simulation {
     /// A fresh run of `scene`: random positions and polarities, disorder drawn, mesh
     /// built. Everything is drawn from the run's streams, so it is reproducible.
     pub fn new(scene: Scene) -> Result<Self> {
+        Self::new_reporting(scene, &|_, _, _| {})
+    }
+
+    /// [`Simulation::new`], reporting the progress of long preparations (the
+    /// substrate's averaging).
+    pub fn new_reporting(scene: Scene, report: Report<'_>) -> Result<Self> {
         scene.validate()?;
         let n = scene.tissue.cells;
         let l = scene.box_side();
         let bx = PeriodicBox::new(l, l)?;
         let mut init = Stream::new(scene.run.seed, scene.run.index, Purpose::Initial);
-        let (substrate, substrate_disk) = substrate_of(&scene);
+        let (substrate, substrate_disk) = substrate_of(&scene, report);
         let p0 = match scene.disorder.kind {
             DisorderKind::Cell => {
                 let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);
@@ -188,6 +200,11 @@ impl Simulation {
 
     /// Resumes from a checkpointed state.
     pub fn from_state(state: State) -> Result<Self> {
+        Self::from_state_reporting(state, &|_, _, _| {})
+    }
+
+    /// [`Simulation::from_state`], reporting the progress of long preparations.
+    pub fn from_state_reporting(state: State, report: Report<'_>) -> Result<Self> {
         if state.version != STATE_VERSION {
             bail!(
                 "checkpoint format {} is not the supported {}",
@@ -225,7 +242,7 @@ impl Simulation {
             c.copy_from_slice(cell_tri);
         }
         tissue.mesh.restore().context("checkpoint mesh")?;
-        let (substrate, substrate_disk) = substrate_of(&scene);
+        let (substrate, substrate_disk) = substrate_of(&scene, report);
         if scene.has_mechanics() && state.step > scene.run.relax_steps + scene.run.steps {
             // A finished run's areas and perimeters, which its outputs are written
             // from: measured without repair (the last step measured these positions,

@@ -43,7 +43,18 @@ impl Field {
     /// prefix sums; rows run in parallel. Values are centred on their mean before
     /// summing so the prefix sums stay small and exact to ~1e-15.
     pub fn disk_average(&self, xi: f64) -> (Field, usize) {
+        self.disk_average_reporting(xi, &|_| {})
+    }
+
+    /// [`Field::disk_average`], calling `rows_done(k)` as output rows complete (`k`
+    /// of `n`, in no particular order): large averages take seconds to minutes.
+    pub fn disk_average_reporting(
+        &self,
+        xi: f64,
+        rows_done: &(dyn Fn(usize) + Sync),
+    ) -> (Field, usize) {
         let n = self.n;
+        let done = std::sync::atomic::AtomicUsize::new(0);
         let half = disk_half_widths(xi, self.tile);
         let count: usize = half.iter().map(|&w| 2 * w + 1).sum::<usize>() * 2 - (2 * half[0] + 1);
         let r = half.len() - 1;
@@ -78,6 +89,7 @@ impl Field {
                 }
                 *v = mean + s / count as f64;
             }
+            rows_done(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
         });
         (
             Field {
