@@ -353,6 +353,61 @@ fn shipped_scenes_are_valid() {
     assert_eq!(n, 4);
 }
 
+fn high_shape_index(p0: f64, dt: f64, relax: u64, steps: u64) -> Simulation {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=256",
+        &format!("tissue.shape_index={p0}"),
+        "disorder.kind=none",
+        "disorder.sigma=0",
+        &format!("run.dt={dt}"),
+        &format!("run.relax_steps={relax}"),
+        &format!("run.steps={steps}"),
+        &format!("run.msd_every={}", steps / 10),
+        "run.fit_from_step=0",
+    ]))
+    .unwrap();
+    run(&mut sim);
+    sim.tissue.validate().unwrap_or_else(|e| panic!("{e}"));
+    sim
+}
+
+fn mean_q(sim: &Simulation) -> f64 {
+    sim.samples.iter().map(|s| s.q).sum::<f64>() / sim.samples.len() as f64
+}
+
+/// At p0 = 5.5 the default time step moves cells across their neighbours' edges in
+/// every step: the mesh is rebuilt every step and the tissue never relaxes (q about
+/// 4.7). The run says so. With a time step ten times smaller rebuilds are rare and
+/// q follows p0, as in the fluid of Bi et al. 2016; ordinary scenes draw no warning.
+#[test]
+fn time_step_too_large_for_the_shape_index_is_reported() {
+    let hot = high_shape_index(5.5, 0.01, 20, 300);
+    let w = hot.warnings();
+    assert!(hot.counters.production_rebuilds > 250, "{:?}", hot.counters);
+    assert!(w.len() == 1 && w[0].contains("run.dt"), "{w:?}");
+    assert!(mean_q(&hot) < 5.0, "q {}", mean_q(&hot));
+
+    let cool = high_shape_index(5.5, 0.001, 4000, 2000);
+    assert!(
+        cool.counters.production_rebuilds < 2000 / 10,
+        "{:?}",
+        cool.counters
+    );
+    assert!(cool.warnings().is_empty(), "{:?}", cool.warnings());
+    assert!((mean_q(&cool) - 5.5).abs() < 0.05, "q {}", mean_q(&cool));
+
+    let ordinary = high_shape_index(3.85, 0.01, 20, 300);
+    assert!(ordinary.warnings().is_empty(), "{:?}", ordinary.warnings());
+    eprintln!(
+        "p0 5.5 dt 0.01: {:?} q {}; dt 0.001: {:?} q {}; p0 3.85: {:?}",
+        hot.counters,
+        mean_q(&hot),
+        cool.counters,
+        mean_q(&cool),
+        ordinary.counters
+    );
+}
+
 /// A time step far too large for the moduli stops the run with an error that says
 /// so, rather than continuing on garbage.
 #[test]

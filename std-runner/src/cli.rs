@@ -112,6 +112,9 @@ fn run(cli: Cli) -> Result<()> {
                 progress: !quiet,
             };
             let s = crate::run::run(scene, &opts)?;
+            for w in &s.warnings {
+                eprintln!("confluent: warning: {w}");
+            }
             println!(
                 "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
                 s.d,

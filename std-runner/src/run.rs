@@ -36,6 +36,9 @@ pub struct Summary {
     pub samples: usize,
     /// Edge flips, rebuilds and exact predicate calls of the mesh.
     pub mesh: crate::simulation::MeshCounters,
+    /// What makes the numbers suspect ([`Simulation::warnings`]); absent when empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// Mean and standard deviation of the substrate values the cells sit on, and the
     /// tiles in the averaging disk (substrate scenes).
     pub substrate: Option<SubstrateSummary>,
@@ -187,6 +190,7 @@ fn summarize(sim: &Simulation, wall: f64, steps_here: u64) -> Summary {
         },
         samples: sim.samples.len(),
         mesh: sim.counters,
+        warnings: sim.warnings(),
         substrate: sim.substrate.as_ref().map(|f| {
             let (mean, sd) = f.stats();
             SubstrateSummary {

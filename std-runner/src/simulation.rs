@@ -32,9 +32,16 @@ pub struct MeshCounters {
     pub flips: u64,
     /// Full rebuilds after a move inverted a triangle.
     pub rebuilds: u64,
+    /// Of `rebuilds`, those during production (after the relaxation). A step that
+    /// rebuilds reports no flips: the rebuild absorbs the topology changes.
+    #[serde(default)]
+    pub production_rebuilds: u64,
     /// Edges and triangles sent to the exact predicates by the filter.
     pub exact_tests: u64,
 }
+
+/// More production steps than one in this many rebuilding the mesh draws a warning.
+const REBUILD_WARNING_RATIO: u64 = 5;
 
 /// A running simulation.
 pub struct Simulation {
@@ -259,6 +266,33 @@ impl Simulation {
         }
     }
 
+    /// What makes this run's numbers suspect, in words (empty for a sound run).
+    ///
+    /// Continuous motion never inverts a Delaunay triangle (a flip always comes
+    /// first), so a rebuild means a step moved a cell across a neighbour's edge: a
+    /// discretisation event. At large shape indices (p0 above about 5) the tissue
+    /// fills with thin, nearly flat Delaunay triangles whose Voronoi vertices, and so
+    /// the forces, are very sensitive to the cells' positions; a time step too large
+    /// for them inverts triangles in most steps, keeps the tissue far from its
+    /// relaxed states (q well below p0) and pays a full rebuild every step.
+    pub fn warnings(&self) -> Vec<String> {
+        let relax = self.scene.run.relax_steps;
+        let production = self.step.saturating_sub(relax + 1);
+        let rebuilt = self.counters.production_rebuilds;
+        let mut w = Vec::new();
+        if rebuilt >= 10 && REBUILD_WARNING_RATIO * rebuilt > production {
+            w.push(format!(
+                "the mesh was rebuilt after {rebuilt} of {production} production steps: \
+                 moves inverted Delaunay triangles (cells crossed a neighbour's edge within \
+                 one step), so run.dt = {} is too large for these forces and q, D and the \
+                 energy are distorted; reduce run.dt (at shape index 5.5, 0.001 keeps \
+                 rebuilds rare)",
+                self.scene.run.dt
+            ));
+        }
+        w
+    }
+
     /// Total steps of the run: relaxation plus production.
     pub fn total_steps(&self) -> u64 {
         self.scene.run.relax_steps + self.scene.run.steps
@@ -355,6 +389,9 @@ impl Simulation {
                 self.counters.flips += u64::from(report.flips);
                 self.counters.exact_tests += u64::from(report.exact_tests);
                 self.counters.rebuilds += self.tissue.rebuilds - before;
+                if s > relax {
+                    self.counters.production_rebuilds += self.tissue.rebuilds - before;
+                }
                 self.tissue.forces().with_context(|| format!("step {s}"))?;
             }
             if s >= relax && (s - relax).is_multiple_of(every) {
