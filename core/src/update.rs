@@ -18,6 +18,12 @@ use crate::periodic::PeriodicBox;
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
 const MAX_FAN: usize = 64;
 
+/// A local refresh re-measures two triangles and three whole fans per flip: past one
+/// flip per this many triangles a full (vector) measure is cheaper. Both give the
+/// same bits. At p0 = 5.5 some 60-80 edges flip every step (near-T1 edges flipping
+/// back and forth), where refreshing took 60% of the step (measured by callgrind).
+const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
+
 /// Repairs the mesh for the cells' current positions and measures `area`,
 /// `perimeter` and the per-triangle records `sigma`.
 ///
@@ -110,7 +116,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     if report.flips == 0 {
         return Ok(report);
     }
-    let refreshed = !overflow && {
+    let few = report.flips as usize <= mesh.triangles().len() / REFRESH_TRIANGLES_PER_FLIP;
+    let refreshed = !overflow && few && {
         let (tri, adj, cell_tri) = (mesh.triangles(), mesh.adjacency(), mesh.cell_triangles());
         refresh(
             tri,
