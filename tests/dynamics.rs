@@ -365,6 +365,64 @@ fn shipped_scenes_are_valid() {
     assert_eq!(n, 4);
 }
 
+fn high_shape_index(p0: f64, dt: f64, relax: u64, steps: u64) -> Result<Simulation, String> {
+    let mut sim = Simulation::new(scene(&[
+        "tissue.cells=256",
+        &format!("tissue.shape_index={p0}"),
+        "disorder.kind=none",
+        &format!("run.dt={dt}"),
+        &format!("run.relax_steps={relax}"),
+        &format!("run.steps={steps}"),
+        &format!("run.msd_every={}", steps / 10),
+        "run.fit_from_step=0",
+    ]))
+    .unwrap();
+    let end = sim.total_steps() + 1;
+    sim.run_until(end, &mut no_hook())
+        .map_err(|e| format!("{e:#}"))?;
+    sim.tissue.validate().unwrap_or_else(|e| panic!("{e}"));
+    Ok(sim)
+}
+
+fn mean_q(sim: &Simulation) -> f64 {
+    sim.samples.iter().map(|s| s.q).sum::<f64>() / sim.samples.len() as f64
+}
+
+/// Above p0 of about 4.5 the relaxed tissue is full of thin triangles whose forces
+/// are far stiffer than the moduli. At p0 = 5.5 the default time step throws cells
+/// across their neighbours: the run stops and says to reduce run.dt. With dt ten
+/// times smaller and a real relaxation, rebuilds are rare and q follows p0, as in
+/// the fluid of Bi et al. 2016; a relaxation too short leaves the mesh rebuilt in
+/// most production steps, and the run warns. Ordinary scenes draw no warning.
+#[test]
+fn time_step_too_large_for_the_shape_index_is_reported() {
+    let hot = high_shape_index(5.5, 0.01, 20, 300).err().unwrap();
+    assert!(
+        hot.contains("blew up") && hot.contains("shape index") && hot.contains("reduce run.dt"),
+        "{hot}"
+    );
+
+    let cool = high_shape_index(5.5, 0.001, 4000, 2000).unwrap();
+    assert!(
+        cool.counters.production_rebuilds < 2000 / 5,
+        "{:?}",
+        cool.counters
+    );
+    assert!(cool.warnings().is_empty(), "{:?}", cool.warnings());
+    assert!((mean_q(&cool) - 5.5).abs() < 0.05, "q {}", mean_q(&cool));
+
+    let short = high_shape_index(5.5, 0.001, 200, 2000).unwrap();
+    let w = short.warnings();
+    assert!(
+        w.len() == 1 && w[0].contains("run.dt"),
+        "{w:?} {:?}",
+        short.counters
+    );
+
+    let ordinary = high_shape_index(3.85, 0.01, 20, 300).unwrap();
+    assert!(ordinary.warnings().is_empty(), "{:?}", ordinary.warnings());
+}
+
 /// A time step too large for the moduli (but not refused up front) stops the run
 /// with an error that names the step, the cell and the likely cause, rather than
 /// continuing on garbage.

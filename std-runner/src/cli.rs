@@ -173,15 +173,20 @@ fn run(cli: Cli) -> Result<()> {
                 progress: !quiet,
             };
             let line = match crate::run::run(scene.unwrap_or_default(), &opts)? {
-                Outcome::Ran(s) => format!(
-                    "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
-                    s.d,
-                    s.d_stderr,
-                    s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),
-                    s.cell_steps_per_second,
-                    s.wall_seconds,
-                    out.display()
-                ),
+                Outcome::Ran(s) => {
+                    for w in &s.warnings {
+                        say(&format!("confluent: warning: {w}"));
+                    }
+                    format!(
+                        "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
+                        s.d,
+                        s.d_stderr,
+                        s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),
+                        s.cell_steps_per_second,
+                        s.wall_seconds,
+                        out.display()
+                    )
+                }
                 Outcome::AlreadyFinished(s) => format!(
                     "the run in {} is finished (D = {}): nothing to do",
                     out.display(),

@@ -37,6 +37,9 @@ pub struct Summary {
     pub samples: usize,
     /// Edge flips, rebuilds and exact predicate calls of the mesh.
     pub mesh: crate::simulation::MeshCounters,
+    /// What makes the numbers suspect ([`Simulation::warnings`]); absent when empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// Mean and standard deviation of the substrate values the cells sit on, and the
     /// tiles in the averaging disk (substrate scenes).
     pub substrate: Option<SubstrateSummary>,
@@ -316,14 +319,17 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         }
         let cp = read_checkpoint(out)?;
         let report = preparing(opts.progress);
-        (Simulation::from_state_reporting(cp.state, &report)?, cp.wall_seconds)
+        (
+            Simulation::from_state_reporting(cp.state, &report)?,
+            cp.wall_seconds,
+        )
     } else {
         prepare_fresh(out, opts.force)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
-        let sim = Simulation::new_reporting(scene, &report)
-            .inspect_err(|e| record_failure(out, 0, e))?;
+        let sim =
+            Simulation::new_reporting(scene, &report).inspect_err(|e| record_failure(out, 0, e))?;
         (sim, 0.0)
     };
     let total = sim.total_steps() + 1;
@@ -428,6 +434,7 @@ fn summarize(sim: &Simulation, wall: f64) -> Summary {
         },
         samples: sim.samples.len(),
         mesh: sim.counters,
+        warnings: sim.warnings(),
         substrate: sim.substrate.as_ref().map(|f| {
             let (mean, sd) = f.stats();
             SubstrateSummary {

@@ -40,9 +40,16 @@ pub struct MeshCounters {
     pub flips: u64,
     /// Full rebuilds after a move inverted a triangle.
     pub rebuilds: u64,
+    /// Of `rebuilds`, those during production (after the relaxation). A step that
+    /// rebuilds reports no flips: the rebuild absorbs the topology changes.
+    #[serde(default)]
+    pub production_rebuilds: u64,
     /// Edges and triangles sent to the exact predicates by the filter.
     pub exact_tests: u64,
 }
+
+/// More production steps than one in this many rebuilding the mesh draws a warning.
+const REBUILD_WARNING_RATIO: u64 = 5;
 
 /// A running simulation.
 pub struct Simulation {
@@ -126,9 +133,8 @@ fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
         &mut rng,
     );
     let rows = raw.n;
-    let (field, n) = raw.disk_average_reporting(d.xi, &|k| {
-        report("averaging the substrate", k, rows)
-    });
+    let (field, n) =
+        raw.disk_average_reporting(d.xi, &|k| report("averaging the substrate", k, rows));
     (Some(field), n)
 }
 
@@ -292,6 +298,33 @@ impl Simulation {
         }
     }
 
+    /// What makes this run's numbers suspect, in words (empty for a sound run).
+    ///
+    /// Continuous motion never inverts a Delaunay triangle (a flip always comes
+    /// first), so a rebuild means a step moved a cell across a neighbour's edge: a
+    /// discretisation event. At large shape indices (p0 above about 5) the tissue
+    /// fills with thin, nearly flat Delaunay triangles whose Voronoi vertices, and so
+    /// the forces, are very sensitive to the cells' positions; a time step too large
+    /// for them inverts triangles in most steps, keeps the tissue far from its
+    /// relaxed states (q well below p0) and pays a full rebuild every step.
+    pub fn warnings(&self) -> Vec<String> {
+        let relax = self.scene.run.relax_steps;
+        let production = self.step.saturating_sub(relax + 1);
+        let rebuilt = self.counters.production_rebuilds;
+        let mut w = Vec::new();
+        if rebuilt >= 10 && REBUILD_WARNING_RATIO * rebuilt > production {
+            w.push(format!(
+                "the mesh was rebuilt after {rebuilt} of {production} production steps: \
+                 moves inverted Delaunay triangles (cells crossed a neighbour's edge within \
+                 one step), so run.dt = {} is too large for these forces and q, D and the \
+                 energy are distorted; reduce run.dt (at shape index 5.5, 0.001 keeps \
+                 rebuilds rare)",
+                self.scene.run.dt
+            ));
+        }
+        w
+    }
+
     /// Total steps of the run: relaxation plus production.
     pub fn total_steps(&self) -> u64 {
         self.scene.run.relax_steps + self.scene.run.steps
@@ -389,6 +422,9 @@ impl Simulation {
                 self.counters.flips += u64::from(report.flips);
                 self.counters.exact_tests += u64::from(report.exact_tests);
                 self.counters.rebuilds += self.tissue.rebuilds - before;
+                if s > relax {
+                    self.counters.production_rebuilds += self.tissue.rebuilds - before;
+                }
                 self.tissue.forces().map_err(|e| self.blew_up(e, s))?;
             }
             if s >= relax && (s - relax).is_multiple_of(every) {
@@ -445,9 +481,18 @@ impl Simulation {
             r.dt * m.mobility * (t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus);
         let cause = if r.relax_steps == 0 && s < 1000 {
             "production started from random positions (run.relax_steps = 0), where cells almost on top of each other feel huge forces: relax first".to_string()
+        } else if stiffness > 0.1 {
+            format!(
+                "the Euler step is unstable for these moduli (run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {stiffness:.2e}): reduce run.dt"
+            )
+        } else if t.shape_index > 4.4 {
+            format!(
+                "above a shape index of about 4.5 (tissue.shape_index = {}) the tissue is full of thin triangles whose forces are far stiffer than the moduli: reduce run.dt (0.001 suits p0 = 5.5)",
+                t.shape_index
+            )
         } else {
             format!(
-                "the Euler step is unstable for these moduli and speeds (run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {stiffness:.2e}, motility.v0 x run.dt = {:.2e}): reduce run.dt",
+                "the time step is too large for these forces and speeds (motility.v0 x run.dt = {:.2e}): reduce run.dt",
                 m.v0 * r.dt
             )
         };
