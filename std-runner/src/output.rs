@@ -1,84 +1,61 @@
-//! Run outputs, written atomically: each file goes to a temporary name in the same
-//! directory and is renamed into place, so a killed run never leaves a half-written
-//! file under a real name.
+//! Run outputs, written atomically: each file goes to a temporary file in the same
+//! directory, is flushed to disk, and is renamed into place, and the directory is
+//! flushed too; a killed run (or a crashed machine) never leaves a half-written file
+//! under a real name.
 
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
 
+/// Whether `name` is a temporary file [`write_atomic`] left behind for `file`.
+pub fn is_temporary_of(name: &str, file: &str) -> bool {
+    name.strip_prefix('.')
+        .and_then(|n| n.strip_prefix(file))
+        .is_some_and(|rest| rest.starts_with('.') && rest.ends_with(".tmp"))
+}
+
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = dir.join(format!(".{name}.tmp"));
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
-/// A NumPy `.npy` (format 1.0) file of little-endian f64 with the given shape.
-pub fn npy_f64(shape: &[usize], data: &[f64]) -> Vec<u8> {
-    assert_eq!(shape.iter().product::<usize>(), data.len());
-    let dims = match shape {
-        [n] => format!("({n},)"),
-        _ => format!(
-            "({})",
-            shape
-                .iter()
-                .map(|d| d.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
     };
-    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {dims}, }}");
-    // magic (6) + version (2) + length (2) + header + '\n' padded to 64 bytes
-    let total = 10 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - total % 64) % 64));
-    header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + 8 * data.len());
-    out.extend_from_slice(b"\x93NUMPY\x01\x00");
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    for v in data {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    out
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+    tmp.write_all(bytes)
+        .and_then(|()| tmp.as_file().sync_all())
+        .with_context(|| format!("writing {}", tmp.path().display()))?;
+    tmp.persist(path)
+        .map_err(|e| e.error)
+        .with_context(|| format!("renaming into {}", path.display()))?;
+    // The rename is durable only once the directory itself is on disk.
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("flushing {}", dir.display()))
 }
 
-/// Reads back a file written by [`npy_f64`]: `(shape, data)`.
-pub fn read_npy_f64(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f64>)> {
+/// A NumPy `.npy` file of little-endian f64 with the given shape (C order).
+pub fn npy_f64(shape: &[usize], data: &[f64]) -> Result<Vec<u8>> {
     anyhow::ensure!(
-        bytes.len() >= 10 && &bytes[..8] == b"\x93NUMPY\x01\x00",
-        "not a version 1.0 .npy file"
+        shape.iter().product::<usize>() == data.len(),
+        "npy shape {shape:?} does not match {} values",
+        data.len()
     );
-    let hlen = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let header = std::str::from_utf8(&bytes[10..10 + hlen])?;
-    anyhow::ensure!(header.contains("'descr': '<f8'"), "not little-endian f64");
-    let shape_txt = header
-        .split("'shape': (")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .context("no shape")?;
-    let shape: Vec<usize> = shape_txt
-        .split(',')
-        .filter(|s| !s.trim().is_empty())
-        .map(|s| s.trim().parse())
-        .collect::<Result<_, _>>()?;
-    let data: Vec<f64> = bytes[10 + hlen..]
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-        .collect();
-    anyhow::ensure!(
-        data.len() == shape.iter().product::<usize>(),
-        "data does not match the shape"
-    );
-    Ok((shape, data))
+    use npyz::WriterBuilder;
+    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+    let mut out = Vec::with_capacity(128 + 8 * data.len());
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&shape)
+        .writer(&mut out)
+        .begin_nd()?;
+    w.extend(data.iter().copied())?;
+    w.finish()?;
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -86,17 +63,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn npy_header_is_aligned_and_round_trips() {
+    fn npy_round_trips_through_the_reader() {
         for shape in [vec![5usize], vec![3, 2], vec![0]] {
             let data: Vec<f64> = (0..shape.iter().product::<usize>())
-                .map(|i| i as f64 * 0.1)
+                .map(|i| i as f64 * 0.1 - 1e-300)
                 .collect();
-            let b = npy_f64(&shape, &data);
-            let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
-            assert_eq!((10 + hlen) % 64, 0);
-            assert_eq!(b[10 + hlen - 1], b'\n');
-            assert_eq!(read_npy_f64(&b).unwrap(), (shape, data));
+            let b = npy_f64(&shape, &data).unwrap();
+            assert_eq!(&b[..6], b"\x93NUMPY");
+            let f = npyz::NpyFile::new(&b[..]).unwrap();
+            let s: Vec<usize> = f.shape().iter().map(|&d| d as usize).collect();
+            assert_eq!(s, shape);
+            assert_eq!(f.into_vec::<f64>().unwrap(), data);
         }
+        assert!(npy_f64(&[3], &[1.0]).is_err());
     }
 
     #[test]
@@ -107,7 +86,11 @@ mod tests {
         write_atomic(&p, b"one").unwrap();
         write_atomic(&p, b"two").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        assert!(!dir.join(".a.txt.tmp").exists());
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(left.len(), 1, "no temporary file is left");
+        assert!(is_temporary_of(".a.txt.Xy12ab.tmp", "a.txt"));
+        assert!(!is_temporary_of(".a.txt", "a.txt") && !is_temporary_of("a.txt.x.tmp", "a.txt"));
+        assert!(write_atomic(&dir.join("missing/b.txt"), b"x").is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

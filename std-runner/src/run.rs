@@ -1,7 +1,7 @@
 //! `confluent run`: relax, produce, record.
 
 use crate::config::Scene;
-use crate::output::{npy_f64, write_atomic};
+use crate::output::{is_temporary_of, npy_f64, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
@@ -184,9 +184,7 @@ pub fn inspect(out: &Path) -> Result<Folder> {
             .to_string_lossy()
             .into_owned();
         // Temporary files of an interrupted atomic write.
-        let ours_tmp = name.starts_with('.')
-            && name.ends_with(".tmp")
-            && RUN_FILES.iter().any(|f| name == format!(".{f}.tmp"));
+        let ours_tmp = RUN_FILES.iter().any(|f| is_temporary_of(&name, f));
         if !ours_tmp {
             names.push(name);
         }
@@ -467,13 +465,13 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
     let c = &sim.tissue.cells;
     let n = c.x.len();
     let positions: Vec<f64> = c.x.iter().zip(&c.y).flat_map(|(&x, &y)| [x, y]).collect();
-    write_atomic(&out.join("positions.npy"), &npy_f64(&[n, 2], &positions))?;
-    write_atomic(&out.join("p0.npy"), &npy_f64(&[n], &c.p0))?;
+    write_atomic(&out.join("positions.npy"), &npy_f64(&[n, 2], &positions)?)?;
+    write_atomic(&out.join("p0.npy"), &npy_f64(&[n], &c.p0)?)?;
     if mechanics {
-        write_atomic(&out.join("area.npy"), &npy_f64(&[n], &c.area))?;
-        write_atomic(&out.join("perimeter.npy"), &npy_f64(&[n], &c.perimeter))?;
+        write_atomic(&out.join("area.npy"), &npy_f64(&[n], &c.area)?)?;
+        write_atomic(&out.join("perimeter.npy"), &npy_f64(&[n], &c.perimeter)?)?;
     }
-    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta))
+    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta)?)
 }
 
 /// A progress bar on a terminal, a line per 10% otherwise; counts steps as the
