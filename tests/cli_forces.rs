@@ -115,7 +115,7 @@ fn errors_name_the_problem() {
     }
     let e = err(&crowded);
     assert!(
-        e.contains("too few cells for a periodic box") || e.contains("degenerate"),
+        e.contains("Delaunay neighbours across half the box or more") && !e.contains("too few"),
         "{e}"
     );
 }

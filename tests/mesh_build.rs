@@ -1,8 +1,9 @@
 //! The periodic triangulation against an independent oracle, and its invariants.
 
 use confluent::Tissue;
-use confluent_core::{MeshError, Moduli};
-use confluent_suite::{Points, Rng, mesh_triangles, oracle_triangles};
+use confluent_core::mesh::EDGE_LIMIT;
+use confluent_core::{MeshError, Moduli, PeriodicBox};
+use confluent_suite::{Points, Rng, mesh_triangles, oracle, oracle_triangles};
 
 fn try_tissue(p: &Points) -> Result<Tissue, MeshError> {
     Tissue::new(
@@ -17,24 +18,122 @@ fn try_tissue(p: &Points) -> Result<Tissue, MeshError> {
 #[test]
 fn uniform_points_match_oracle() {
     let mut rng = Rng::new(1);
-    let mut refused = 0;
     for case in 0..400 {
         let n = [64, 256, 500, 1000][case % 4];
         let p = Points::uniform(n, &mut rng);
-        match try_tissue(&p) {
-            Ok(t) => {
-                t.validate().unwrap();
-                assert_eq!(mesh_triangles(&t), oracle_triangles(&p), "case {case}");
+        let t = try_tissue(&p).unwrap_or_else(|e| panic!("case {case} (N = {n}): {e}"));
+        t.validate().unwrap();
+        assert_eq!(mesh_triangles(&t), oracle_triangles(&p), "case {case}");
+    }
+}
+
+/// Small uniform sets: a set is accepted exactly when its periodic Delaunay
+/// triangulation (by the oracle) has every edge spanning less than the limit, and is
+/// then triangulated exactly; the others are refused naming one of their long edges.
+/// Nearly every set of 32 cells (box side 5.7) qualifies, and every larger one.
+#[test]
+fn small_uniform_sets_are_accepted_exactly() {
+    let mut rng = Rng::new(7);
+    for (n, tries, needed) in [
+        (32, 500, 450),
+        (64, 400, 400),
+        (100, 300, 300),
+        (256, 100, 100),
+    ] {
+        let mut accepted = 0;
+        for case in 0..tries {
+            let p = Points::uniform(n, &mut rng);
+            let o = oracle(&p);
+            let short = o.all_shorter_than(EDGE_LIMIT);
+            match try_tissue(&p) {
+                Ok(t) => {
+                    assert!(
+                        short,
+                        "N = {n} case {case}: accepted with spans {:?}",
+                        o.max_span()
+                    );
+                    t.validate().unwrap();
+                    assert_eq!(mesh_triangles(&t), o.triangles, "N = {n} case {case}");
+                    accepted += 1;
+                }
+                Err(MeshError::EdgeTooLong { a, b }) => {
+                    assert!(
+                        o.has_long_edge(a, b, EDGE_LIMIT),
+                        "N = {n} case {case}: refused for edge {a}-{b}; oracle spans {:?}",
+                        o.max_span()
+                    );
+                }
+                Err(e) => panic!("N = {n} case {case}: {e}"),
             }
-            Err(MeshError::EdgeTooLong { .. }) => refused += 1,
-            Err(e) => panic!("case {case}: {e}"),
+        }
+        eprintln!("N = {n}: accepted {accepted} / {tries}");
+        assert!(accepted >= needed, "N = {n}: accepted {accepted} / {tries}");
+    }
+}
+
+/// The smallest perfect lattices: hexagonal ones of 16 and 20 cells (edges a quarter
+/// and a fifth of the box) and the 4 x 4 square lattice (co-circular everywhere), and
+/// the same shaken a little, against the oracle.
+#[test]
+fn smallest_lattices_are_accepted() {
+    let mut rng = Rng::new(9);
+    for p in [
+        Points::hexagonal(4, 4),
+        Points::hexagonal(5, 4),
+        Points::hexagonal(4, 6),
+        Points::square(4),
+        Points::square(5),
+    ] {
+        let mut t = try_tissue(&p).unwrap_or_else(|e| panic!("N = {}: {e}", p.len()));
+        t.validate().unwrap();
+        assert_eq!(t.repair().unwrap().flips, 0);
+        assert_eq!(t.update().unwrap().flips, 0);
+        t.validate().unwrap();
+        for amp in [1e-6, 1e-3, 0.05] {
+            let q = Points {
+                bx: p.bx,
+                x: p.x.clone(),
+                y: p.y.clone(),
+            }
+            .jitter(amp, &mut rng);
+            let t = try_tissue(&q).unwrap_or_else(|e| panic!("N = {} amp {amp}: {e}", q.len()));
+            t.validate().unwrap();
+            assert_eq!(
+                mesh_triangles(&t),
+                oracle_triangles(&q),
+                "N = {} amp {amp}",
+                q.len()
+            );
         }
     }
-    eprintln!("refused {refused}");
-    assert!(
-        refused < 120,
-        "only small uniform sets may be refused ({refused})"
-    );
+}
+
+/// A real configuration whose periodic Delaunay triangulation has edges spanning more
+/// than half the box (and less than a whole one): 64 cells in a box of side 8 with an
+/// empty band 4.5 wide. It is refused naming one of those edges.
+#[test]
+fn gap_of_half_the_box_is_refused() {
+    let mut rng = Rng::new(10);
+    let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    while x.len() < 64 {
+        let (u, v) = (8.0 * rng.uniform(), 8.0 * rng.uniform());
+        if !(1.0..5.5).contains(&u) {
+            x.push(u);
+            y.push(v);
+        }
+    }
+    let p = Points { bx, x, y };
+    let o = oracle(&p);
+    let (sx, sy) = o.max_span();
+    assert!(sx > 0.5 && sx < 0.9 && sy < 0.5, "spans {sx} {sy}");
+    match try_tissue(&p) {
+        Err(e @ MeshError::EdgeTooLong { a, b }) => {
+            assert!(o.has_long_edge(a, b, 0.5), "edge {a}-{b}");
+            assert!(e.to_string().contains("half the box"), "{e}");
+        }
+        other => panic!("{:?}", other.err()),
+    }
 }
 
 /// Lattices shaken by amounts from 1e-12 to 1e-2: nearly co-circular everywhere.
@@ -120,22 +219,45 @@ fn exact_lattices_are_valid_and_stable() {
 }
 
 /// Cells exactly on the box's edges and corners, whose images sit exactly on the
-/// band's edges.
+/// band's edges: all accepted, valid and stable. Cells closer to each other than the
+/// rounding of their images' coordinates (`1e-16` against a box of 16) cannot be
+/// told apart and are refused as coincident, never given a wrong mesh.
 #[test]
 fn cells_on_the_boundary() {
     let mut rng = Rng::new(4);
-    for _ in 0..50 {
+    let mut refused = (0, 0);
+    for case in 0..50 {
         let mut p = Points::uniform(256, &mut rng);
         let l = p.bx.lx();
-        let edge = [0.0, f64::EPSILON, l - l * f64::EPSILON, 0.5 * l];
+        let edge = [0.0, 0.25 * l, l - l * f64::EPSILON, 0.5 * l];
         for i in 0..16 {
             p.x[i] = edge[i % 4];
             p.y[i] = edge[i / 4];
         }
-        if let Ok(t) = try_tissue(&p) {
-            t.validate().unwrap();
+        let mut t = try_tissue(&p).unwrap_or_else(|e| panic!("case {case}: {e}"));
+        t.validate().unwrap();
+        assert_eq!(t.repair().unwrap().flips, 0);
+        assert_eq!(t.update().unwrap().flips, 0);
+        // Three cells within 4e-15 of the corner, two within 2e-16 of each other.
+        let near = [0.0, f64::EPSILON, l - l * f64::EPSILON, 0.5 * l];
+        for i in 0..16 {
+            p.x[i] = near[i % 4];
+            p.y[i] = near[i / 4];
+        }
+        match try_tissue(&p) {
+            Ok(mut t) => {
+                t.validate().unwrap();
+                assert_eq!(t.repair().unwrap().flips, 0);
+                refused.1 += 1;
+            }
+            Err(MeshError::Duplicate { .. }) => refused.0 += 1,
+            Err(e) => panic!("case {case}: {e}"),
         }
     }
+    eprintln!(
+        "near-coincident cells: refused {}, accepted {}",
+        refused.0, refused.1
+    );
 }
 
 #[test]
@@ -193,21 +315,18 @@ fn bad_inputs_get_named_errors() {
             .map(|i| (i / 7) as f64 + 0.13 * (i % 5) as f64)
             .collect(),
     };
+    // Refused as spanning half the box, never as "too few cells".
     let e = try_tissue(&sparse).err();
-    assert!(
-        matches!(
-            e,
-            Some(MeshError::EdgeTooLong { .. } | MeshError::Degenerate { .. })
-        ),
-        "{e:?}"
-    );
+    assert!(matches!(e, Some(MeshError::EdgeTooLong { .. })), "{e:?}");
+    assert!(!e.unwrap().to_string().contains("too few"));
     // All cells on one line: no triangulation with short edges exists.
     let line = Points {
         bx: confluent_core::PeriodicBox::new(10.0, 10.0).unwrap(),
         x: (0..100).map(|i| 0.1 * i as f64).collect(),
         y: vec![5.0; 100],
     };
-    assert!(try_tissue(&line).is_err());
+    let e = try_tissue(&line).err();
+    assert!(matches!(e, Some(MeshError::EdgeTooLong { .. })), "{e:?}");
     assert!(confluent_core::PeriodicBox::new(0.0, 1.0).is_err());
     assert!(confluent_core::PeriodicBox::new(f64::NAN, 1.0).is_err());
 }

@@ -3,7 +3,7 @@
 //! triangulation is unique, so repair and build must agree exactly).
 
 use confluent::Tissue;
-use confluent_core::Moduli;
+use confluent_core::{MeshError, Moduli};
 use confluent_suite::{Points, Rng, mesh_triangles};
 
 fn fresh(t: &Tissue) -> Tissue {
@@ -72,7 +72,7 @@ fn large_moves_invert_and_recover() {
                 Ok(_) => {}
                 // A large move can open a hole too wide for the box; the refusal is
                 // the correct answer and the next move may close it.
-                Err(confluent_core::MeshError::EdgeTooLong { .. }) => continue,
+                Err(MeshError::EdgeTooLong { .. }) => continue,
                 Err(e) => panic!("case {case} step {step}: {e}"),
             }
             t.validate().unwrap();
@@ -193,4 +193,95 @@ fn filter_is_safe_near_degeneracy() {
         exact > 1000,
         "the filter should have deferred many edges ({exact})"
     );
+}
+
+/// A uniform random tissue of `n` cells that the mesh accepts.
+fn small_tissue(n: usize, rng: &mut Rng) -> Tissue {
+    loop {
+        let p = Points::uniform(n, rng);
+        if let Ok(t) = Tissue::new(p.bx, p.x, p.y, vec![3.8; n], Moduli::default()) {
+            return t;
+        }
+    }
+}
+
+/// Small systems, where edges span up to half the box and a quadrilateral's far apex
+/// can be most of a box from its base: after every move the repaired mesh is the
+/// fresh build, or both refuse (an edge of half the box or more).
+#[test]
+fn small_systems_repair_to_the_fresh_build() {
+    let mut rng = Rng::new(25);
+    let (mut flips, mut refused, mut rebuilds, mut checked) = (0, 0, 0, 0);
+    for case in 0..60 {
+        let n = [32, 40, 48, 64][case % 4];
+        let amp = [0.03, 0.1, 0.3][case % 3];
+        let mut t = small_tissue(n, &mut rng);
+        for step in 0..60 {
+            move_all(&mut t, &mut rng, amp);
+            let fresh = Tissue::new(
+                t.bx,
+                t.cells.x.clone(),
+                t.cells.y.clone(),
+                t.cells.p0.clone(),
+                Moduli::default(),
+            );
+            let repaired = t.repair();
+            match (repaired, fresh) {
+                (Ok(r), Ok(f)) => {
+                    flips += r.flips;
+                    t.validate().unwrap();
+                    assert_eq!(
+                        mesh_triangles(&t),
+                        mesh_triangles(&f),
+                        "case {case} step {step}"
+                    );
+                    checked += 1;
+                }
+                (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => {
+                    refused += 1;
+                    break;
+                }
+                (r, f) => panic!("case {case} step {step}: repair {r:?}, build {:?}", f.err()),
+            }
+        }
+        rebuilds += t.rebuilds;
+    }
+    eprintln!("checked {checked}, flips {flips}, rebuilds {rebuilds}, refused {refused}");
+    assert!(
+        checked > 2000 && flips > 5000,
+        "checked {checked}, flips {flips}"
+    );
+}
+
+/// The filtered update on small systems: the same mesh and bits as an exact repair
+/// followed by a full measure.
+#[test]
+fn small_systems_update_equals_repair_and_measure() {
+    let mut rng = Rng::new(26);
+    let mut flips = 0;
+    for case in 0..40 {
+        let n = [32, 48, 64, 64][case % 4];
+        let mut a = small_tissue(n, &mut rng);
+        let mut b = fresh(&a);
+        for _ in 0..60 {
+            let amp = [0.01, 0.05, 0.2][case % 3];
+            let moves: Vec<(f64, f64)> = (0..a.len())
+                .map(|_| (amp * rng.normal(), amp * rng.normal()))
+                .collect();
+            shift(&mut a, &moves);
+            shift(&mut b, &moves);
+            let (ra, rb) = (a.update(), b.repair());
+            match (ra, rb) {
+                (Ok(r), Ok(_)) => flips += r.flips,
+                (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => break,
+                (ra, rb) => panic!("case {case}: update {ra:?}, repair {rb:?}"),
+            }
+            confluent_core::geometry::measure(&b.mesh, &b.bx, &mut b.cells, &mut b.sigma).unwrap();
+            assert_eq!(a.mesh.triangles(), b.mesh.triangles(), "case {case}");
+            assert_eq!(a.cells.area, b.cells.area);
+            assert_eq!(a.cells.perimeter, b.cells.perimeter);
+            assert_eq!(a.sigma, b.sigma);
+        }
+    }
+    assert!(flips > 2000, "flips {flips}");
 }

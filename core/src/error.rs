@@ -44,23 +44,29 @@ pub enum MeshError {
         /// Cell index.
         cell: u32,
     },
-    /// Two cells sit at the same point (possibly through a periodic image).
+    /// Two cells sit at the same point (possibly through a periodic image), or closer
+    /// than the rounding of their images' coordinates (about `ε L`), which the build
+    /// cannot tell apart.
     Duplicate {
         /// First cell.
         a: u32,
         /// Second cell.
         b: u32,
     },
-    /// A Delaunay edge spans [`crate::mesh::EDGE_LIMIT`] of the box or more in x or y,
-    /// so minimum-image geometry would be ambiguous: too few cells for a box of this
-    /// size, or cells crowded into part of it.
+    /// A Delaunay edge spans half the box or more in x or y
+    /// ([`crate::mesh::EDGE_LIMIT`]), so its minimum image is another copy of it and
+    /// the periodic geometry is ambiguous: the cells leave a gap that wide (crowded
+    /// into part of the box, or too sparse for it).
     EdgeTooLong {
         /// One end of the edge.
         a: u32,
         /// Other end.
         b: u32,
     },
-    /// A triangle is flat or inverted after a move: edge flips cannot repair it.
+    /// Edge flips cannot repair the mesh after a move: a triangle is flat or
+    /// inverted, or a triangle (or the new edge of a flip) would span half the box or
+    /// more, where minimum images are ambiguous. Rebuild the mesh: the planar build
+    /// decides, from explicit periodic images, whether the cells can be triangulated.
     Inverted {
         /// Triangle index.
         triangle: u32,
@@ -123,12 +129,12 @@ impl fmt::Display for MeshError {
             }
             MeshError::EdgeTooLong { a, b } => write!(
                 f,
-                "Delaunay edge {a}-{b} spans {}% of the box or more: too few cells for this box, or cells crowded into part of it",
-                crate::mesh::EDGE_LIMIT * 100.0
+                "Delaunay edge {a}-{b} spans half the box or more in x or y, where periodic images are ambiguous: the cells leave a gap that wide (crowded into part of the box)"
             ),
-            MeshError::Inverted { triangle } => {
-                write!(f, "triangle {triangle} is flat or inverted after the move")
-            }
+            MeshError::Inverted { triangle } => write!(
+                f,
+                "edge flips cannot repair the mesh after the move at triangle {triangle} (flat, inverted, or spanning half the box): rebuild it"
+            ),
             MeshError::FlipLimit { flips } => {
                 write!(f, "Delaunay repair did not converge after {flips} flips")
             }

@@ -15,10 +15,10 @@
 //! Triangle `t` stores `sigma[t] = [σ_0, σ_1, σ_2, slack]`, `σ_m` for its edge `m`
 //! (from vertex `m` to `m + 1`), and `slack`, a rigorous bound on the error of each
 //! `σ_m` against the exact value for the canonical-frame coordinates the predicates
-//! use (infinite when the triangle is nearly flat or has a long edge). An edge whose
-//! computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is certainly
-//! locally Delaunay, so [`crate::update`] needs the exact predicates only for the
-//! rare edges within rounding of co-circular.
+//! use (infinite when the triangle is nearly flat or spans nearly half the box). An
+//! edge whose computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is
+//! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
+//! for the rare edges within rounding of co-circular.
 
 use crate::cells::Cells;
 use crate::error::MeshError;

@@ -21,8 +21,10 @@ const MAX_FAN: usize = 64;
 /// Repairs the mesh for the cells' current positions and measures `area`,
 /// `perimeter` and the per-triangle records `sigma`.
 ///
-/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the mesh is unchanged and
-/// the caller rebuilds it (then calls `update` again). `stack` is scratch of any
+/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller rebuilds the
+/// mesh (then calls `update` again); the mesh is unchanged, or, when a flip would
+/// have made an edge spanning half the box, a valid triangulation that is not yet
+/// Delaunay, with `area`, `perimeter` and `sigma` stale. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
 pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &mut Mesh<T, C>,
@@ -48,6 +50,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         ..RepairReport::default()
     };
     // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
+    // Checking these exactly makes every triangle's minimum images consistent before
+    // any flip, which `Flipper` relies on to place a quadrilateral's far apex.
     report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
     // Candidates: edges where this side's σ is within its slack. An edge whose two σ
     // both exceed their triangles' slacks is certain (the sum exceeds the sum), so

@@ -171,10 +171,9 @@ pub fn forces_report(text: &str, name: &str, moduli: Moduli) -> Result<String> {
             confluent_core::mesh::MIN_CELLS
         ),
         MeshError::EdgeTooLong { a, b } => anyhow::anyhow!(
-            "in {name}: too few cells for a periodic box of this size: the cells on lines {} and {} are Delaunay neighbours across {}% of the box or more",
+            "in {name}: the cells on lines {} and {} are Delaunay neighbours across half the box or more in x or y, where the periodic images are ambiguous: the cells leave a gap that wide (crowded into part of the box)",
             line_of(a),
-            line_of(b),
-            confluent_core::mesh::EDGE_LIMIT * 100.0
+            line_of(b)
         ),
         other => anyhow::anyhow!("in {name}: {other}"),
     })?;

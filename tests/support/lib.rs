@@ -99,6 +99,18 @@ impl Points {
         self
     }
 
+    /// The same points in a box scaled by `s`, positions rounded and wrapped.
+    pub fn scaled(&self, s: f64) -> Self {
+        let bx = PeriodicBox::new(s * self.bx.lx(), s * self.bx.ly()).unwrap();
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for (&xi, &yi) in self.x.iter().zip(&self.y) {
+            let (a, b) = bx.wrap(s * xi, s * yi);
+            x.push(a);
+            y.push(b);
+        }
+        Self { bx, x, y }
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.x.len()
@@ -136,14 +148,55 @@ impl HasPosition for Vertex {
     }
 }
 
-/// The periodic Delaunay triangles computed by `spade` on the points replicated
-/// 3 x 3, as cell triples rotated to start at their lowest index, sorted.
+/// The periodic Delaunay triangulation computed by `spade` on enough periodic copies
+/// of the points, with the span of every edge.
+pub struct Oracle {
+    /// Cell triples rotated to start at their lowest index, sorted.
+    pub triangles: Vec<[u32; 3]>,
+    /// Every edge (once per triangle side) as `(a, b, span_x, span_y)`, `a < b`, the
+    /// spans as fractions of the box's sides.
+    pub edges: Vec<(u32, u32, f64, f64)>,
+}
+
+impl Oracle {
+    /// The largest span of an edge along x and along y, as fractions of the box.
+    pub fn max_span(&self) -> (f64, f64) {
+        self.edges
+            .iter()
+            .fold((0.0, 0.0), |m, e| (e.2.max(m.0), e.3.max(m.1)))
+    }
+
+    /// Whether every edge spans less than `limit` of the box along x and along y.
+    pub fn all_shorter_than(&self, limit: f64) -> bool {
+        let (sx, sy) = self.max_span();
+        sx < limit && sy < limit
+    }
+
+    /// Whether cells `a` and `b` are joined by an edge spanning `limit` of the box or
+    /// more along x or y.
+    pub fn has_long_edge(&self, a: u32, b: u32, limit: f64) -> bool {
+        let (a, b) = (a.min(b), a.max(b));
+        self.edges
+            .iter()
+            .any(|e| (e.0, e.1) == (a, b) && (e.2 >= limit || e.3 >= limit))
+    }
+}
+
+/// The periodic Delaunay triangulation of `p` by `spade`, on the points replicated
+/// 5 x 5 for fewer than 256 points and 3 x 3 above. An empty circle of a periodic set
+/// has a radius below half the box's diagonal, so for boxes of aspect below √3 five
+/// copies a side hold every circumcircle through a point of the box, whatever its
+/// edges span; random sets of 256 points or more have no empty circle near the box
+/// size.
+/// The triangles kept are those whose lowest-indexed vertex is an original.
 /// Valid only for point sets in general position (spade breaks ties its own way).
-pub fn oracle_triangles(p: &Points) -> Vec<[u32; 3]> {
+pub fn oracle(p: &Points) -> Oracle {
     let (lx, ly) = (p.bx.lx(), p.bx.ly());
-    let mut verts = Vec::with_capacity(9 * p.len());
-    for kx in -1..=1 {
-        for ky in -1..=1 {
+    let reps: i32 = if p.len() < 256 { 2 } else { 1 };
+    let side = (2 * reps + 1) as usize;
+    let mut verts = Vec::with_capacity(side * side * p.len());
+    for kx in -reps..=reps {
+        for ky in -reps..=reps {
             for i in 0..p.len() {
                 verts.push(Vertex {
                     pos: Point2::new(p.x[i] + kx as f64 * lx, p.y[i] + ky as f64 * ly),
@@ -154,17 +207,33 @@ pub fn oracle_triangles(p: &Points) -> Vec<[u32; 3]> {
         }
     }
     let dt: DelaunayTriangulation<Vertex> = DelaunayTriangulation::bulk_load(verts).unwrap();
-    let mut out = Vec::new();
+    let mut triangles = Vec::new();
+    let mut edges = Vec::new();
     for f in dt.inner_faces() {
         let v = f.vertices();
         let d = [v[0].data(), v[1].data(), v[2].data()];
         let lowest = (0..3).min_by_key(|&k| d[k].cell).unwrap();
-        if d[lowest].primary {
-            out.push(canonical([d[0].cell, d[1].cell, d[2].cell]));
+        if !d[lowest].primary {
+            continue;
+        }
+        triangles.push(canonical([d[0].cell, d[1].cell, d[2].cell]));
+        for m in 0..3 {
+            let (a, b) = (d[m], d[(m + 1) % 3]);
+            edges.push((
+                a.cell.min(b.cell),
+                a.cell.max(b.cell),
+                (b.pos.x - a.pos.x).abs() / lx,
+                (b.pos.y - a.pos.y).abs() / ly,
+            ));
         }
     }
-    out.sort_unstable();
-    out
+    triangles.sort_unstable();
+    Oracle { triangles, edges }
+}
+
+/// The triangles of [`oracle`].
+pub fn oracle_triangles(p: &Points) -> Vec<[u32; 3]> {
+    oracle(p).triangles
 }
 
 /// A triangle rotated to start at its lowest index (orientation kept).

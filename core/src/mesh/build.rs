@@ -124,9 +124,9 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Builds the periodic Delaunay triangulation of the cells at `(x, y)`.
     ///
     /// Positions must be finite and wrapped into the box. Errors name the problem:
-    /// coincident cells, a configuration whose Delaunay edges span too much of the
-    /// box (too few cells for its size, see [`super::EDGE_LIMIT`]), or a workspace too small for the images the
-    /// build needs. On error the mesh is left unbuilt.
+    /// coincident cells, a Delaunay edge spanning half the box or more
+    /// ([`MeshError::EdgeTooLong`], see [`super::EDGE_LIMIT`]), or a workspace too
+    /// small for the images the build needs. On error the mesh is left unbuilt.
     pub fn build(
         &mut self,
         bx: &PeriodicBox,
@@ -159,7 +159,20 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             }
             match self.try_build(bx, x, y, ws, margin) {
                 Ok(planar_points) => {
-                    let flips = self.repair(bx, x, y, ws.stack)?.flips;
+                    // The fold checked every triangle, so a complaint here means the
+                    // planar and torus predicates disagree.
+                    let flips = match self.repair(bx, x, y, ws.stack) {
+                        Ok(r) => r.flips,
+                        Err(e) => {
+                            self.set_ready(false);
+                            return Err(match e {
+                                MeshError::Inverted { .. } => MeshError::Degenerate {
+                                    reason: "the folded triangulation is inconsistent on the torus",
+                                },
+                                e => e,
+                            });
+                        }
+                    };
                     return Ok(BuildReport {
                         margin,
                         planar_points,
@@ -171,8 +184,11 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                     margin = (2.0 * margin).min(max_margin);
                 }
                 Err(Attempt::WidenMargin) => {
+                    // An empty circle of a periodic set is narrower than the box's
+                    // diagonal, so images two boxes wide hold every one: only
+                    // inconsistent rounding ends here.
                     return Err(MeshError::Degenerate {
-                        reason: "empty circles wider than the box: too few cells for this box",
+                        reason: "no periodic triangulation found with images two boxes wide",
                     });
                 }
                 Err(Attempt::Fail(e)) => return Err(e),

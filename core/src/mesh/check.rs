@@ -84,7 +84,8 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// vertex indices in range and distinct per triangle; adjacency symmetric with
     /// matching edge ends; each cell's triangles forming one closed fan (so the
     /// triangles number `2N`, the edges `3N`, and Euler's characteristic is zero);
-    /// every triangle counter-clockwise with edges shorter than [`super::EDGE_LIMIT`]; the
+    /// every triangle counter-clockwise with edges (measured in its frame) spanning
+    /// less than [`super::EDGE_LIMIT`], half the box; the
     /// triangle areas summing to the box area (the torus is covered once); every edge
     /// locally Delaunay under the tie rule. On a once-covered torus, locally Delaunay
     /// everywhere means every circumcircle is empty. Costs O(N).

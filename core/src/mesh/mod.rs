@@ -12,12 +12,16 @@
 //! - `cell_triangle[i]`: one triangle incident on cell `i`, the start of walks around
 //!   it.
 //!
-//! Geometry is minimum-image: every predicate and kernel measures its points from
-//! one base point at most two Delaunay edges away (a triangle from its lowest vertex,
-//! an in-circle test from the lowest of the quadrilateral's four), so with every edge
-//! spanning less than [`EDGE_LIMIT`] = a quarter of the box in x and in y, each
-//! displacement is under half a box and its minimum image is the right one.
-//! `build`, `repair` and `validate` check the limit.
+//! Geometry is per-edge minimum image: every Delaunay edge spans less than
+//! [`EDGE_LIMIT`] (half the box, less a rounding margin) in x and in y, so the
+//! minimum image of its two ends is its own vector. Every predicate and kernel
+//! measures its points from one base point: a triangle from its lowest vertex, an
+//! in-circle test from the lowest of the quadrilateral's four. Cells sharing an edge
+//! with the base take their minimum image; the one apex two edges from it (when the
+//! base is the other apex) takes the periodic copy nearest the sum of the two edges.
+//! `build` and `validate` refuse configurations beyond the limit; `repair` and
+//! [`crate::update::update`] ask for a rebuild ([`MeshError::Inverted`]) when a move
+//! or a flip would cross it, and the build decides from explicit images.
 
 mod build;
 mod check;
@@ -32,8 +36,8 @@ pub use repair::RepairReport;
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
 
-/// Smallest number of cells accepted. Far fewer cells than this cannot satisfy the
-/// edge condition anyway; the geometric check is the real criterion.
+/// Smallest number of cells accepted: a floor, not the criterion. Whether cells can
+/// be triangulated is the geometric check (every edge under half the box).
 pub const MIN_CELLS: usize = 16;
 
 /// Marks a missing neighbour (only inside the planar build).
@@ -286,7 +290,8 @@ impl Iterator for Neighbors<'_> {
     }
 }
 
-/// Minimum-image coordinates of cells `v` relative to cell `base`.
+/// Minimum-image coordinates of cells `v` relative to cell `base`: the right image
+/// when `v` and `base` share a Delaunay edge (it spans less than half the box).
 #[inline]
 pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> (f64, f64) {
     let (b, v) = (base as usize, v as usize);
@@ -294,9 +299,13 @@ pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> 
 }
 
 /// Largest span of a Delaunay edge, in x and in y, as a fraction of the box side.
-/// Two edges then span less than half the box: the in-circle frame, based at the
-/// lowest of a quadrilateral's four cells, reaches the opposite corner unambiguously.
-pub const EDGE_LIMIT: f64 = 0.25;
+///
+/// An edge spanning less than half the box has one image within half a box, so its
+/// minimum image is right. The margin below one half covers rounding: frame
+/// coordinates are within `ε L` of exact, so a computed span under this limit is a
+/// true span under `L/2 - 4 ε L`, where the minimum image cannot pick the wrong copy.
+/// Any margin over a few `ε` would do; `1e-6` refuses nothing in practice.
+pub const EDGE_LIMIT: f64 = 0.5 - 1e-6;
 
 /// Whether a relative displacement satisfies the edge condition.
 #[inline]
@@ -304,8 +313,18 @@ pub(crate) fn short(bx: &PeriodicBox, d: (f64, f64)) -> bool {
     d.0.abs() < EDGE_LIMIT * bx.lx() && d.1.abs() < EDGE_LIMIT * bx.ly()
 }
 
+#[inline]
+fn diff(p: (f64, f64), q: (f64, f64)) -> (f64, f64) {
+    (q.0 - p.0, q.1 - p.1)
+}
+
 /// Exact orientation of triangle `[a, b, c]` in its canonical frame (lowest index as
 /// base). Returns the orientation and whether all three edges are short.
+///
+/// The third edge is checked as the difference of the frame coordinates: that is
+/// the edge the predicates see. If it spans half the box or more, the three minimum
+/// images do not close around the triangle (its own minimum image would be another
+/// copy), so the triangle has no consistent geometry.
 #[inline]
 pub(crate) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3]) -> (f64, bool) {
     let base = t[0].min(t[1]).min(t[2]);
@@ -314,33 +333,152 @@ pub(crate) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3
         rel(bx, x, y, base, t[1]),
         rel(bx, x, y, base, t[2]),
     ];
-    // The third edge is checked on its own minimum image: it is not a displacement
-    // from the base.
-    let (i, j) = match base {
-        b if b == t[0] => (t[1], t[2]),
-        b if b == t[1] => (t[2], t[0]),
-        _ => (t[0], t[1]),
-    };
-    let ok = p.iter().all(|&d| short(bx, d)) && short(bx, rel(bx, x, y, i, j));
+    let ok =
+        short(bx, diff(p[0], p[1])) && short(bx, diff(p[1], p[2])) && short(bx, diff(p[2], p[0]));
     (crate::predicates::orient(p[0], p[1], p[2]), ok)
 }
 
-/// Whether the edge `(a, b)` with `c` on its left and `d` on its right should be
-/// flipped: `d` strictly inside the circle through `(a, b, c)`, ties by cell index.
+/// Coordinates of the opposite apex `v` relative to `base`, two edges away through
+/// `via` (an end of the edge between them), whose coordinates are `p_via`.
 ///
-/// The frame's base is the lowest-indexed of the four cells: a function of the
-/// quadrilateral, not of the diagonal asked about. Both triangles beside an edge,
-/// and the two diagonals of a quadrilateral, then evaluate one determinant from the
-/// same bits, so exactly one diagonal is Delaunay even within rounding of
-/// co-circular (a frame per diagonal let both claim to flip, and repair oscillate).
+/// `v - base` can span up to a whole box, so its minimum image may be the wrong copy.
+/// The right one is `raw + k L` with `k` in `{-1, 0, 1}` (`raw` the plain difference,
+/// within a box), the copy nearest the estimate `p_via + (v - via)` built from two
+/// edges, each spanning less than half the box. Copies are `L` apart and the estimate
+/// is within rounding of the right one, so the choice is unambiguous; the value is
+/// `raw ± L` as one rounded addition, the same bits [`PeriodicBox::min_image`] gives
+/// whenever that is the right copy, and the bits the planar build computes.
+#[inline]
+fn far(
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    base: u32,
+    via: u32,
+    v: u32,
+    p_via: (f64, f64),
+) -> (f64, f64) {
+    let (b, w, v) = (base as usize, via as usize, v as usize);
+    let step = bx.min_image(x[v] - x[w], y[v] - y[w]);
+    let nearest = |raw: f64, estimate: f64, l: f64| {
+        if estimate - raw > 0.5 * l {
+            raw + l
+        } else if raw - estimate > 0.5 * l {
+            raw - l
+        } else {
+            raw
+        }
+    };
+    (
+        nearest(x[v] - x[b], p_via.0 + step.0, bx.lx()),
+        nearest(y[v] - y[b], p_via.1 + step.1, bx.ly()),
+    )
+}
+
+/// The in-circle frame of the quadrilateral `q = [a, b, c, d]` (edge `a -> b`, apex
+/// `c` on its left, `d` on its right): every cell relative to the lowest-indexed.
+///
+/// The base is a function of the quadrilateral, not of the diagonal asked about.
+/// Both triangles beside an edge, and the two diagonals of a quadrilateral, then
+/// evaluate one determinant from the same bits, so exactly one diagonal is Delaunay
+/// even within rounding of co-circular (a frame per diagonal let both claim to flip,
+/// and repair oscillate). When the base is an apex the other apex is two edges away
+/// and is placed by [`far`]; every other cell shares an edge with the base.
+#[inline]
+pub(crate) fn quad_frame(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) -> [(f64, f64); 4] {
+    let base = q[0].min(q[1]).min(q[2]).min(q[3]);
+    let p0 = rel(bx, x, y, base, q[0]);
+    let p1 = rel(bx, x, y, base, q[1]);
+    // Through the lower end of the edge, so both sides of it compute the same bits.
+    let (via, p_via) = if q[0] < q[1] { (q[0], p0) } else { (q[1], p1) };
+    let (p2, p3) = if base == q[2] {
+        ((0.0, 0.0), far(bx, x, y, base, via, q[3], p_via))
+    } else if base == q[3] {
+        (far(bx, x, y, base, via, q[2], p_via), (0.0, 0.0))
+    } else {
+        (rel(bx, x, y, base, q[2]), rel(bx, x, y, base, q[3]))
+    };
+    [p0, p1, p2, p3]
+}
+
+/// Whether the edge `(a, b)` with `c` on its left and `d` on its right should be
+/// flipped: `d` strictly inside the circle through `(a, b, c)`, ties by cell index,
+/// in the frame [`quad_frame`].
 #[inline]
 pub(crate) fn edge_flips(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) -> bool {
-    let base = q[0].min(q[1]).min(q[2]).min(q[3]);
-    let p = [
-        rel(bx, x, y, base, q[0]),
-        rel(bx, x, y, base, q[1]),
-        rel(bx, x, y, base, q[2]),
-        rel(bx, x, y, base, q[3]),
-    ];
+    in_circle(quad_frame(bx, x, y, q), q)
+}
+
+#[inline]
+pub(crate) fn in_circle(p: [(f64, f64); 4], q: [u32; 4]) -> bool {
     crate::predicates::in_circle(p, [q[0] as u64, q[1] as u64, q[2] as u64, q[3] as u64])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Cells at the true (unwrapped) positions `pts`, translated by `offset` and
+    /// wrapped into the box.
+    fn wrapped(bx: &PeriodicBox, pts: &[(f64, f64)], offset: (f64, f64)) -> ([f64; 4], [f64; 4]) {
+        let (mut x, mut y) = ([0.0; 4], [0.0; 4]);
+        for (k, &(px, py)) in pts.iter().enumerate() {
+            x[k] = (px + offset.0).rem_euclid(bx.lx());
+            y[k] = (py + offset.1).rem_euclid(bx.ly());
+        }
+        (x, y)
+    }
+
+    fn offsets() -> impl Iterator<Item = (f64, f64)> {
+        (0..64).map(|k| (0.37 + 1.31 * (k % 8) as f64, 0.53 + 1.73 * (k / 8) as f64))
+    }
+
+    /// The quadrilateral's frame places the far apex on its true copy, more than
+    /// half a box from the base, wherever the box's boundary cuts the quadrilateral,
+    /// and the in-circle test gives the answer of the unwrapped points. Cells 0..4 are
+    /// `c` (the base), `a`, `b`, `d`; every edge spans less than half the box.
+    #[test]
+    fn far_apex_takes_its_true_copy() {
+        let bx = PeriodicBox::new(10.0, 14.0).unwrap();
+        // d outside the circle through a, b, c, 8.9 from c; its minimum image is inside.
+        let outside = [(-2.0, 0.0), (2.5, -1.0), (2.5, 1.0), (6.9, 0.0)];
+        // d inside, 5.1 from c; its minimum image is outside.
+        let inside = [(-2.4, 0.0), (2.5, -3.0), (2.5, 3.0), (2.7, 0.0)];
+        for (pts, flips) in [(outside, false), (inside, true)] {
+            for o in offsets() {
+                let (x, y) = wrapped(&bx, &pts, o);
+                let q = [1, 2, 0, 3];
+                let p = quad_frame(&bx, &x, &y, q);
+                for (k, &c) in q.iter().enumerate() {
+                    let want = (pts[c as usize].0 - pts[0].0, pts[c as usize].1 - pts[0].1);
+                    assert!(
+                        (p[k].0 - want.0).abs() < 1e-12 && (p[k].1 - want.1).abs() < 1e-12,
+                        "offset {o:?}: cell {c} at {:?}, want {want:?}",
+                        p[k]
+                    );
+                }
+                assert_eq!(edge_flips(&bx, &x, &y, q), flips, "offset {o:?}");
+                // The same edge asked from the other side, with base d's opposite apex.
+                assert_eq!(edge_flips(&bx, &x, &y, [2, 1, 3, 0]), flips, "offset {o:?}");
+            }
+        }
+    }
+
+    /// A triangle whose minimum images do not close: the edge between the two cells
+    /// other than the base spans more than half the box in the base's frame, while its
+    /// own minimum image is short. It must be reported, whatever its orientation.
+    #[test]
+    fn triangle_checks_its_third_edge_in_its_frame() {
+        let bx = PeriodicBox::new(10.0, 10.0).unwrap();
+        for o in offsets() {
+            let before = [(0.0, 0.0), (2.5, 0.0), (-2.4, 1.0), (0.0, 0.0)];
+            let (x, y) = wrapped(&bx, &before, o);
+            let (orient, ok) = triangle_orient(&bx, &x, &y, [0, 1, 2]);
+            assert!(ok && orient > 0.0, "offset {o:?}");
+            let after = [(0.0, 0.0), (2.5, 0.0), (-2.6, 1.0), (0.0, 0.0)];
+            let (x, y) = wrapped(&bx, &after, o);
+            let (orient, ok) = triangle_orient(&bx, &x, &y, [0, 1, 2]);
+            assert!(!ok && orient > 0.0, "offset {o:?}");
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! Restoring the Delaunay property after the cells move.
 
 use super::flip::{flip, he};
-use super::{Buffer, Mesh, edge_flips, triangle_orient};
+use super::{Buffer, Mesh, in_circle, quad_frame, short, triangle_orient};
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
 
@@ -66,7 +66,7 @@ impl<'a> Flipper<'a> {
         let mut next = Some(h);
         while let Some(h) = next {
             let (t, m) = (h / 3, (h % 3) as usize);
-            if let Some(u) = self.try_flip(t, m) {
+            if let Some(u) = self.try_flip(t, m)? {
                 on_flip(t, u);
                 self.flips += 1;
                 if self.flips > self.limit {
@@ -92,15 +92,24 @@ impl<'a> Flipper<'a> {
     }
 
     /// Flips edge `m` of `t` if it is not locally Delaunay; returns the other triangle.
+    ///
+    /// The new diagonal's vector is known only in the quadrilateral's frame; stored as
+    /// a cell pair it becomes its minimum image, which is that vector only if it spans
+    /// less than half the box. A longer one is refused with [`MeshError::Inverted`],
+    /// so the caller rebuilds and the planar build decides.
     #[inline]
-    fn try_flip(&mut self, t: u32, m: usize) -> Option<u32> {
+    fn try_flip(&mut self, t: u32, m: usize) -> Result<Option<u32>, MeshError> {
         let v = self.tri[t as usize];
         let h = self.adj[t as usize][m];
         let (u, j) = ((h / 3) as usize, (h % 3) as usize);
         let d = self.tri[u][(j + 2) % 3];
         let q = [v[m], v[(m + 1) % 3], v[(m + 2) % 3], d];
-        if !edge_flips(self.bx, self.x, self.y, q) {
-            return None;
+        let p = quad_frame(self.bx, self.x, self.y, q);
+        if !in_circle(p, q) {
+            return Ok(None);
+        }
+        if !short(self.bx, (p[3].0 - p[2].0, p[3].1 - p[2].1)) {
+            return Err(MeshError::Inverted { triangle: t });
         }
         let u = flip(self.tri, self.adj, t, m);
         // t = (a, d, c), u = (d, b, c)
@@ -108,7 +117,7 @@ impl<'a> Flipper<'a> {
         self.cell_tri[q[1] as usize] = u;
         self.cell_tri[q[2] as usize] = t;
         self.cell_tri[q[3] as usize] = u;
-        Some(u)
+        Ok(Some(u))
     }
 }
 
@@ -116,12 +125,15 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Makes the mesh Delaunay again for the new positions by Lawson edge flips,
     /// testing every triangle and edge with the exact predicates.
     ///
-    /// First every triangle is checked: if one is flat or inverted the move was too
-    /// large for flips to repair, and [`MeshError::Inverted`] is returned with the mesh
-    /// unchanged, so the caller can rebuild (or split the move). An edge spanning a
-    /// fraction [`EDGE_LIMIT`](super::EDGE_LIMIT) of the box gives
-    /// [`MeshError::EdgeTooLong`]. `stack` is scratch of any length (`3 * cells` never
-    /// overflows in practice; a short one costs extra sweeps).
+    /// First every triangle is checked: if one is flat or inverted, or spans
+    /// [`EDGE_LIMIT`](super::EDGE_LIMIT) (half the box) or more, the move was too large
+    /// for flips to repair, and [`MeshError::Inverted`] is returned with the mesh
+    /// unchanged, so the caller can rebuild (or split the move). A flip whose new edge
+    /// would span half the box also returns `Inverted`; the mesh is then a valid
+    /// triangulation, not yet Delaunay, and the caller rebuilds: whether the cells can
+    /// be triangulated at all is the planar build's decision. `stack` is scratch of
+    /// any length (`3 * cells` never overflows in practice; a short one costs extra
+    /// sweeps).
     ///
     /// [`crate::update::update`] does the same job several times faster inside a
     /// simulation step, by filtering with the geometry it measures anyway.
@@ -162,7 +174,9 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     }
 }
 
-/// Exact orientation and edge-length check of the triangles `select` picks.
+/// Exact orientation and edge-length check of the triangles `select` picks. Either
+/// failure asks for a rebuild: an edge of the old mesh that now spans half the box
+/// may well be flipped away, and only the planar build can tell.
 pub(crate) fn check_triangles(
     bx: &PeriodicBox,
     x: &[f64],
@@ -177,10 +191,7 @@ pub(crate) fn check_triangles(
         }
         tested += 1;
         let (o, ok) = triangle_orient(bx, x, y, v);
-        if !ok {
-            return Err(MeshError::EdgeTooLong { a: v[0], b: v[1] });
-        }
-        if o <= 0.0 {
+        if !ok || o <= 0.0 {
             return Err(MeshError::Inverted { triangle: t as u32 });
         }
     }
