@@ -260,6 +260,81 @@ fn cells_on_the_boundary() {
     );
 }
 
+/// Lengths anywhere in the range the exact predicates handle give the same mesh:
+/// scaling by a power of two is exact, so the mesh is the unscaled one; other
+/// factors round the positions, and the oracle decides. Beyond the range, at either
+/// end, the box is refused up front, naming the range.
+#[test]
+fn scale_range() {
+    use confluent_core::mesh::{SPACING_MAX, SPACING_MIN};
+    let mut rng = Rng::new(11);
+    let p = Points::uniform(100, &mut rng);
+    let base = mesh_triangles(&try_tissue(&p).unwrap());
+    for k in [-100, -99, -60, -20, 20, 60, 99, 100] {
+        let q = p.scaled(2f64.powi(k));
+        let mut t = try_tissue(&q).unwrap_or_else(|e| panic!("2^{k}: {e}"));
+        t.validate().unwrap();
+        assert_eq!(mesh_triangles(&t), base, "2^{k}");
+        assert!(t.evaluate().unwrap().is_finite(), "2^{k}");
+        assert!(t.cells.fx.iter().all(|f| f.is_finite()), "2^{k}");
+    }
+    // Exact and nearly co-circular lattices need the predicates' exact stages.
+    for q in [
+        Points::square(8),
+        Points::hexagonal(8, 8).jitter(1e-12, &mut rng),
+    ] {
+        let base = mesh_triangles(&try_tissue(&q).unwrap());
+        for k in [-99, 99] {
+            let t = try_tissue(&q.scaled(2f64.powi(k))).unwrap();
+            t.validate().unwrap();
+            assert_eq!(mesh_triangles(&t), base, "2^{k}");
+        }
+    }
+    for s in [1e-30, 3.7e-17, 7.1e12, 1e30] {
+        let q = p.scaled(s);
+        let t = try_tissue(&q).unwrap_or_else(|e| panic!("{s:e}: {e}"));
+        t.validate().unwrap();
+        assert_eq!(mesh_triangles(&t), oracle_triangles(&q), "{s:e}");
+    }
+    for s in [
+        SPACING_MIN * (1.0 - 1e-15),
+        SPACING_MAX * (1.0 + 1e-15),
+        1e-149,
+        1e151,
+        1e-300,
+        1e300,
+    ] {
+        match try_tissue(&p.scaled(s)) {
+            Err(e @ MeshError::ScaleOutOfRange { spacing }) => {
+                assert!((spacing / s - 1.0).abs() < 1e-12, "{s:e}: {spacing:e}");
+                let text = e.to_string();
+                assert!(text.contains("7.888609052210118e-31"), "{text}");
+                assert!(text.contains("1.2676506002282294e30"), "{text}");
+            }
+            other => panic!("{s:e}: {:?}", other.err()),
+        }
+    }
+    // The same cells squeezed into a thin box: 2^20 times longer and shorter is a
+    // gap across the short side; 2^36 is beyond the lengths the predicates handle.
+    let squeezed = |k: i32| {
+        let (f, g) = (2f64.powi(k), 2f64.powi(-k));
+        Points {
+            bx: PeriodicBox::new(p.bx.lx() * f, p.bx.ly() * g).unwrap(),
+            x: p.x.iter().map(|x| x * f).collect(),
+            y: p.y.iter().map(|y| y * g).collect(),
+        }
+    };
+    let e = try_tissue(&squeezed(20)).err();
+    assert!(matches!(e, Some(MeshError::EdgeTooLong { .. })), "{e:?}");
+    match try_tissue(&squeezed(36)).err() {
+        Some(e @ MeshError::ScaleOutOfRange { spacing }) => {
+            assert_eq!(spacing, 1.0);
+            assert!(e.to_string().contains("2^32"), "{e}");
+        }
+        e => panic!("{e:?}"),
+    }
+}
+
 #[test]
 fn bad_inputs_get_named_errors() {
     let mut rng = Rng::new(5);

@@ -71,6 +71,14 @@ pub enum MeshError {
         /// Triangle index.
         triangle: u32,
     },
+    /// The box is too small or too large for exact predicates in double precision:
+    /// the mean cell spacing `sqrt(Lx Ly / N)` must lie in
+    /// [[`crate::mesh::SPACING_MIN`], [`crate::mesh::SPACING_MAX`]] (`2^±100`), and
+    /// each box side within `2^32` spacings of it.
+    ScaleOutOfRange {
+        /// The mean cell spacing.
+        spacing: f64,
+    },
     /// The empty-circumcircle search did not converge within its flip budget.
     FlipLimit {
         /// Flips performed before giving up.
@@ -135,6 +143,20 @@ impl fmt::Display for MeshError {
                 f,
                 "edge flips cannot repair the mesh after the move at triangle {triangle} (flat, inverted, or spanning half the box): rebuild it"
             ),
+            MeshError::ScaleOutOfRange { spacing } => {
+                let (lo, hi) = (crate::mesh::SPACING_MIN, crate::mesh::SPACING_MAX);
+                if (lo..=hi).contains(&spacing) {
+                    write!(
+                        f,
+                        "a box side differs from the mean cell spacing {spacing:e} by a factor over 2^32, where exact predicates would under- or overflow"
+                    )
+                } else {
+                    write!(
+                        f,
+                        "mean cell spacing {spacing:e} is outside [{lo:e}, {hi:e}], where exact predicates would under- or overflow: rescale the lengths"
+                    )
+                }
+            }
             MeshError::FlipLimit { flips } => {
                 write!(f, "Delaunay repair did not converge after {flips} flips")
             }

@@ -123,8 +123,9 @@ impl From<MeshError> for Attempt {
 impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Builds the periodic Delaunay triangulation of the cells at `(x, y)`.
     ///
-    /// Positions must be finite and wrapped into the box. Errors name the problem:
-    /// coincident cells, a Delaunay edge spanning half the box or more
+    /// Positions must be finite and wrapped into the box, and the box of a size the
+    /// exact predicates handle ([`MeshError::ScaleOutOfRange`]). Errors name the
+    /// problem: coincident cells, a Delaunay edge spanning half the box or more
     /// ([`MeshError::EdgeTooLong`], see [`super::EDGE_LIMIT`]), or a workspace too
     /// small for the images the build needs. On error the mesh is left unbuilt.
     pub fn build(

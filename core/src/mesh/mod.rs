@@ -225,13 +225,15 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         self.ready = ready;
     }
 
-    /// Checks the positions handed to any mesh operation: right length, finite, wrapped.
+    /// Checks the box and positions handed to any mesh operation: a box the exact
+    /// predicates can handle, positions of the right length, finite and wrapped.
     pub(crate) fn check_positions(
         &self,
         bx: &PeriodicBox,
         x: &[f64],
         y: &[f64],
     ) -> Result<(), MeshError> {
+        check_scale(bx, self.cells)?;
         check_len("x", self.cells, x.len())?;
         check_len("y", self.cells, y.len())?;
         check_positions(bx, x, y)
@@ -306,6 +308,37 @@ pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> 
 /// true span under `L/2 - 4 ε L`, where the minimum image cannot pick the wrong copy.
 /// Any margin over a few `ε` would do; `1e-6` refuses nothing in practice.
 pub const EDGE_LIMIT: f64 = 0.5 - 1e-6;
+
+/// Smallest mean cell spacing `sqrt(Lx Ly / N)` accepted: `2^-100`, about `7.9e-31`.
+pub const SPACING_MIN: f64 = 1.0 / (1u128 << 100) as f64;
+
+/// Largest mean cell spacing accepted: `2^100`, about `1.3e30`.
+pub const SPACING_MAX: f64 = (1u128 << 100) as f64;
+
+/// Largest ratio of a box side to the mean spacing, or of the spacing to a side:
+/// `2^32`, so that every length the predicates meet lies within `2^±132`.
+const ASPECT_MAX: f64 = (1u64 << 32) as f64;
+
+/// Refuses boxes whose lengths the exact predicates cannot handle.
+///
+/// Shewchuk's predicates are exact only without under- or overflow. The in-circle
+/// determinant is of degree four in the coordinates, and the exact stages carry
+/// error terms some `ε³` below it; with lengths within `2^±132` (the planar build's
+/// super triangle adds a factor `2^9`) every term stays normal: `(2^141)^4 = 2^564`
+/// and `ε³ (2^-132)^4 = 2^-684`. So does the geometry kernel's orientation
+/// threshold. Outside the range, uniformly scaled configurations failed with
+/// unrelated errors (a flip stack overflow at `1e-149`, empty circles wider than
+/// the box at `1e151`); now they are refused up front, naming the range.
+pub(crate) fn check_scale(bx: &PeriodicBox, cells: usize) -> Result<(), MeshError> {
+    // Two roots, so that the spacing itself does not under- or overflow.
+    let spacing = libm::sqrt(bx.lx() / cells as f64) * libm::sqrt(bx.ly());
+    let side = |l: f64| l <= ASPECT_MAX * spacing && spacing <= ASPECT_MAX * l;
+    if (SPACING_MIN..=SPACING_MAX).contains(&spacing) && side(bx.lx()) && side(bx.ly()) {
+        Ok(())
+    } else {
+        Err(MeshError::ScaleOutOfRange { spacing })
+    }
+}
 
 /// Whether a relative displacement satisfies the edge condition.
 #[inline]
