@@ -22,9 +22,8 @@ const MAX_FAN: usize = 64;
 /// `perimeter` and the per-triangle records `sigma`.
 ///
 /// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller rebuilds the
-/// mesh (then calls `update` again); the mesh is unchanged, or, when a flip would
-/// have made an edge spanning half the box, a valid triangulation that is not yet
-/// Delaunay, with `area`, `perimeter` and `sigma` stale. `stack` is scratch of any
+/// mesh (then calls `update` again). The mesh is unchanged, or, when a flip would
+/// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
 pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &mut Mesh<T, C>,
@@ -98,10 +97,15 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         }
         last = h;
         report.exact_tests += 1;
-        f.legalize(h, |t, u| {
+        let flipped = f.legalize(h, |t, u| {
             sigma[t as usize][3] = f64::NAN;
             sigma[u as usize][3] = f64::NAN;
-        })?;
+        });
+        if let Err(e) = flipped {
+            // Flips have begun: the triangulation is valid but not Delaunay.
+            mesh.set_ready(false);
+            return Err(e);
+        }
     }
     report.flips = f.flips;
     let overflow = f.overflow;

@@ -129,11 +129,11 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// [`EDGE_LIMIT`](super::EDGE_LIMIT) (half the box) or more, the move was too large
     /// for flips to repair, and [`MeshError::Inverted`] is returned with the mesh
     /// unchanged, so the caller can rebuild (or split the move). A flip whose new edge
-    /// would span half the box also returns `Inverted`; the mesh is then a valid
-    /// triangulation, not yet Delaunay, and the caller rebuilds: whether the cells can
-    /// be triangulated at all is the planar build's decision. `stack` is scratch of
-    /// any length (`3 * cells` never overflows in practice; a short one costs extra
-    /// sweeps).
+    /// would span half the box also returns `Inverted`, and the mesh is left unbuilt
+    /// (as after [`MeshError::FlipLimit`]): the caller rebuilds, and whether the cells
+    /// can be triangulated at all is the planar build's decision. `stack` is scratch
+    /// of any length (`3 * cells` never overflows in practice; a short one costs
+    /// extra sweeps).
     ///
     /// [`crate::update::update`] does the same job several times faster inside a
     /// simulation step, by filtering with the geometry it measures anyway.
@@ -155,21 +155,31 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         let (tri, adj, cell_tri) = self.parts_mut();
         check_triangles(bx, x, y, tri, |_| true)?;
         let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
-        let mut report = RepairReport::default();
-        loop {
-            report.passes += 1;
-            f.overflow = false;
-            for t in 0..f.tri.len() as u32 {
-                for m in 0..3 {
-                    if he(t, m) < f.adj[t as usize][m] {
-                        f.legalize(he(t, m), |_, _| {})?;
-                    }
+        let result = sweep(&mut f);
+        if result.is_err() {
+            // Flips have begun: the triangulation is valid but not Delaunay.
+            self.set_ready(false);
+        }
+        result
+    }
+}
+
+/// Lawson sweeps over every edge until one completes without a stack overflow.
+fn sweep(f: &mut Flipper<'_>) -> Result<RepairReport, MeshError> {
+    let mut report = RepairReport::default();
+    loop {
+        report.passes += 1;
+        f.overflow = false;
+        for t in 0..f.tri.len() as u32 {
+            for m in 0..3 {
+                if he(t, m) < f.adj[t as usize][m] {
+                    f.legalize(he(t, m), |_, _| {})?;
                 }
             }
-            if !f.overflow {
-                report.flips = f.flips;
-                return Ok(report);
-            }
+        }
+        if !f.overflow {
+            report.flips = f.flips;
+            return Ok(report);
         }
     }
 }
