@@ -85,23 +85,33 @@ pub(crate) struct Contribution<R> {
 
 /// Error bound of each `σ_m`, or infinity where the triangle must be checked exactly.
 ///
-/// The kernels' frame (vertex 0) is within `2 ε M` per coordinate of the exact
-/// geometry (`M` the longest edge), the predicates' frame (a base up to two edges
-/// away) within `4 ε M`; the formula `σ = ℓ dot / D` adds a few roundings. Perturbing
-/// the relative vectors by `δ = 12 ε M` moves `dot` by at most `48 ε M²` and `D` by
-/// `96 ε M²`, so `σ` moves by at most `48 ε M³/D (1 + 2 M²/D)` plus rounding of a
-/// smaller order. The slack used, `512 ε M q (1 + 2q)` with `q = M²/D`, is over
-/// four times that.
+/// Every frame coordinate is a difference of two wrapped positions (under `L` in
+/// magnitude), rounded, perhaps shifted by `±L` and rounded again: within `ε L` of
+/// exact (`L` the longer box side). The error scales with the box, not the edge: a
+/// triangle across the boundary has differences near `±L` before the shift, and the
+/// predicates' base may be the far apex of a neighbour, which no edge of this
+/// triangle bounds. (An earlier bound of `12 ε M`, `M` the longest edge, certified
+/// wrong edges at `L/M` above about `10^4`; `tests::slack_covers_rounding_across_the_boundary`.)
+/// The kernel's relative vectors (from vertex 0, one possible shift) are thus within
+/// `0.75 ε L` per coordinate of exact, the predicates' (differences of two frame
+/// coordinates) within `2 ε L`: `δ = 3 ε L` apart at most. Perturbing the edge
+/// vectors by `δ` moves each `dot` by at most `4 δ M` and `D` by `8 δ M`, so
+/// `σ = ℓ dot / D` moves by at most `4 δ q (1 + 2q) = 12 ε L q (1 + 2q)`,
+/// `q = M²/D`. The slack used, `512 ε L q (1 + 2q)`, is over forty times that, ample
+/// for the formula's own roundings (a few `ε M q (1 + 2q)`, and `M < L`).
+///
+/// Orientation is certain once `D` exceeds its distance to the exact `D` of the
+/// canonical frame: `8 δ M` plus its own rounding, under `30 ε M L`; the threshold
+/// is `256 ε M L`.
 #[inline(always)]
 fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
     let eps = f64::EPSILON;
+    let l = bx.lx().max(bx.ly());
     let m = s.len[0].max(s.len[1]).max(s.len[2]);
-    let m2 = m * m;
-    let q = m2 * s.inv_d;
-    let bound = R::splat(512.0 * eps) * m * q * (R::splat(1.0) + R::splat(2.0) * q);
+    let q = m * m * s.inv_d;
+    let bound = R::splat(512.0 * eps * l) * q * (R::splat(1.0) + R::splat(2.0) * q);
     let inf = R::splat(f64::INFINITY);
-    // Orientation is certain only well above the rounding of D (about 100 ε M²).
-    let bound = s.d.select_gt(R::splat(256.0 * eps) * m2, bound, inf);
+    let bound = s.d.select_gt(R::splat(256.0 * eps * l) * m, bound, inf);
     let (a, b) = (s.a, s.b);
     let span_x = a.x.abs().max(b.x.abs()).max((b.x - a.x).abs());
     let span_y = a.y.abs().max(b.y.abs()).max((b.y - a.y).abs());
@@ -293,5 +303,92 @@ pub mod reference {
         sigma: &mut [[f64; 4]],
     ) -> Result<(), MeshError> {
         measure_with::<f64, T, C, B>(mesh, bx, cells, sigma)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::edge_flips;
+
+    /// A small deterministic generator (the tests of core have no dependencies).
+    struct Lcg(u64);
+    impl Lcg {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// Nearly co-circular quadrilaterals straddling a corner of a box 2^20 wide (a
+    /// mesh of 10^12 cells of spacing 1): a coordinate difference across the boundary
+    /// is rounded near `±L` before its shift, an error of `ε L / 2`, far above the
+    /// edges' `ε M`. The filter must never certify an edge that the exact predicate
+    /// flips, and must still certify most.
+    #[test]
+    fn slack_covers_rounding_across_the_boundary() {
+        for l in [32.0, (1u64 << 20) as f64] {
+            let (certified, wrong) = certify_near_circles(l, 20000);
+            assert_eq!(wrong, 0, "L = {l}: certified {certified}");
+            // Above the slack: from eta ~ 1e-11 at L = 32, ~ 1e-6 at 2^20.
+            assert!(certified > 2500, "L = {l}: certified {certified}");
+        }
+    }
+
+    /// Certifications by the filter, and wrong ones, over `trials` quadrilaterals.
+    fn certify_near_circles(l: f64, trials: usize) -> (usize, usize) {
+        let bx = PeriodicBox::new(l, l).unwrap();
+        let mut rng = Lcg(7);
+        let (mut certified, mut wrong) = (0, 0);
+        for _ in 0..trials {
+            // Corners a, d, b, c counter-clockwise on a circle: edge a -> b, c on its
+            // left, d on its right, d pushed off the circle by a relative eta.
+            let mut angle = 2.0 * core::f64::consts::PI * rng.uniform();
+            let mut gaps = [0.0; 4];
+            for g in gaps.iter_mut() {
+                *g = 0.3 + rng.uniform();
+            }
+            let total: f64 = gaps.iter().sum();
+            let (cx, cy, r) = (
+                rng.uniform() - 0.5,
+                rng.uniform() - 0.5,
+                0.5 + rng.uniform(),
+            );
+            let eta = (2.0 * rng.uniform() - 1.0) * 10f64.powf(-12.0 + 9.0 * rng.uniform());
+            let mut corner = [(0.0, 0.0); 4];
+            for (k, g) in gaps.iter().enumerate() {
+                let radius = if k == 1 { r * (1.0 + eta) } else { r };
+                corner[k] = (
+                    cx + radius * libm::cos(angle),
+                    cy + radius * libm::sin(angle),
+                );
+                angle += 2.0 * core::f64::consts::PI * g / total;
+            }
+            // Cell numbers in random order, so that every corner is sometimes the base.
+            let mut cell = [0u32, 1, 2, 3];
+            for k in (1..4).rev() {
+                let j = (rng.uniform() * (k + 1) as f64) as usize;
+                cell.swap(k, j);
+            }
+            let [a, d, b, c] = cell;
+            let (mut x, mut y) = ([0.0; 4], [0.0; 4]);
+            for (k, p) in corner.iter().enumerate() {
+                x[cell[k] as usize] = p.0.rem_euclid(l);
+                y[cell[k] as usize] = p.1.rem_euclid(l);
+            }
+            let tri = [[a, b, c], [b, a, d]];
+            let rt = contribution(&load_shape::<f64>(&tri, &bx, &x, &y, 0), &bx).record;
+            let ru = contribution(&load_shape::<f64>(&tri, &bx, &x, &y, 1), &bx).record;
+            if rt[0] + ru[0] > rt[3] + ru[3] {
+                certified += 1;
+                if edge_flips(&bx, &x, &y, [a, b, c, d]) {
+                    wrong += 1;
+                }
+            }
+        }
+        (certified, wrong)
     }
 }
