@@ -46,7 +46,14 @@ fn small_uniform_sets_are_accepted_exactly() {
             let o = oracle(&p);
             let short = o.all_shorter_than(EDGE_LIMIT);
             match try_tissue(&p) {
-                Ok(t) => {
+                Ok(mut t) => {
+                    // The torus predicates agree with the planar build's: no flips after
+                    // folding, the far apexes included.
+                    assert_eq!(
+                        t.build().unwrap().flips_after_fold,
+                        0,
+                        "N = {n} case {case}"
+                    );
                     assert!(
                         short,
                         "N = {n} case {case}: accepted with spans {:?}",
