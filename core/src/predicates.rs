@@ -7,10 +7,13 @@
 //!
 //! **Frames.** Every predicate is evaluated on coordinates relative to one of its
 //! points, the *base*, chosen from the cell indices alone (the lowest index). The
-//! relative coordinates are minimum-image differences, so any two callers that ask
-//! about the same cells get bit-identical inputs and the same answer: the two triangles
-//! beside an edge always agree on whether to flip it, and every periodic copy of a
-//! configuration in the planar build is decided the same way.
+//! relative coordinates are each cell's right periodic copy (the minimum image for a
+//! cell sharing an edge with the base, the copy nearest two edges away for a
+//! quadrilateral's far apex: see `mesh::quad_frame`), a function of the two cells
+//! only, so any two callers that ask about the same cells get bit-identical inputs and
+//! the same answer: the two triangles beside an edge always agree on whether to flip
+//! it, and every periodic copy of a configuration in the planar build is decided the
+//! same way.
 //!
 //! **Tie rule.** Four co-circular points (every square of a square lattice) are
 //! resolved by Simulation of Simplicity: each point's lifted coordinate `x² + y²` is

@@ -304,9 +304,10 @@ pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> 
 ///
 /// An edge spanning less than half the box has one image within half a box, so its
 /// minimum image is right. The margin below one half covers rounding: frame
-/// coordinates are within `ε L` of exact, so a computed span under this limit is a
-/// true span under `L/2 - 4 ε L`, where the minimum image cannot pick the wrong copy.
-/// Any margin over a few `ε` would do; `1e-6` refuses nothing in practice.
+/// coordinates are within `ε L` of exact, so a span computed below this limit is
+/// truly below `L/2` by far more than the few `ε L` at which rounding could make the
+/// minimum image pick the wrong copy. Any margin over a few `ε` would do; `1e-6`
+/// refuses nothing in practice.
 pub const EDGE_LIMIT: f64 = 0.5 - 1e-6;
 
 /// Smallest mean cell spacing `sqrt(Lx Ly / N)` accepted: `2^-100`, about `7.9e-31`.
