@@ -79,7 +79,8 @@ pub enum MeshError {
         /// The mean cell spacing.
         spacing: f64,
     },
-    /// The empty-circumcircle search did not converge within its flip budget.
+    /// The empty-circumcircle search did not converge within its flip budget (the
+    /// mesh is left unbuilt).
     FlipLimit {
         /// Flips performed before giving up.
         flips: u32,
