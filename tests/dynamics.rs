@@ -390,17 +390,22 @@ fn mean_q(sim: &Simulation) -> f64 {
 
 /// Above p0 of about 4.5 the relaxed tissue is full of thin triangles whose forces
 /// are far stiffer than the moduli. At p0 = 5.5 the default time step throws cells
-/// across their neighbours: the run stops and says to reduce run.dt. With dt ten
+/// across their neighbours in most steps: the run warns that the mesh was rebuilt
+/// and moves were too long, and says to reduce run.dt. With dt ten
 /// times smaller and a real relaxation, rebuilds are rare and q follows p0, as in
 /// the fluid of Bi et al. 2016; a relaxation too short leaves the mesh rebuilt in
 /// most production steps, and the run warns. Ordinary scenes draw no warning.
 #[test]
 fn time_step_too_large_for_the_shape_index_is_reported() {
-    let hot = high_shape_index(5.5, 0.01, 20, 300).err().unwrap();
+    let hot = high_shape_index(5.5, 0.01, 20, 300).unwrap();
+    let w = hot.warnings();
+    assert!(hot.counters.production_rebuilds > 250, "{:?}", hot.counters);
+    assert!(hot.counters.coarse_steps > 0, "{:?}", hot.counters);
     assert!(
-        hot.contains("blew up") && hot.contains("shape index") && hot.contains("reduce run.dt"),
-        "{hot}"
+        w.len() == 2 && w.iter().all(|w| w.contains("run.dt")),
+        "{w:?}"
     );
+    assert!(mean_q(&hot) < 5.0, "q {}", mean_q(&hot));
 
     let cool = high_shape_index(5.5, 0.001, 4000, 2000).unwrap();
     assert!(
@@ -428,10 +433,11 @@ fn time_step_too_large_for_the_shape_index_is_reported() {
 /// continuing on garbage.
 #[test]
 fn blow_up_is_an_error() {
-    let mut sim = Simulation::new(small(&["tissue.area_modulus=45"])).unwrap();
-    let e = format!("{:#}", sim.run_until(400, &mut no_hook()).unwrap_err());
+    let mut sim = Simulation::new(small(&["motility.v0=1", "run.dt=0.1"])).unwrap();
+    let e = format!("{:#}", sim.run_until(1500, &mut no_hook()).unwrap_err());
     assert!(
-        e.starts_with("production step 1: the dynamics blew up: cell")
+        e.starts_with("production step ")
+            && e.contains(": the dynamics blew up: cell")
             && e.contains("reduce run.dt"),
         "{e}"
     );
@@ -447,13 +453,20 @@ fn blow_up_is_an_error() {
     );
 }
 
-/// Every random start runs: uniform centres put some pairs almost on top of each
+/// Every random start runs, at every N a scene accepts (32 and up): uniform centres
+/// put some pairs almost on top of each
 /// other, and the capped relaxation moves them apart without throwing them across
 /// the box. Seeds and indices that blew up in the first steps before are among them.
 #[test]
 fn every_random_start_relaxes() {
     let mut started = 0;
-    for (cells, seeds) in [(1024usize, 0..12u64), (256, 0..40), (400, 0..40)] {
+    for (cells, seeds) in [
+        (1024usize, 0..12u64),
+        (256, 0..40),
+        (100, 0..40),
+        (64, 0..40),
+        (32, 0..40),
+    ] {
         for seed in seeds {
             let sc = scene(&[
                 &format!("tissue.cells={cells}"),
@@ -479,7 +492,7 @@ fn every_random_start_relaxes() {
         .unwrap()
         .run_until(201, &mut no_hook())
         .unwrap();
-    assert_eq!(started, 92);
+    assert_eq!(started, 172);
 }
 
 /// The shape index is dimensionless: with A0 = 4 (lengths doubled), K_A / 4 and

@@ -176,7 +176,7 @@ fn a_folder_that_is_not_a_run_is_never_written() {
 #[test]
 fn a_failed_run_is_marked_and_can_be_replaced() {
     let d = dir("failed");
-    let bad = scene(&["tissue.area_modulus=45", "run.checkpoint_every=100"]);
+    let bad = scene(&["motility.v0=1", "run.dt=0.1", "run.checkpoint_every=100"]);
     let e = format!(
         "{:#}",
         run(bad.clone(), &opts(&d, false, false)).err().unwrap()
@@ -205,7 +205,7 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
     );
     let resumed = format!("{:#}", run(bad, &opts(&d, true, false)).err().unwrap());
     assert!(resumed.contains("repeat the failure"), "{resumed}");
-    let good = scene(&["tissue.area_modulus=45", "run.dt=0.005"]);
+    let good = scene(&["motility.v0=1", "run.dt=0.01"]);
     let Outcome::Ran(_) = run(good.clone(), &opts(&d, false, true)).unwrap() else {
         panic!()
     };

@@ -177,10 +177,12 @@ impl Activity for Active {
 /// Moves every cell by `dt (μ F + v0 n)`, wraps it into the box, accumulates its
 /// unwrapped displacement, then advances the polarities.
 ///
-/// Needs `fx`, `fy` for the current positions. A step that moves a cell by more
-/// than half the mean cell spacing `sqrt(area / N)`, or by a non-finite amount, is
-/// a blown-up integration, not dynamics: it returns [`MeshError::LargeMove`]
-/// naming the cell (after the move; the caller stops the run).
+/// Needs `fx`, `fy` for the current positions. Returns the longest move of the
+/// step (a caller can judge the time step by it: a move of half a cell spacing
+/// already crosses neighbours). A move of more than two mean cell spacings
+/// `sqrt(area / N)`, or a non-finite one, is a blown-up integration, not dynamics:
+/// it returns [`MeshError::LargeMove`] naming the cell (after the move; the caller
+/// stops the run).
 ///
 /// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
 /// class library's polynomial, within an ulp or two of `libm`); the last block is
@@ -198,7 +200,7 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
     dt: f64,
     mobility: f64,
     rng: &mut Stream,
-) -> Result<(), MeshError> {
+) -> Result<f64, MeshError> {
     integrate_with::<A, B, false>(
         bx,
         cells,
@@ -214,7 +216,7 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
 /// [`integrate`] with every move longer than `max_move` shortened to `max_move`
 /// (same direction): a relaxation from a random start, where two centres drawn
 /// almost on top of each other feel forces that would throw them across the box.
-/// Only a non-finite move is an error here.
+/// Only a non-finite move is an error here; returns the longest move before capping.
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
 pub fn integrate_capped<A: Activity, B: Buffer<f64>>(
@@ -226,7 +228,7 @@ pub fn integrate_capped<A: Activity, B: Buffer<f64>>(
     mobility: f64,
     max_move: f64,
     rng: &mut Stream,
-) -> Result<(), MeshError> {
+) -> Result<f64, MeshError> {
     integrate_with::<A, B, true>(bx, cells, motion, activity, dt, mobility, max_move, rng)
 }
 
@@ -241,7 +243,7 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
     mobility: f64,
     max_move: f64,
     rng: &mut Stream,
-) -> Result<(), MeshError> {
+) -> Result<f64, MeshError> {
     let n = cells.len()?;
     for (buffer, found) in [
         ("theta", motion.theta.as_ref().len()),
@@ -266,12 +268,13 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
     let limit = if CAPPED {
         f64::INFINITY
     } else {
-        0.5 * libm::sqrt(bx.area() / n.max(1) as f64)
+        2.0 * libm::sqrt(bx.area() / n.max(1) as f64)
     };
     let (limit2, cap) = (f64x4::splat(limit * limit), f64x4::splat(max_move));
     // Lanes stay all-ones while every move is finite and within the limit; a NaN
     // fails the comparison too.
     let mut ok = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
+    let mut longest = f64x4::ZERO;
     for i in (0..x.len()).step_by(4) {
         let len = (x.len() - i).min(4);
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
@@ -290,6 +293,7 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
             ddy *= scale;
         }
         ok &= d2.simd_le(limit2);
+        longest = longest.max(d2);
         store(x, i, len, wrap4(load(x, i, len) + ddx, lx));
         store(y, i, len, wrap4(load(y, i, len) + ddy, ly));
         store(ux, i, len, load(ux, i, len) + ddx);
@@ -318,7 +322,8 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
         });
     }
     activity.rotate(theta, dt, rng);
-    Ok(())
+    let l = longest.as_array();
+    Ok(libm::sqrt(l[0].max(l[1]).max(l[2]).max(l[3])))
 }
 
 #[inline(always)]
@@ -439,7 +444,7 @@ mod tests {
             Err(MeshError::LargeMove {
                 cell: 5,
                 distance: 5.0,
-                limit: 0.5
+                limit: 2.0
             })
         );
         let (mut cells, mut motion) = (c0.clone(), m0.clone());

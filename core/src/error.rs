@@ -44,28 +44,34 @@ pub enum MeshError {
         /// Cell index.
         cell: u32,
     },
-    /// Two cells sit at the same point (possibly through a periodic image).
+    /// Two cells sit at the same point (possibly through a periodic image), or closer
+    /// than the rounding of their images' coordinates (about `ε L`), which the build
+    /// cannot tell apart.
     Duplicate {
         /// First cell.
         a: u32,
         /// Second cell.
         b: u32,
     },
-    /// A Delaunay edge spans [`crate::mesh::EDGE_LIMIT`] of the box or more in x or y,
-    /// so minimum-image geometry would be ambiguous: too few cells for a box of this
-    /// size, or cells crowded into part of it.
+    /// A Delaunay edge spans half the box or more in x or y
+    /// ([`crate::mesh::EDGE_LIMIT`]), so its minimum image is another copy of it and
+    /// the periodic geometry is ambiguous: the cells leave a gap that wide (crowded
+    /// into part of the box, or too sparse for it).
     EdgeTooLong {
         /// One end of the edge.
         a: u32,
         /// Other end.
         b: u32,
     },
-    /// A triangle is flat or inverted after a move: edge flips cannot repair it.
+    /// Edge flips cannot repair the mesh after a move: a triangle is flat or
+    /// inverted, or a triangle (or the new edge of a flip) would span half the box or
+    /// more, where minimum images are ambiguous. Rebuild the mesh: the planar build
+    /// decides, from explicit periodic images, whether the cells can be triangulated.
     Inverted {
         /// Triangle index.
         triangle: u32,
     },
-    /// A time step moved a cell by more than `limit` (half the mean cell spacing),
+    /// A time step moved a cell by more than `limit` (two mean cell spacings),
     /// or by a non-finite distance: the integration blew up.
     LargeMove {
         /// The cell that moved farthest (or first non-finitely).
@@ -75,7 +81,16 @@ pub enum MeshError {
         /// The largest move accepted.
         limit: f64,
     },
-    /// The empty-circumcircle search did not converge within its flip budget.
+    /// The box is too small or too large for exact predicates in double precision:
+    /// the mean cell spacing `sqrt(Lx Ly / N)` must lie in
+    /// [[`crate::mesh::SPACING_MIN`], [`crate::mesh::SPACING_MAX`]] (`2^±100`), and
+    /// each box side within `2^32` spacings of it.
+    ScaleOutOfRange {
+        /// The mean cell spacing.
+        spacing: f64,
+    },
+    /// The empty-circumcircle search did not converge within its flip budget (the
+    /// mesh is left unbuilt).
     FlipLimit {
         /// Flips performed before giving up.
         flips: u32,
@@ -133,11 +148,25 @@ impl fmt::Display for MeshError {
             }
             MeshError::EdgeTooLong { a, b } => write!(
                 f,
-                "Delaunay edge {a}-{b} spans {}% of the box or more: too few cells for this box, or cells crowded into part of it",
-                crate::mesh::EDGE_LIMIT * 100.0
+                "Delaunay edge {a}-{b} spans half the box or more in x or y, where periodic images are ambiguous: the cells leave a gap that wide (crowded into part of the box)"
             ),
-            MeshError::Inverted { triangle } => {
-                write!(f, "triangle {triangle} is flat or inverted after the move")
+            MeshError::Inverted { triangle } => write!(
+                f,
+                "edge flips cannot repair the mesh after the move at triangle {triangle} (flat, inverted, or spanning half the box): rebuild it"
+            ),
+            MeshError::ScaleOutOfRange { spacing } => {
+                let (lo, hi) = (crate::mesh::SPACING_MIN, crate::mesh::SPACING_MAX);
+                if (lo..=hi).contains(&spacing) {
+                    write!(
+                        f,
+                        "a box side differs from the mean cell spacing {spacing:e} by a factor over 2^32, where exact predicates would under- or overflow"
+                    )
+                } else {
+                    write!(
+                        f,
+                        "mean cell spacing {spacing:e} is outside [{lo:e}, {hi:e}], where exact predicates would under- or overflow: rescale the lengths"
+                    )
+                }
             }
             MeshError::LargeMove {
                 cell,
@@ -147,7 +176,7 @@ impl fmt::Display for MeshError {
                 if distance.is_finite() {
                     write!(
                         f,
-                        "cell {cell} moved by {distance:.3e} in one step, more than half the mean cell spacing ({limit:.3e})"
+                        "cell {cell} moved by {distance:.3e} in one step, more than two mean cell spacings ({limit:.3e})"
                     )
                 } else {
                     write!(f, "cell {cell} moved by a non-finite distance in one step")

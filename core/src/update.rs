@@ -27,8 +27,9 @@ const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 /// Repairs the mesh for the cells' current positions and measures `area`,
 /// `perimeter` and the per-triangle records `sigma`.
 ///
-/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the mesh is unchanged and
-/// the caller rebuilds it (then calls `update` again). `stack` is scratch of any
+/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller rebuilds the
+/// mesh (then calls `update` again). The mesh is unchanged, or, when a flip would
+/// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
 pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &mut Mesh<T, C>,
@@ -54,6 +55,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         ..RepairReport::default()
     };
     // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
+    // Checking these exactly makes every triangle's minimum images consistent before
+    // any flip, which `Flipper` relies on to place a quadrilateral's far apex.
     report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
     // Candidates: edges where this side's σ is within its slack. An edge whose two σ
     // both exceed their triangles' slacks is certain (the sum exceeds the sum), so
@@ -100,10 +103,15 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         }
         last = h;
         report.exact_tests += 1;
-        f.legalize(h, |t, u| {
+        let flipped = f.legalize(h, |t, u| {
             sigma[t as usize][3] = f64::NAN;
             sigma[u as usize][3] = f64::NAN;
-        })?;
+        });
+        if let Err(e) = flipped {
+            // Flips have begun: the triangulation is valid but not Delaunay.
+            mesh.set_ready(false);
+            return Err(e);
+        }
     }
     report.flips = f.flips;
     let overflow = f.overflow;

@@ -160,8 +160,9 @@ impl Default for Scene {
     }
 }
 
-/// Fewest cells a scene accepts.
-pub const MIN_SCENE_CELLS: usize = 64;
+/// Fewest cells a scene accepts: from 32 up, every random start and its dynamics
+/// keep Delaunay edges under half the box (tested); at 16, 2 of 20 seeds do not.
+pub const MIN_SCENE_CELLS: usize = 32;
 
 /// Where a key's value came from, so that an error blames only what the user wrote.
 #[derive(Clone, Debug, Default)]
@@ -704,7 +705,7 @@ mod tests {
     #[test]
     fn every_bad_key_is_named() {
         assert!(err("", &["tissue.cells=8"]).contains("tissue.cells"));
-        assert!(err("", &["tissue.cells=63", "disorder.kind=cell"]).contains("tissue.cells"));
+        assert!(err("", &["tissue.cells=31", "disorder.kind=cell"]).contains("tissue.cells"));
         assert!(err("", &["tissue.shape_index=-1"]).contains("tissue.shape_index"));
         assert!(err("", &["tissue.area_modulus=nan"]).contains("tissue.area_modulus"));
         assert!(err("", &["tissue.perimeter_modulus=-1"]).contains("tissue.perimeter_modulus"));

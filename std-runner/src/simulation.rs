@@ -46,6 +46,13 @@ pub struct MeshCounters {
     pub production_rebuilds: u64,
     /// Edges and triangles sent to the exact predicates by the filter.
     pub exact_tests: u64,
+    /// Production steps whose longest move exceeded half a cell spacing: steps too
+    /// coarse for the forces there (the run warns).
+    #[serde(default)]
+    pub coarse_steps: u64,
+    /// The longest of those moves.
+    #[serde(default)]
+    pub longest_move: f64,
 }
 
 /// More production steps than one in this many rebuilding the mesh draws a warning.
@@ -312,6 +319,15 @@ impl Simulation {
         let production = self.step.saturating_sub(relax + 1);
         let rebuilt = self.counters.production_rebuilds;
         let mut w = Vec::new();
+        let coarse = self.counters.coarse_steps;
+        if coarse > 0 {
+            w.push(format!(
+                "{coarse} of {production} production steps moved a cell by more than half a cell spacing (longest {:.3}): \
+                 run.dt = {} is too coarse for the forces there (cells pressed together, or stiff thin cells), \
+                 so those steps are approximate; a smaller run.dt avoids it",
+                self.counters.longest_move, self.scene.run.dt
+            ));
+        }
         if rebuilt >= 10 && REBUILD_WARNING_RATIO * rebuilt > production {
             w.push(format!(
                 "the mesh was rebuilt after {rebuilt} of {production} production steps: \
@@ -406,6 +422,9 @@ impl Simulation {
         );
         let mechanics = self.scene.has_mechanics();
         let max_move = self.scene.run.relax_max_move * self.scene.tissue.preferred_area.sqrt();
+        // A production move this long already crosses neighbours: counted, and the
+        // run warns (beyond four times this the integrator stops the run).
+        let coarse = 0.5 * self.scene.tissue.preferred_area.sqrt();
         let target = target.min(total + 1);
         while self.step < target {
             let s = self.step;
@@ -438,12 +457,17 @@ impl Simulation {
             let bx = self.tissue.bx;
             let (cells, motion, noise) =
                 (&mut self.tissue.cells, &mut self.motion, &mut self.noise);
-            let moved = if s < relax {
+            if s < relax {
                 integrate_capped(&bx, cells, motion, activity, dt, mobility, max_move, noise)
+                    .map_err(|e| self.blew_up(e, s))?;
             } else {
-                integrate(&bx, cells, motion, activity, dt, mobility, noise)
-            };
-            moved.map_err(|e| self.blew_up(e, s))?;
+                let longest = integrate(&bx, cells, motion, activity, dt, mobility, noise)
+                    .map_err(|e| self.blew_up(e, s))?;
+                if longest > coarse {
+                    self.counters.coarse_steps += 1;
+                    self.counters.longest_move = self.counters.longest_move.max(longest);
+                }
+            }
         }
         Ok(())
     }
@@ -466,7 +490,7 @@ impl Simulation {
         let (fx, fy) = (c.fx[i], c.fy[i]);
         let what = if fx.is_finite() && fy.is_finite() {
             format!(
-                "cell {cell} moved by {distance:.3e} in one step (more than half a cell; force {:.3e}, perimeter {:.3e}, area {:.3e})",
+                "cell {cell} moved by {distance:.3e} in one step (more than two cell spacings; force {:.3e}, perimeter {:.3e}, area {:.3e})",
                 fx.hypot(fy),
                 c.perimeter[i],
                 c.area[i]
