@@ -1,6 +1,8 @@
 //! Shared helpers for the integration tests and benchmarks: seeded point sets,
 //! lattices, and an independent Delaunay oracle.
 
+pub mod soak;
+
 use confluent::Tissue;
 use confluent_core::{Moduli, PeriodicBox};
 use rand_core::{Rng as _, SeedableRng};
