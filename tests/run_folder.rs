@@ -189,7 +189,10 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
     else {
         panic!("not marked failed")
     };
-    assert_eq!(error, e);
+    assert!(
+        e.ends_with(&error) && e.contains("last checkpoint, at step 100, is kept"),
+        "{e}"
+    );
     assert_eq!(
         checkpoint_step,
         Some(100),

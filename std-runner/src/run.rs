@@ -345,7 +345,14 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         if let Err(e) = sim.run_until(target, &mut hook) {
             progress.finish();
             record_failure(out, sim.step, &e);
-            return Err(e);
+            let kept = match checkpoint_step(out) {
+                Some(k) => format!("its last checkpoint, at step {k}, is kept"),
+                None => "no checkpoint was written (run.checkpoint_every = 0)".into(),
+            };
+            return Err(e.context(format!(
+                "the run in {} failed ({kept}; failed.json records the error)",
+                out.display()
+            )));
         }
         progress.update(sim.step);
         if sim.step == next_cp && !sim.is_done() {
