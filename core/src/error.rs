@@ -131,7 +131,7 @@ impl fmt::Display for MeshError {
             MeshError::TooFewCells { cells } => write!(
                 f,
                 "{cells} cells are too few for a periodic triangulation (need at least {})",
-                crate::mesh::MIN_CELLS
+                crate::limits::MIN_CELLS
             ),
             MeshError::BadBox { lx, ly } => {
                 write!(f, "box sides must be finite and positive, got {lx} x {ly}")
@@ -155,7 +155,7 @@ impl fmt::Display for MeshError {
                 "edge flips cannot repair the mesh after the move at triangle {triangle} (flat, inverted, or spanning half the box): rebuild it"
             ),
             MeshError::ScaleOutOfRange { spacing } => {
-                let (lo, hi) = (crate::mesh::SPACING_MIN, crate::mesh::SPACING_MAX);
+                let (lo, hi) = (crate::limits::SPACING_MIN, crate::limits::SPACING_MAX);
                 if (lo..=hi).contains(&spacing) {
                     write!(
                         f,

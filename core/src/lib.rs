@@ -22,6 +22,7 @@ pub mod error;
 pub mod forces;
 pub mod geometry;
 mod lanes;
+mod limits;
 pub mod mesh;
 pub mod periodic;
 pub mod predicates;

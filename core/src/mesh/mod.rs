@@ -34,11 +34,8 @@ pub use build::{BuildReport, BuildWorkspace, PlanarPoint, hilbert_key};
 pub use repair::RepairReport;
 
 use crate::error::MeshError;
+pub use crate::limits::{EDGE_LIMIT, MIN_CELLS, SPACING_MAX, SPACING_MIN};
 use crate::periodic::PeriodicBox;
-
-/// Smallest number of cells accepted: a floor, not the criterion. Whether cells can
-/// be triangulated is the geometric check (every edge under half the box).
-pub const MIN_CELLS: usize = 16;
 
 /// Marks a missing neighbour (only inside the planar build).
 pub(crate) const NONE: u32 = u32::MAX;
@@ -299,22 +296,6 @@ pub(crate) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> 
     let (b, v) = (base as usize, v as usize);
     bx.min_image(x[v] - x[b], y[v] - y[b])
 }
-
-/// Largest span of a Delaunay edge, in x and in y, as a fraction of the box side.
-///
-/// An edge spanning less than half the box has one image within half a box, so its
-/// minimum image is right. The margin below one half covers rounding: frame
-/// coordinates are within `ε L` of exact, so a span computed below this limit is
-/// truly below `L/2` by far more than the few `ε L` at which rounding could make the
-/// minimum image pick the wrong copy. Any margin over a few `ε` would do; `1e-6`
-/// refuses nothing in practice.
-pub const EDGE_LIMIT: f64 = 0.5 - 1e-6;
-
-/// Smallest mean cell spacing `sqrt(Lx Ly / N)` accepted: `2^-100`, about `7.9e-31`.
-pub const SPACING_MIN: f64 = 1.0 / (1u128 << 100) as f64;
-
-/// Largest mean cell spacing accepted: `2^100`, about `1.3e30`.
-pub const SPACING_MAX: f64 = (1u128 << 100) as f64;
 
 /// Largest ratio of a box side to the mean spacing, or of the spacing to a side:
 /// `2^32`, so that every length the predicates meet lies within `2^±132`.
