@@ -157,7 +157,21 @@ fn mangled_inputs_never_panic() {
         });
         let outcome = result.unwrap_or_else(|_| panic!("case {case} panicked on {text:?}"));
         if let Err(e) = outcome {
-            assert!(!format!("{e:#}").is_empty());
+            // Names the file, then the line or the file-level problem.
+            let m = format!("{e:#}");
+            let named = [
+                "line ",
+                "announces",
+                "empty input",
+                "coincide",
+                "spans half the box",
+                "spacing",
+                "too few",
+            ];
+            assert!(
+                m.starts_with("in mangled") && named.iter().any(|w| m.contains(w)),
+                "case {case}: {m}"
+            );
         }
     }
 }

@@ -409,8 +409,15 @@ fn bad_inputs_get_named_errors() {
     };
     let e = try_tissue(&line).err();
     assert!(matches!(e, Some(MeshError::EdgeTooLong { .. })), "{e:?}");
-    assert!(confluent_core::PeriodicBox::new(0.0, 1.0).is_err());
-    assert!(confluent_core::PeriodicBox::new(f64::NAN, 1.0).is_err());
+    for (lx, ly) in [
+        (0.0, 1.0),
+        (f64::NAN, 1.0),
+        (1.0, -2.0),
+        (f64::INFINITY, 1.0),
+    ] {
+        let e = confluent_core::PeriodicBox::new(lx, ly).unwrap_err();
+        assert!(matches!(e, MeshError::BadBox { .. }), "{e:?}");
+    }
 }
 
 /// The neighbour and edge queries agree with each other and with the counts of a
