@@ -292,3 +292,28 @@ fn an_active_gas_writes_what_is_defined() {
     std::fs::remove_dir_all(&whole).unwrap();
     std::fs::remove_dir_all(&cut).unwrap();
 }
+
+/// Two processes never run in one folder: the second is refused while the first
+/// holds the folder's lock, and runs once it is released.
+#[test]
+fn a_folder_in_use_is_refused() {
+    let d = dir("locked");
+    std::fs::create_dir_all(&d).unwrap();
+    let held = std::fs::File::create(d.join(".lock")).unwrap();
+    held.lock().unwrap();
+    for force in [false, true] {
+        let e = format!(
+            "{:#}",
+            run(scene(&[]), &opts(&d, false, force)).err().unwrap()
+        );
+        assert!(e.contains("another confluent process"), "{e}");
+    }
+    assert_eq!(
+        inspect(&d).unwrap(),
+        Folder::Empty,
+        "the lock alone is not a run"
+    );
+    held.unlock().unwrap();
+    run(scene(&[]), &opts(&d, false, false)).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -132,12 +132,17 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             let scene = if resume {
-                match crate::run::inspect(&out)? {
-                    crate::run::Folder::Finished if !print_scene => None,
-                    _ => Some(crate::run::checkpoint_scene(&out).with_context(|| {
-                        format!("{} holds no checkpoint to resume", out.display())
-                    })?),
-                }
+                // run() explains a folder it cannot resume; only printing needs
+                // the checkpoint's scene here.
+                print_scene
+                    .then(|| crate::run::checkpoint_scene(&out))
+                    .transpose()
+                    .with_context(|| {
+                        format!(
+                            "{} holds no checkpoint to print the scene of",
+                            out.display()
+                        )
+                    })?
             } else {
                 let text = match &scene {
                     Some(p) => read_input(p)?,
@@ -244,6 +249,19 @@ pub fn forces_report(text: &str, name: &str, moduli: Moduli) -> Result<String> {
         other => anyhow::anyhow!("in {name}: {other}"),
     })?;
     let energy = tissue.evaluate()?;
+    // Finite inputs can still overflow (K_A = 1e308, p0 = 1e300): never print that.
+    let c = &tissue.cells;
+    let bad = (0..tissue.len()).find(|&i| {
+        ![c.area[i], c.perimeter[i], c.fx[i], c.fy[i]]
+            .iter()
+            .all(|v| v.is_finite())
+    });
+    if let Some(i) = bad.or((!energy.is_finite()).then_some(0)) {
+        bail!(
+            "in {name}: the energy or the forces overflow double precision (first at the cell on line {}): the moduli (--ka, --kp, --a0) or the p0 column are too large",
+            line_of(i as u32)
+        );
+    }
     let c = &tissue.cells;
     let mut out = String::with_capacity(80 * tissue.len());
     for i in 0..tissue.len() {

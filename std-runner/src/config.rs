@@ -125,7 +125,7 @@ impl Default for Disorder {
             kind: DisorderKind::Substrate,
             sigma: 0.184,
             tile: 0.03125,
-            xi: 0.03125,
+            xi: 0.0,
         }
     }
 }
@@ -140,7 +140,7 @@ impl Default for RunConfig {
             index: 0,
             msd_every: 100,
             fit_from_step: 50_000,
-            checkpoint_every: 0,
+            checkpoint_every: 50_000,
             relax_max_move: 0.05,
         }
     }
@@ -194,6 +194,12 @@ impl Provenance {
             " (a default)"
         }
     }
+}
+
+/// A float as an error shows it: shortest round trip, with an exponent when large or
+/// small (`1e300`, not three hundred digits).
+fn show(v: f64) -> String {
+    format!("{v:?}")
 }
 
 fn finite(v: f64) -> bool {
@@ -277,44 +283,46 @@ impl Scene {
             finite(t.shape_index) && t.shape_index > 0.0 && t.shape_index <= 100.0,
             "tissue.shape_index",
             "finite, > 0 and <= 100 (it is dimensionless: P0 = p0 sqrt(A0))",
-            t.shape_index,
+            show(t.shape_index),
         )?;
         c.check(
             finite(t.area_modulus) && t.area_modulus >= 0.0,
             "tissue.area_modulus",
             "finite and >= 0",
-            t.area_modulus,
+            show(t.area_modulus),
         )?;
         c.check(
             finite(t.perimeter_modulus) && t.perimeter_modulus >= 0.0,
             "tissue.perimeter_modulus",
             "finite and >= 0",
-            t.perimeter_modulus,
+            show(t.perimeter_modulus),
         )?;
         c.check(
-            finite(t.preferred_area) && t.preferred_area >= 1e-100 && t.preferred_area <= 1e100,
+            finite(t.preferred_area) && t.preferred_area >= 1e-50 && t.preferred_area <= 1e50,
             "tissue.preferred_area",
-            "from 1e-100 to 1e100",
-            t.preferred_area,
+            "from 1e-50 to 1e50 (the mesh's exact predicates need cell spacings within 2^±100)",
+            show(t.preferred_area),
         )?;
         let m = &self.motility;
         c.check(
             finite(m.v0) && m.v0 >= 0.0,
             "motility.v0",
             "finite and >= 0",
-            m.v0,
+            show(m.v0),
         )?;
         c.check(
-            finite(m.rotational_diffusion) && m.rotational_diffusion >= 0.0,
+            finite(m.rotational_diffusion)
+                && m.rotational_diffusion >= 0.0
+                && m.rotational_diffusion <= 1e6,
             "motility.rotational_diffusion",
-            "finite and >= 0",
-            m.rotational_diffusion,
+            "from 0 to 1e6 (beyond, the polarity decorrelates within a step of any run.dt, and the accumulated angle outgrows the accuracy of its sine)",
+            show(m.rotational_diffusion),
         )?;
         c.check(
             finite(m.mobility) && m.mobility > 0.0,
             "motility.mobility",
             "finite and > 0",
-            m.mobility,
+            show(m.mobility),
         )?;
         let d = &self.disorder;
         let l = self.box_side();
@@ -322,19 +330,19 @@ impl Scene {
             finite(d.sigma) && d.sigma >= 0.0,
             "disorder.sigma",
             "finite and >= 0",
-            d.sigma,
+            show(d.sigma),
         )?;
         c.check(
             finite(d.tile) && d.tile > 0.0 && d.tile <= l,
             "disorder.tile",
             &format!("finite, > 0 and <= the box side {l}"),
-            d.tile,
+            show(d.tile),
         )?;
         c.check(
             finite(d.xi) && d.xi >= 0.0 && d.xi < l,
             "disorder.xi",
             &format!("finite, >= 0 and < the box side {l}"),
-            d.xi,
+            show(d.xi),
         )?;
         match d.kind {
             DisorderKind::None if d.sigma != 0.0 => bail!(
@@ -374,13 +382,27 @@ impl Scene {
                 "at most 16384 substrate tiles per side",
                 self.value_of(key),
             )?;
+            // The averaging disk must fit in the box: 2R + 1 rows of at most n.
+            let rows = crate::substrate::disk_half_widths(d.xi, d.tile).len() - 1;
+            let key = c.blame(&["disorder.xi", "disorder.tile", "tissue.cells"]);
+            c.check(
+                2 * rows < n.round() as usize,
+                key,
+                &format!(
+                    "the averaging disk (diameter disorder.xi = {}) must be narrower than the box ({} tiles of {} per side)",
+                    d.xi,
+                    n.round(),
+                    d.tile
+                ),
+                self.value_of(key),
+            )?;
         }
         let r = &self.run;
         c.check(
-            finite(r.dt) && r.dt > 0.0 && r.dt <= 0.1,
+            finite(r.dt) && r.dt >= 1e-9 && r.dt <= 0.1,
             "run.dt",
-            "finite, > 0 and <= 0.1",
-            r.dt,
+            "from 1e-9 to 0.1",
+            show(r.dt),
         )?;
         // Overdamped Euler on a stiffness k is unstable once dt mu k exceeds 2; the
         // tissue's stiffnesses are of order K_A A0 and K_P.
@@ -412,7 +434,7 @@ impl Scene {
             finite(r.relax_max_move) && r.relax_max_move > 0.0,
             "run.relax_max_move",
             "finite and > 0",
-            r.relax_max_move,
+            show(r.relax_max_move),
         )?;
         let key = c.blame(&["run.msd_every", "run.steps"]);
         c.check(
@@ -503,6 +525,11 @@ impl Scene {
         let known = toml::Table::try_from(Scene::default())?;
         let mut prov = Provenance::default();
         for (section, v) in &table {
+            if !known.contains_key(section) {
+                bail!(
+                    "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder] and [run])"
+                );
+            }
             let Some(keys) = v.as_table() else {
                 bail!("scene file: `{section}` must be a table ([{section}])");
             };
@@ -572,7 +599,7 @@ fn parse_value(raw: &str, default: &toml::Value) -> Result<toml::Value> {
         (toml::Value::Integer(_), Some(v @ toml::Value::Integer(_)), _) => v,
         (toml::Value::Integer(_), _, Some(x)) => integral(x)
             .map(toml::Value::Integer)
-            .ok_or_else(|| anyhow!("expected a whole number, got {raw}"))?,
+            .ok_or_else(|| anyhow!("expected a whole number from 0 to 2^63 - 1, got {raw}"))?,
         (_, Some(v), _) => v,
         (_, None, _) => bail!("`{raw}` is not a value (numbers as 0.01, words as cell)"),
     })
@@ -608,7 +635,7 @@ fn coerce_integers(table: &mut toml::Table, known: &toml::Table) {
 /// - `run.msd_every` is 100, or `run.steps / 100` for runs shorter than 10^4 steps;
 /// - `run.fit_from_step` is a quarter of `run.steps`;
 /// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32 (at most
-///   16384 per side), and `disorder.xi` that tile (no averaging).
+///   16384 per side).
 ///
 /// The resolved scene (`scene.toml`, `--print-scene`) shows the values chosen.
 fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
@@ -658,13 +685,12 @@ fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
     let area = float(table, "tissue", "preferred_area", d.tissue.preferred_area);
     let l = (cells as f64 * area).sqrt();
     if l.is_finite() && l > 0.0 {
-        let tile = if prov.written("disorder.tile") {
-            float(table, "disorder", "tile", d.disorder.tile)
-        } else {
-            l / default_tiles(l) as f64
-        };
-        set(table, "disorder", "tile", toml::Value::Float(tile));
-        set(table, "disorder", "xi", toml::Value::Float(tile));
+        set(
+            table,
+            "disorder",
+            "tile",
+            toml::Value::Float(l / default_tiles(l) as f64),
+        );
     }
 }
 
@@ -784,7 +810,7 @@ mod tests {
             let s = ok(&[&format!("tissue.cells={cells}")]);
             let n = s.box_side() / s.disorder.tile;
             assert!((n - n.round()).abs() < 1e-9 && (s.disorder.tile * 32.0 - 1.0).abs() < 0.02);
-            assert_eq!(s.disorder.xi, s.disorder.tile);
+            assert_eq!(s.disorder.xi, 0.0);
         }
         let s = ok(&["tissue.preferred_area=2"]);
         assert!((s.tiles_per_side() as f64 - s.box_side() * 32.0).abs() <= 0.5);

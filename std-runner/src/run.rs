@@ -110,6 +110,8 @@ const CHECKPOINT: &str = "checkpoint.json";
 const SUMMARY: &str = "summary.json";
 const SCENE: &str = "scene.toml";
 const FAILED: &str = "failed.json";
+/// Held (an advisory lock) by the process running in a folder; never removed.
+const LOCK: &str = ".lock";
 
 /// Every file a run writes; a folder holding anything else is not a run of ours.
 const RUN_FILES: [&str; 10] = [
@@ -183,8 +185,8 @@ pub fn inspect(out: &Path) -> Result<Folder> {
             .file_name()
             .to_string_lossy()
             .into_owned();
-        // Temporary files of an interrupted atomic write.
-        let ours_tmp = RUN_FILES.iter().any(|f| is_temporary_of(&name, f));
+        // Temporary files of an interrupted atomic write, and the lock.
+        let ours_tmp = name == LOCK || RUN_FILES.iter().any(|f| is_temporary_of(&name, f));
         if !ours_tmp {
             names.push(name);
         }
@@ -289,6 +291,21 @@ fn prepare_fresh(out: &Path, force: bool) -> Result<()> {
 /// checkpoint.
 pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     let out = &opts.out;
+    // Nothing is written to a folder that is not ours, nor to a finished run.
+    match inspect(out)? {
+        Folder::Foreign(names) => bail!(
+            "{} is not empty and holds no confluent run (it has {}): choose a new or empty --out",
+            out.display(),
+            names.join(", ")
+        ),
+        Folder::Finished if !opts.resume => bail!(
+            "{} holds a finished run, which is never overwritten: choose another --out",
+            out.display()
+        ),
+        _ => {}
+    }
+    // Held until the run returns.
+    let lock;
     let (mut sim, mut wall) = if opts.resume {
         match inspect(out)? {
             Folder::Finished => {
@@ -315,6 +332,7 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             ),
             Folder::Unfinished(Some(_)) => {}
         }
+        lock = lock_folder(out)?;
         let cp = read_checkpoint(out)?;
         let report = preparing(opts.progress);
         (
@@ -322,8 +340,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             cp.wall_seconds,
         )
     } else {
+        lock = lock_folder(out)?;
+        // Decided under the lock: another process may have just finished here.
         prepare_fresh(out, opts.force)?;
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
         let sim =
@@ -375,7 +394,42 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         }
         _ => {}
     }
+    drop(lock);
     Ok(Outcome::Ran(Box::new(summary)))
+}
+
+/// Takes the folder's lock for the life of the returned file, so that two
+/// processes never run in one folder (the second is refused; a killed process's
+/// lock is released by the system).
+fn lock_folder(out: &Path) -> Result<std::fs::File> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join(LOCK);
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut pid = String::new();
+            let _ = std::io::Read::read_to_string(&mut f, &mut pid);
+            bail!(
+                "another confluent process (pid {}) is running in {}: wait for it, or choose another --out",
+                pid.trim(),
+                out.display()
+            );
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(e).with_context(|| format!("locking {}", path.display()));
+        }
+    }
+    f.set_len(0)
+        .and_then(|()| f.write_all(std::process::id().to_string().as_bytes()))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(f)
 }
 
 /// A reporter for long preparations: a line at every tenth done.
