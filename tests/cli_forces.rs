@@ -38,6 +38,33 @@ fn shipped_example_is_a_perfect_hexagonal_tissue() {
     assert!((energy - 64.0 * (p - 3.8).powi(2)).abs() < 1e-10);
 }
 
+/// Finite inputs whose energy overflows are refused, never printed as NaN.
+#[test]
+fn overflowing_results_are_refused() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/data/hex64.txt"
+    ))
+    .unwrap();
+    for m in [
+        Moduli {
+            area: 1e308,
+            ..Moduli::default()
+        },
+        Moduli {
+            perimeter: 1e308,
+            ..Moduli::default()
+        },
+        Moduli {
+            preferred_area: 1e300,
+            ..Moduli::default()
+        },
+    ] {
+        let e = format!("{:#}", forces_report(&text, "hex64", m).unwrap_err());
+        assert!(e.contains("overflow"), "{m:?}: {e}");
+    }
+}
+
 /// The printed numbers are the library's numbers to the last bit.
 #[test]
 fn output_round_trips_exactly() {

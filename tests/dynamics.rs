@@ -495,12 +495,22 @@ fn every_random_start_relaxes() {
     assert_eq!(started, 172);
 }
 
-/// The shape index is dimensionless: with A0 = 4 (lengths doubled), K_A / 4 and
+/// Lengths are in units of sqrt(A0): with A0 = 4 (lengths doubled), K_A / 4 and
 /// 2 v0, the run is the A0 = 1 run with every length doubled, bit for bit (scaling
-/// by 2 is exact in binary), and the shape indices are the same numbers.
+/// by 2 is exact in binary), and the shape indices are the same numbers, for cell
+/// disorder and for an averaged substrate (whose tile and xi scale too).
 #[test]
 fn a_larger_preferred_area_is_the_same_tissue_scaled() {
-    let base = small(&["disorder.kind=cell", "run.relax_steps=100"]);
+    for kind in [
+        &["disorder.kind=cell"][..],
+        &["disorder.kind=substrate", "disorder.xi=0.25"],
+    ] {
+        scaled_run_is_the_same(&[kind, &["run.relax_steps=100"][..]].concat());
+    }
+}
+
+fn scaled_run_is_the_same(sets: &[&str]) {
+    let base = small(sets);
     let mut scaled = base.clone();
     scaled.tissue.preferred_area = 4.0;
     scaled.tissue.area_modulus = 0.25;

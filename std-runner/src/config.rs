@@ -65,9 +65,10 @@ pub struct Disorder {
     pub kind: DisorderKind,
     /// Standard deviation of the drawn shape indices.
     pub sigma: f64,
-    /// Substrate tile side delta.
+    /// Substrate tile side delta, in units of sqrt(A_0).
     pub tile: f64,
-    /// Averaging diameter xi of the substrate (xi <= tile: no averaging).
+    /// Averaging diameter xi of the substrate, in units of sqrt(A_0) (xi <= tile:
+    /// no averaging).
     pub xi: f64,
 }
 
@@ -255,9 +256,15 @@ impl Scene {
         (self.tissue.cells as f64 * self.tissue.preferred_area).sqrt()
     }
 
+    /// Side of the box in units of sqrt(A_0), the unit of the substrate's lengths
+    /// (`disorder.tile`, `disorder.xi`): sqrt(N).
+    pub fn side_in_cells(&self) -> f64 {
+        (self.tissue.cells as f64).sqrt()
+    }
+
     /// Substrate tiles per box side.
     pub fn tiles_per_side(&self) -> usize {
-        (self.box_side() / self.disorder.tile).round() as usize
+        (self.side_in_cells() / self.disorder.tile).round() as usize
     }
 
     /// Whether the elastic forces are on (both moduli zero: an active gas, no mesh).
@@ -325,7 +332,8 @@ impl Scene {
             show(m.mobility),
         )?;
         let d = &self.disorder;
-        let l = self.box_side();
+        // The substrate's lengths are in units of sqrt(A0), like the shape index.
+        let l = self.side_in_cells();
         c.check(
             finite(d.sigma) && d.sigma >= 0.0,
             "disorder.sigma",
@@ -646,9 +654,6 @@ fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
             .and_then(|v| v.as_integer())
             .map_or(dflt, |v| v.max(0) as u64)
     };
-    let float = |t: &toml::Table, s: &str, k: &str, dflt: f64| {
-        get(t, s, k).and_then(|v| v.as_float()).unwrap_or(dflt)
-    };
     let set = |t: &mut toml::Table, s: &str, k: &str, v: toml::Value| {
         if !prov.written(&format!("{s}.{k}"))
             && let Some(sec) = t
@@ -682,8 +687,7 @@ fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
         toml::Value::Integer((steps / 4) as i64),
     );
     let cells = int(table, "tissue", "cells", d.tissue.cells as u64);
-    let area = float(table, "tissue", "preferred_area", d.tissue.preferred_area);
-    let l = (cells as f64 * area).sqrt();
+    let l = (cells as f64).sqrt();
     if l.is_finite() && l > 0.0 {
         set(
             table,
@@ -779,6 +783,26 @@ mod tests {
         );
         let e = err("[tissue]\nshape_index = 0.5\n", &[]);
         assert!(e.starts_with("`tissue.shape_index`:"), "{e}");
+        // Found by an adversary: each named, none a panic or a silent NaN.
+        let e = err(
+            "",
+            &[
+                "tissue.cells=256",
+                "disorder.tile=0.031249999996875",
+                "disorder.xi=15.999999999",
+            ],
+        );
+        assert!(
+            e.starts_with("`disorder.xi` = 15.999999999 (from --set)"),
+            "{e}"
+        );
+        assert!(err("", &["run.dt=1e-300"]).starts_with("`run.dt` = 1e-300 (from --set)"));
+        assert!(err("", &["motility.rotational_diffusion=1e40"]).contains("rotational_diffusion"));
+        assert!(err("", &["tissue.preferred_area=1e61"]).contains("preferred_area"));
+        assert!(err("foo = 1\n", &[]).contains("unknown key `foo`"));
+        assert!(
+            err("", &["tissue.shape_index=1e300"]).starts_with("`tissue.shape_index` = 1e300 ")
+        );
         // An unstable step blames the key the user wrote.
         let e = err("", &["tissue.area_modulus=1e6"]);
         assert!(
@@ -798,6 +822,8 @@ mod tests {
             Scene::with_overrides("", &sets).unwrap_or_else(|e| panic!("{sets:?}: {e:#}"))
         };
         assert_eq!(ok(&["disorder.kind=none"]).disorder.sigma, 0.0);
+        let s = ok(&["tissue.cells=64", "tissue.preferred_area=1e-5"]);
+        assert_eq!((s.disorder.xi, s.tiles_per_side()), (0.0, 256));
         let s = ok(&["run.steps=1000"]);
         assert_eq!((s.run.msd_every, s.run.fit_from_step), (10, 250));
         let s = ok(&["run.steps=50"]);
@@ -808,12 +834,12 @@ mod tests {
         assert_eq!((s.run.steps, s.run.dt), (10_000, 0.005));
         for cells in ["1000", "500", "4097", "64"] {
             let s = ok(&[&format!("tissue.cells={cells}")]);
-            let n = s.box_side() / s.disorder.tile;
+            let n = s.side_in_cells() / s.disorder.tile;
             assert!((n - n.round()).abs() < 1e-9 && (s.disorder.tile * 32.0 - 1.0).abs() < 0.02);
             assert_eq!(s.disorder.xi, 0.0);
         }
         let s = ok(&["tissue.preferred_area=2"]);
-        assert!((s.tiles_per_side() as f64 - s.box_side() * 32.0).abs() <= 0.5);
+        assert_eq!((s.tiles_per_side(), s.disorder.tile), (1024, 0.03125));
         // The resolved scene reads back to itself.
         assert_eq!(Scene::from_toml(&s.to_toml()).unwrap(), s);
         // What the user wrote is kept, and then checked.
