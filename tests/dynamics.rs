@@ -306,6 +306,41 @@ fn checkpoint_restart_is_bit_identical() {
     }
 }
 
+/// A corrupt checkpoint is refused with an error naming what is wrong, never a
+/// panic or a run on garbage.
+#[test]
+fn restore_rejects_a_corrupt_checkpoint() {
+    let mut sim = Simulation::new(small(&["disorder.kind=cell"])).unwrap();
+    sim.run_until(350, &mut no_hook()).unwrap();
+    let good = sim.state();
+    type Corrupt = Box<dyn Fn(&mut confluent::simulation::State)>;
+    let cases: Vec<(&str, Corrupt)> = vec![
+        ("column `theta`", Box::new(|s| s.theta[3] = f64::NAN)),
+        ("column `dx` has", Box::new(|s| s.dx.truncate(10))),
+        ("past the end", Box::new(|s| s.step = 10_000_000)),
+        ("checkpoint mesh", Box::new(|s| s.mesh.0[7][1] = 1_000_000)),
+        ("checkpoint mesh", Box::new(|s| s.mesh.1[5][0] = 0)),
+        ("checkpoint mesh", Box::new(|s| s.mesh.0.swap(0, 1))),
+        (
+            "sizes",
+            Box::new(|s| {
+                s.mesh.2.pop();
+            }),
+        ),
+        ("rebuilding the mesh", Box::new(|s| s.x[0] = -1.0)),
+        ("tissue.cells", Box::new(|s| s.scene.tissue.cells = 3)),
+    ];
+    for (what, corrupt) in cases {
+        let mut st = good.clone();
+        corrupt(&mut st);
+        let r =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| Simulation::from_state(st)));
+        let e = format!("{:#}", r.expect("no panic").err().expect("refused"));
+        assert!(e.contains(what), "{what}: {e}");
+    }
+    Simulation::from_state(good).unwrap();
+}
+
 /// The same through `confluent run --resume`: outputs equal an uninterrupted run's.
 #[test]
 fn resumed_run_writes_the_same_outputs() {

@@ -240,6 +240,23 @@ impl Simulation {
                 bail!("checkpoint column `{name}` has {len} entries for {n} cells");
             }
         }
+        for (name, col) in [
+            ("p0", &state.p0),
+            ("theta", &state.theta),
+            ("dx", &state.dx),
+            ("dy", &state.dy),
+        ] {
+            if let Some(i) = col.iter().position(|v| !v.is_finite()) {
+                bail!("checkpoint column `{name}` has a non-finite value at cell {i}");
+            }
+        }
+        let end = scene.run.relax_steps + scene.run.steps + 1;
+        if state.step > end {
+            bail!(
+                "checkpoint step {} is past the end of its run ({end} steps)",
+                state.step
+            );
+        }
         let l = scene.box_side();
         let bx = PeriodicBox::new(l, l)?;
         let mut tissue = Tissue::new(bx, state.x, state.y, state.p0, moduli(&scene))
