@@ -292,7 +292,20 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
             ddx *= scale;
             ddy *= scale;
         }
-        ok &= d2.simd_le(limit2);
+        // The padded lanes of the last block are not cells: they neither fail nor
+        // count as the longest move.
+        let d2 = if len == 4 {
+            d2
+        } else {
+            d2 * f64x4::new(core::array::from_fn(|l| if l < len { 1.0 } else { 0.0 }))
+        };
+        // Capped, only a non-finite move fails (an infinite one too: capping it
+        // would give 0 x inf); otherwise a move beyond the limit.
+        ok &= if CAPPED {
+            d2.simd_lt(f64x4::splat(f64::INFINITY))
+        } else {
+            d2.simd_le(limit2)
+        };
         longest = longest.max(d2);
         store(x, i, len, wrap4(load(x, i, len) + ddx, lx));
         store(y, i, len, wrap4(load(y, i, len) + ddy, ly));
@@ -438,6 +451,7 @@ mod tests {
         };
         let mut noise = Stream::new(1, 0, Purpose::Noise);
         let (c0, m0) = (cells.clone(), motion.clone());
+        let (c1, m1) = (cells.clone(), motion.clone());
         let e = integrate(&bx, &mut cells, &mut motion, &Passive, 0.1, 1.0, &mut noise);
         assert_eq!(
             e,
@@ -477,5 +491,42 @@ mod tests {
             matches!(e, Err(MeshError::LargeMove { cell: 2, .. })),
             "{e:?}"
         );
+        // An infinite force is refused when capped too (capping it gave 0 x inf).
+        let (mut cells, mut motion) = (c1.clone(), m1.clone());
+        cells.fx[9] = f64::INFINITY;
+        let e = integrate_capped(
+            &bx,
+            &mut cells,
+            &mut motion,
+            &Passive,
+            0.1,
+            1.0,
+            0.05,
+            &mut noise,
+        );
+        assert!(
+            matches!(e, Err(MeshError::LargeMove { cell: 9, .. })),
+            "{e:?}"
+        );
+        // The padded lanes of a last, partial block are not cells: 13 cells with
+        // propulsion and forces that cancel it move nowhere, and nothing is "longest".
+        let n = 13;
+        let mut cells = Cells {
+            x: (0..n).map(|i| 0.3 * i as f64).collect::<Vec<f64>>(),
+            y: std::vec![1.0; n],
+            p0: std::vec![3.8; n],
+            area: std::vec![1.0; n],
+            perimeter: std::vec![3.8; n],
+            fx: std::vec![-0.5; n],
+            fy: std::vec![0.0; n],
+        };
+        let mut motion = Motion {
+            theta: std::vec![0.0; n],
+            dx: std::vec![0.0; n],
+            dy: std::vec![0.0; n],
+        };
+        let act = Ballistic { v0: 0.5 };
+        let longest = integrate(&bx, &mut cells, &mut motion, &act, 0.1, 1.0, &mut noise).unwrap();
+        assert_eq!(longest, 0.0);
     }
 }

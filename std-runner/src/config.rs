@@ -430,6 +430,17 @@ impl Scene {
                 prov.origin(key)
             );
         }
+        // Self-propulsion alone must not carry a cell half a cell per step.
+        let key = c.blame(&["motility.v0", "run.dt", "tissue.preferred_area"]);
+        c.check(
+            m.v0 * r.dt <= 0.5 * t.preferred_area.sqrt(),
+            key,
+            &format!(
+                "motility.v0 x run.dt = {} moves a cell by more than half a cell (0.5 sqrt(A0)) in every step",
+                show(m.v0 * r.dt)
+            ),
+            self.value_of(key),
+        )?;
         c.check(r.steps >= 1, "run.steps", ">= 1", r.steps)?;
         // Each index is a long jump of the generator (about a microsecond).
         c.check(
@@ -800,6 +811,7 @@ mod tests {
         assert!(err("", &["motility.rotational_diffusion=1e40"]).contains("rotational_diffusion"));
         assert!(err("", &["tissue.preferred_area=1e61"]).contains("preferred_area"));
         assert!(err("foo = 1\n", &[]).contains("unknown key `foo`"));
+        assert!(err("", &["motility.v0=60"]).starts_with("`motility.v0` = 60.0 (from --set)"));
         assert!(
             err("", &["tissue.shape_index=1e300"]).starts_with("`tissue.shape_index` = 1e300 ")
         );

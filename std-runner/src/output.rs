@@ -40,10 +40,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.persist(path)
         .map_err(|e| e.error)
         .with_context(|| format!("renaming into {}", path.display()))?;
-    // The rename is durable only once the directory itself is on disk.
+    // The rename is durable only once the directory itself is on disk (a unix
+    // notion: elsewhere a directory cannot be opened to flush it).
+    #[cfg(unix)]
     std::fs::File::open(dir)
         .and_then(|d| d.sync_all())
-        .with_context(|| format!("flushing {}", dir.display()))
+        .with_context(|| format!("flushing {}", dir.display()))?;
+    Ok(())
 }
 
 /// A NumPy `.npy` file of little-endian f64 with the given shape (C order).

@@ -225,7 +225,8 @@ pub fn inspect(out: &Path) -> Result<Folder> {
 
 /// Removes the files of a failed or unfinished run (only files a run writes).
 fn clear_run(out: &Path) -> Result<()> {
-    for f in RUN_FILES {
+    // scene.toml last: a folder cleared halfway still reads as a run of ours.
+    for f in RUN_FILES.iter().skip(1).chain(&RUN_FILES[..1]) {
         let p = out.join(f);
         match std::fs::remove_file(&p) {
             Ok(()) => {}
@@ -307,32 +308,14 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     // Held until the run returns.
     let lock;
     let (mut sim, mut wall) = if opts.resume {
-        match inspect(out)? {
-            Folder::Finished => {
-                let path = out.join(SUMMARY);
-                let text = std::fs::read_to_string(&path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                let value = serde_json::from_str(&text)
-                    .with_context(|| format!("parsing {}", path.display()))?;
-                return Ok(Outcome::AlreadyFinished(value));
-            }
-            Folder::Empty => bail!("{} holds no run to resume", out.display()),
-            Folder::Foreign(names) => bail!(
-                "{} holds no confluent run to resume (it has {})",
-                out.display(),
-                names.join(", ")
-            ),
-            Folder::Failed { error, .. } => bail!(
-                "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
-                out.display()
-            ),
-            Folder::Unfinished(None) => bail!(
-                "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
-                out.display()
-            ),
-            Folder::Unfinished(Some(_)) => {}
+        if let Some(done) = resumable(out)? {
+            return Ok(done);
         }
         lock = lock_folder(out)?;
+        // Decided again under the lock: another process may have just finished.
+        if let Some(done) = resumable(out)? {
+            return Ok(done);
+        }
         let cp = read_checkpoint(out)?;
         let report = preparing(opts.progress);
         (
@@ -442,6 +425,37 @@ fn preparing(on: bool) -> impl Fn(&str, usize, usize) + Sync {
             let _ = std::io::stderr().write_all(line.as_bytes());
         }
     }
+}
+
+/// Whether the run in `out` can be resumed: `Some` outcome when it is finished
+/// already, `None` when it can, an error saying why when it cannot.
+fn resumable(out: &Path) -> Result<Option<Outcome>> {
+    match inspect(out)? {
+        Folder::Finished => {
+            let path = out.join(SUMMARY);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let value = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", path.display()))?;
+            return Ok(Some(Outcome::AlreadyFinished(value)));
+        }
+        Folder::Empty => bail!("{} holds no run to resume", out.display()),
+        Folder::Foreign(names) => bail!(
+            "{} holds no confluent run to resume (it has {})",
+            out.display(),
+            names.join(", ")
+        ),
+        Folder::Failed { error, .. } => bail!(
+            "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
+            out.display()
+        ),
+        Folder::Unfinished(None) => bail!(
+            "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
+            out.display()
+        ),
+        Folder::Unfinished(Some(_)) => {}
+    }
+    Ok(None)
 }
 
 /// Writes `failed.json` (best effort: the error itself is what the caller reports).

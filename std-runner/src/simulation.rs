@@ -113,7 +113,10 @@ pub struct State {
     pub counters: MeshCounters,
 }
 
-const STATE_VERSION: u32 = 1;
+// 2: p0 is the shape index (P0 = p0 sqrt(A0)), substrate lengths are in units of
+// sqrt(A0), and relaxation moves are capped; a version-1 checkpoint would resume
+// into different physics.
+const STATE_VERSION: u32 = 2;
 
 fn moduli(scene: &Scene) -> Moduli {
     Moduli {
