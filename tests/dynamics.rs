@@ -244,21 +244,14 @@ fn homogeneous_tissue_solid_and_fluid() {
 }
 
 fn small(sets: &[&str]) -> Scene {
-    let mut all = vec![
+    let defaults = [
         "tissue.cells=256",
         "run.relax_steps=300",
         "run.steps=1200",
         "run.msd_every=50",
         "run.fit_from_step=400",
     ];
-    // Keys given in `sets` replace the small defaults (a key may be set only once).
-    all.retain(|d| {
-        !sets
-            .iter()
-            .any(|s| s.split('=').next() == d.split('=').next())
-    });
-    all.extend_from_slice(sets);
-    scene(&all)
+    confluent_suite::scene_with(&defaults, sets)
 }
 
 fn assert_same(a: &Simulation, b: &Simulation) {

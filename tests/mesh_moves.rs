@@ -4,17 +4,10 @@
 
 use confluent::Tissue;
 use confluent_core::{MeshError, Moduli};
-use confluent_suite::{Points, Rng, mesh_triangles};
+use confluent_suite::{Points, Rng, mesh_triangles, rebuilt};
 
 fn fresh(t: &Tissue) -> Tissue {
-    Tissue::new(
-        t.bx,
-        t.cells.x.clone(),
-        t.cells.y.clone(),
-        t.cells.p0.clone(),
-        Moduli::default(),
-    )
-    .unwrap()
+    rebuilt(t).unwrap()
 }
 
 /// Moves cell `i` by `moves[i]` and wraps it.

@@ -7,7 +7,7 @@
 
 use confluent::Tissue;
 use confluent_core::{MeshError, Moduli};
-use confluent_suite::{Points, Rng, mesh_triangles, oracle, oracle_triangles};
+use confluent_suite::{Points, Rng, mesh_triangles, oracle, oracle_triangles, rebuilt};
 use proptest::prelude::*;
 
 #[derive(Clone, Debug)]
@@ -36,16 +36,6 @@ fn points(set: &Set, rng: &mut Rng) -> (Points, bool) {
         Set::Hexagonal(a, b, j) => (Points::hexagonal(a, b).jitter(j, rng), j > 1e-9),
         Set::Square(k, j) => (Points::square(k).jitter(j, rng), j > 1e-9),
     }
-}
-
-fn fresh(t: &Tissue) -> Result<Tissue, MeshError> {
-    Tissue::new(
-        t.bx,
-        t.cells.x.clone(),
-        t.cells.y.clone(),
-        t.cells.p0.clone(),
-        Moduli::default(),
-    )
 }
 
 proptest! {
@@ -95,7 +85,7 @@ proptest! {
                 t.cells.x[i] = x;
                 t.cells.y[i] = y;
             }
-            match (t.update(), fresh(&t)) {
+            match (t.update(), rebuilt(&t)) {
                 (Ok(_), Ok(f)) => {
                     prop_assert!(t.validate().is_ok(), "{set:?} amp {amp}: {:?}", t.validate());
                     prop_assert_eq!(mesh_triangles(&t), mesh_triangles(&f), "{:?} amp {}", set, amp);

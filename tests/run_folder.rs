@@ -7,20 +7,13 @@ use confluent::simulation::Simulation;
 use std::path::{Path, PathBuf};
 
 fn scene(sets: &[&str]) -> Scene {
-    let mut all = vec![
+    let defaults = [
         "tissue.cells=256",
         "disorder.kind=cell",
         "run.relax_steps=100",
         "run.steps=400",
     ];
-    all.retain(|d| {
-        !sets
-            .iter()
-            .any(|s| s.split('=').next() == d.split('=').next())
-    });
-    all.extend_from_slice(sets);
-    let all: Vec<String> = all.iter().map(|s| s.to_string()).collect();
-    Scene::with_overrides("", &all).unwrap()
+    confluent_suite::scene_with(&defaults, sets)
 }
 
 fn dir(name: &str) -> PathBuf {

@@ -281,3 +281,28 @@ pub fn relaxed_tissue(n: usize, p0: f64, steps: usize, seed: u64) -> Tissue {
     t.evaluate().unwrap();
     t
 }
+
+/// A fresh build of the mesh for `t`'s current positions (what a repair must equal).
+pub fn rebuilt(t: &Tissue) -> Result<Tissue, confluent_core::MeshError> {
+    Tissue::new(
+        t.bx,
+        t.cells.x.clone(),
+        t.cells.y.clone(),
+        t.cells.p0.clone(),
+        t.moduli,
+    )
+}
+
+/// A scene from `defaults` overridden by `sets` (`KEY=VALUE`): a key in `sets`
+/// replaces the default of that key, since a scene takes each key once.
+pub fn scene_with(defaults: &[&str], sets: &[&str]) -> confluent::config::Scene {
+    let key = |s: &&str| s.split('=').next().unwrap_or("").to_string();
+    let given: Vec<String> = sets.iter().map(key).collect();
+    let all: Vec<String> = defaults
+        .iter()
+        .filter(|d| !given.contains(&key(d)))
+        .chain(sets)
+        .map(|s| s.to_string())
+        .collect();
+    confluent::config::Scene::with_overrides("", &all).unwrap_or_else(|e| panic!("{all:?}: {e:#}"))
+}
