@@ -258,12 +258,12 @@ pub enum Outcome {
     AlreadyFinished(serde_json::Value),
 }
 
-/// Checks that a fresh run may write to `out`, clearing a failed or unfinished run
-/// when `force` says so.
-fn prepare_fresh(out: &Path, force: bool) -> Result<()> {
+/// Whether a fresh run may write to `out` (an error says why not), and whether a
+/// failed or unfinished run must be cleared first (only with `force`). Writes nothing.
+fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
     let d = out.display();
     match inspect(out)? {
-        Folder::Empty => Ok(()),
+        Folder::Empty => Ok(false),
         Folder::Finished => {
             bail!("{d} holds a finished run, which is never overwritten: choose another --out")
         }
@@ -271,7 +271,7 @@ fn prepare_fresh(out: &Path, force: bool) -> Result<()> {
             "{d} is not empty and holds no confluent run (it has {}): choose a new or empty --out",
             names.join(", ")
         ),
-        Folder::Failed { .. } | Folder::Unfinished(_) if force => clear_run(out),
+        Folder::Failed { .. } | Folder::Unfinished(_) if force => Ok(true),
         Folder::Failed { error, .. } => {
             bail!("{d} holds a run that failed ({error}): --force replaces it")
         }
@@ -292,18 +292,10 @@ fn prepare_fresh(out: &Path, force: bool) -> Result<()> {
 /// checkpoint.
 pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     let out = &opts.out;
-    // Nothing is written to a folder that is not ours, nor to a finished run.
-    match inspect(out)? {
-        Folder::Foreign(names) => bail!(
-            "{} is not empty and holds no confluent run (it has {}): choose a new or empty --out",
-            out.display(),
-            names.join(", ")
-        ),
-        Folder::Finished if !opts.resume => bail!(
-            "{} holds a finished run, which is never overwritten: choose another --out",
-            out.display()
-        ),
-        _ => {}
+    // Decided before anything is written (a foreign or finished folder is never
+    // touched), and again under the lock.
+    if !opts.resume {
+        fresh_needs_clearing(out, opts.force)?;
     }
     // Held until the run returns.
     let lock;
@@ -325,7 +317,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     } else {
         lock = lock_folder(out)?;
         // Decided under the lock: another process may have just finished here.
-        prepare_fresh(out, opts.force)?;
+        if fresh_needs_clearing(out, opts.force)? {
+            clear_run(out)?;
+        }
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
         let sim =
