@@ -42,20 +42,32 @@ fn stages(c: &mut Criterion) {
             })
         });
         g.bench_function(BenchmarkId::new("measure", n), |b| {
-            b.iter(|| geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap())
+            b.iter(|| {
+                geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap()
+            })
         });
         g.bench_function(BenchmarkId::new("measure_reference", n), |b| {
             b.iter(|| {
-                geometry::reference::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap()
+                geometry::reference::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma)
+                    .unwrap()
             })
         });
         g.bench_function(BenchmarkId::new("forces", n), |b| {
-            b.iter(|| forces::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells, &t.sigma).unwrap())
+            b.iter(|| {
+                forces::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells.view_mut(), &t.sigma)
+                    .unwrap()
+            })
         });
         g.bench_function(BenchmarkId::new("forces_reference", n), |b| {
             b.iter(|| {
-                forces::reference::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells, &t.sigma)
-                    .unwrap()
+                forces::reference::forces(
+                    &t.mesh,
+                    &t.bx,
+                    &t.moduli,
+                    &mut t.cells.view_mut(),
+                    &t.sigma,
+                )
+                .unwrap()
             })
         });
         g.bench_function(BenchmarkId::new("move+update", n), |b| {

@@ -47,7 +47,7 @@ fn steps(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         for (name, sets) in scenes {
             let mut sim = Simulation::new(scene(n, sets)).unwrap();
-            let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};
+            let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
             sim.run_until(2000, &mut hook).unwrap();
             g.bench_function(BenchmarkId::new(name, n), |b| {
                 b.iter(|| {

@@ -32,7 +32,7 @@ fn main() -> anyhow::Result<()> {
     sets.retain(|s| !given.contains(&s.split('=').next().unwrap_or("")));
     sets.extend(args.iter().skip(2).cloned());
     let mut sim = Simulation::new(Scene::with_overrides("", &sets)?)?;
-    let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};
+    let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
     sim.run_until(500 + steps, &mut hook)?;
     println!(
         "{} steps, {} flips, {} rebuilds",

@@ -10,7 +10,7 @@ fn scene(sets: &[&str]) -> Scene {
     Scene::with_overrides("", &sets).unwrap()
 }
 
-fn no_hook() -> impl FnMut(&mut confluent_core::Cells<Vec<f64>>) {
+fn no_hook() -> impl FnMut(&mut confluent_core::CellsMut<'_>) {
     |_| {}
 }
 
@@ -106,7 +106,7 @@ fn host_hook_forces_move_cells() {
         "run.fit_from_step=100",
     ]))
     .unwrap();
-    let mut hook = |c: &mut confluent_core::Cells<Vec<f64>>| c.fx.iter_mut().for_each(|f| *f = 0.5);
+    let mut hook = |c: &mut confluent_core::CellsMut<'_>| c.fx.iter_mut().for_each(|f| *f = 0.5);
     sim.run_until(sim.total_steps() + 1, &mut hook).unwrap();
     // 1000 steps of 2 * 0.5 * 0.01 = 10 in x.
     for (&dx, &dy) in sim.motion.dx.iter().zip(&sim.motion.dy) {
@@ -578,7 +578,7 @@ fn substrate_scene_reads_the_tile_under_each_cell() {
     let field = sim.substrate.clone().unwrap();
     let (n, l) = (field.n, sim.tissue.bx.lx());
     let mut checked = 0;
-    let mut hook = |c: &mut confluent_core::Cells<Vec<f64>>| {
+    let mut hook = |c: &mut confluent_core::CellsMut<'_>| {
         for i in 0..c.x.len() {
             let ti = ((c.x[i] / l * n as f64) as usize).min(n - 1);
             let tj = ((c.y[i] / l * n as f64) as usize).min(n - 1);

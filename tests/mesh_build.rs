@@ -416,7 +416,8 @@ fn bad_inputs_get_named_errors() {
         (f64::INFINITY, 1.0),
     ] {
         let e = confluent_core::PeriodicBox::new(lx, ly).unwrap_err();
-        assert!(matches!(e, MeshError::BadBox { .. }), "{e:?}");
+        assert!(e.lx.to_bits() == lx.to_bits() && e.ly == ly, "{e:?}");
+        assert!(e.to_string().contains("finite and positive"), "{e}");
     }
 }
 

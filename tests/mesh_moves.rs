@@ -121,7 +121,13 @@ fn filtered_update_equals_exact_repair_and_measure() {
             shift(&mut b, &moves);
             flips += a.update().unwrap().flips;
             b.repair().unwrap();
-            confluent_core::geometry::measure(&b.mesh, &b.bx, &mut b.cells, &mut b.sigma).unwrap();
+            confluent_core::geometry::measure(
+                &b.mesh,
+                &b.bx,
+                &mut b.cells.view_mut(),
+                &mut b.sigma,
+            )
+            .unwrap();
             assert_eq!(a.mesh.triangles(), b.mesh.triangles());
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);
@@ -269,7 +275,13 @@ fn small_systems_update_equals_repair_and_measure() {
                 (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => break,
                 (ra, rb) => panic!("case {case}: update {ra:?}, repair {rb:?}"),
             }
-            confluent_core::geometry::measure(&b.mesh, &b.bx, &mut b.cells, &mut b.sigma).unwrap();
+            confluent_core::geometry::measure(
+                &b.mesh,
+                &b.bx,
+                &mut b.cells.view_mut(),
+                &mut b.sigma,
+            )
+            .unwrap();
             assert_eq!(a.mesh.triangles(), b.mesh.triangles(), "case {case}");
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);

@@ -10,12 +10,60 @@
 //! `r_i += dt (μ F_i + v0 n_i)`, `n_i = (cos θ_i, sin θ_i)`,
 //! `θ_i += sqrt(2 D_r dt) ξ_i`, `ξ_i ~ N(0, 1)`.
 
-use crate::cells::Cells;
-use crate::error::MeshError;
+use crate::cells::CellsMut;
+use crate::error::LengthError;
 use crate::mesh::Buffer;
 use crate::periodic::PeriodicBox;
 use crate::rng::Stream;
+use core::fmt;
 use wide::f64x4;
+
+/// What the integrator refuses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MoveError {
+    /// A motion column's length differs from the cells'.
+    Length(LengthError),
+    /// A time step moved a cell by more than `limit` (two mean cell spacings),
+    /// or by a non-finite distance: the integration blew up.
+    LargeMove {
+        /// The cell that moved farthest (or first non-finitely).
+        cell: u32,
+        /// How far it moved in the step (NaN or infinite: a non-finite force).
+        distance: f64,
+        /// The largest move accepted.
+        limit: f64,
+    },
+}
+
+impl From<LengthError> for MoveError {
+    fn from(e: LengthError) -> Self {
+        MoveError::Length(e)
+    }
+}
+
+impl fmt::Display for MoveError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            MoveError::Length(e) => e.fmt(f),
+            MoveError::LargeMove {
+                cell,
+                distance,
+                limit,
+            } => {
+                if distance.is_finite() {
+                    write!(
+                        f,
+                        "cell {cell} moved by {distance:.3e} in one step, more than two mean cell spacings ({limit:.3e})"
+                    )
+                } else {
+                    write!(f, "cell {cell} moved by a non-finite distance in one step")
+                }
+            }
+        }
+    }
+}
+
+impl core::error::Error for MoveError {}
 
 /// Per-cell motion columns.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,13 +76,27 @@ pub struct Motion<B> {
     pub dy: B,
 }
 
+/// The motion columns as the integrator writes them.
+pub type MotionMut<'a> = Motion<&'a mut [f64]>;
+
 impl<B: Buffer<f64>> Motion<B> {
+    /// The columns, borrowed for the integrator.
+    pub fn view_mut(&mut self) -> MotionMut<'_> {
+        Motion {
+            theta: self.theta.as_mut(),
+            dx: self.dx.as_mut(),
+            dy: self.dy.as_mut(),
+        }
+    }
+
     /// Zeroes the accumulated displacements (start of production).
     pub fn reset_displacement(&mut self) {
         self.dx.as_mut().fill(0.0);
         self.dy.as_mut().fill(0.0);
     }
+}
 
+impl<B: AsRef<[f64]>> Motion<B> {
     /// Mean squared displacement since the last reset.
     pub fn msd(&self) -> f64 {
         let (dx, dy) = (self.dx.as_ref(), self.dy.as_ref());
@@ -77,9 +139,9 @@ impl<'a> Substrate<'a> {
         values: &'a [f64],
         nx: usize,
         ny: usize,
-    ) -> Result<Self, MeshError> {
+    ) -> Result<Self, LengthError> {
         if nx == 0 || ny == 0 || values.len() != nx * ny {
-            return Err(MeshError::BufferLength {
+            return Err(LengthError {
                 buffer: "substrate",
                 expected: nx * ny,
                 found: values.len(),
@@ -181,7 +243,7 @@ impl Activity for Active {
 /// step (a caller can judge the time step by it: a move of half a cell spacing
 /// already crosses neighbours). A move of more than two mean cell spacings
 /// `sqrt(area / N)`, or a non-finite one, is a blown-up integration, not dynamics:
-/// it returns [`MeshError::LargeMove`] naming the cell (after the move; the caller
+/// it returns [`MoveError::LargeMove`] naming the cell (after the move; the caller
 /// stops the run).
 ///
 /// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
@@ -192,16 +254,16 @@ impl Activity for Active {
 // Kept out of line: inlined into the caller's step loop, its vector loop compiled
 // to about 9 more instructions per cell.
 #[inline(never)]
-pub fn integrate<A: Activity, B: Buffer<f64>>(
+pub fn integrate<A: Activity>(
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
-    motion: &mut Motion<B>,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
     activity: &A,
     dt: f64,
     mobility: f64,
     rng: &mut Stream,
-) -> Result<f64, MeshError> {
-    integrate_with::<A, B, false>(
+) -> Result<f64, MoveError> {
+    integrate_with::<A, false>(
         bx,
         cells,
         motion,
@@ -219,50 +281,44 @@ pub fn integrate<A: Activity, B: Buffer<f64>>(
 /// Only a non-finite move is an error here; returns the longest move before capping.
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
-pub fn integrate_capped<A: Activity, B: Buffer<f64>>(
+pub fn integrate_capped<A: Activity>(
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
-    motion: &mut Motion<B>,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
     activity: &A,
     dt: f64,
     mobility: f64,
     max_move: f64,
     rng: &mut Stream,
-) -> Result<f64, MeshError> {
-    integrate_with::<A, B, true>(bx, cells, motion, activity, dt, mobility, max_move, rng)
+) -> Result<f64, MoveError> {
+    integrate_with::<A, true>(bx, cells, motion, activity, dt, mobility, max_move, rng)
 }
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
+fn integrate_with<A: Activity, const CAPPED: bool>(
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
-    motion: &mut Motion<B>,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
     activity: &A,
     dt: f64,
     mobility: f64,
     max_move: f64,
     rng: &mut Stream,
-) -> Result<f64, MeshError> {
+) -> Result<f64, MoveError> {
     let n = cells.len()?;
     for (buffer, found) in [
-        ("theta", motion.theta.as_ref().len()),
-        ("dx", motion.dx.as_ref().len()),
-        ("dy", motion.dy.as_ref().len()),
+        ("theta", motion.theta.len()),
+        ("dx", motion.dx.len()),
+        ("dy", motion.dy.len()),
     ] {
-        if found != n {
-            return Err(MeshError::BufferLength {
-                buffer,
-                expected: n,
-                found,
-            });
-        }
+        LengthError::check(buffer, n, found)?;
     }
     let v0 = activity.speed();
-    let (x, y) = (cells.x.as_mut(), cells.y.as_mut());
-    let (fx, fy) = (cells.fx.as_ref(), cells.fy.as_ref());
-    let theta = motion.theta.as_mut();
-    let (ux, uy) = (motion.dx.as_mut(), motion.dy.as_mut());
+    let (x, y) = (&mut *cells.x, &mut *cells.y);
+    let (fx, fy) = (&*cells.fx, &*cells.fy);
+    let theta = &mut *motion.theta;
+    let (ux, uy) = (&mut *motion.dx, &mut *motion.dy);
     let (lx, ly) = (bx.lx(), bx.ly());
     let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
     let limit = if CAPPED {
@@ -328,7 +384,7 @@ fn integrate_with<A: Activity, B: Buffer<f64>, const CAPPED: bool>(
                 worst = (i as u32, d);
             }
         }
-        return Err(MeshError::LargeMove {
+        return Err(MoveError::LargeMove {
             cell: worst.0,
             distance: worst.1,
             limit,
@@ -370,6 +426,7 @@ fn wrap4(x: f64x4, l: f64) -> f64x4 {
 mod tests {
     extern crate std;
     use super::*;
+    use crate::Cells;
     use crate::rng::Purpose;
     use std::vec::Vec;
 
@@ -401,13 +458,30 @@ mod tests {
             let before = (cells.clone(), motion.clone());
             let mut noise = Stream::new(1, 0, Purpose::Noise);
             let act = Ballistic { v0: 0.3 };
-            integrate(&bx, &mut cells, &mut motion, &act, 0.01, 1.5, &mut noise).unwrap();
+            integrate(
+                &bx,
+                &mut cells.view_mut(),
+                &mut motion.view_mut(),
+                &act,
+                0.01,
+                1.5,
+                &mut noise,
+            )
+            .unwrap();
             let mut short = motion.clone();
             short.dx.pop();
-            let e = integrate(&bx, &mut cells, &mut short, &act, 0.01, 1.5, &mut noise);
+            let e = integrate(
+                &bx,
+                &mut cells.view_mut(),
+                &mut short.view_mut(),
+                &act,
+                0.01,
+                1.5,
+                &mut noise,
+            );
             assert!(matches!(
                 e,
-                Err(MeshError::BufferLength { buffer: "dx", .. })
+                Err(MoveError::Length(LengthError { buffer: "dx", .. }))
             ));
             for i in 0..n {
                 let (c0, m0) = (&before.0, &before.1);
@@ -452,10 +526,18 @@ mod tests {
         let mut noise = Stream::new(1, 0, Purpose::Noise);
         let (c0, m0) = (cells.clone(), motion.clone());
         let (c1, m1) = (cells.clone(), motion.clone());
-        let e = integrate(&bx, &mut cells, &mut motion, &Passive, 0.1, 1.0, &mut noise);
+        let e = integrate(
+            &bx,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
+            &Passive,
+            0.1,
+            1.0,
+            &mut noise,
+        );
         assert_eq!(
             e,
-            Err(MeshError::LargeMove {
+            Err(MoveError::LargeMove {
                 cell: 5,
                 distance: 5.0,
                 limit: 2.0
@@ -464,8 +546,8 @@ mod tests {
         let (mut cells, mut motion) = (c0.clone(), m0.clone());
         integrate_capped(
             &bx,
-            &mut cells,
-            &mut motion,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
             &Passive,
             0.1,
             1.0,
@@ -479,8 +561,8 @@ mod tests {
         cells.fx[2] = f64::NAN;
         let e = integrate_capped(
             &bx,
-            &mut cells,
-            &mut motion,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
             &Passive,
             0.1,
             1.0,
@@ -488,7 +570,7 @@ mod tests {
             &mut noise,
         );
         assert!(
-            matches!(e, Err(MeshError::LargeMove { cell: 2, .. })),
+            matches!(e, Err(MoveError::LargeMove { cell: 2, .. })),
             "{e:?}"
         );
         // An infinite force is refused when capped too (capping it gave 0 x inf).
@@ -496,8 +578,8 @@ mod tests {
         cells.fx[9] = f64::INFINITY;
         let e = integrate_capped(
             &bx,
-            &mut cells,
-            &mut motion,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
             &Passive,
             0.1,
             1.0,
@@ -505,7 +587,7 @@ mod tests {
             &mut noise,
         );
         assert!(
-            matches!(e, Err(MeshError::LargeMove { cell: 9, .. })),
+            matches!(e, Err(MoveError::LargeMove { cell: 9, .. })),
             "{e:?}"
         );
         // The padded lanes of a last, partial block are not cells: 13 cells with
@@ -526,7 +608,16 @@ mod tests {
             dy: std::vec![0.0; n],
         };
         let act = Ballistic { v0: 0.5 };
-        let longest = integrate(&bx, &mut cells, &mut motion, &act, 0.1, 1.0, &mut noise).unwrap();
+        let longest = integrate(
+            &bx,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
+            &act,
+            0.1,
+            1.0,
+            &mut noise,
+        )
+        .unwrap();
         assert_eq!(longest, 0.0);
     }
 }

@@ -1,7 +1,63 @@
-//! Error types. All are small `Copy` values so that `no_std` callers can match on
-//! them without formatting machinery; `Display` renders a sentence naming the problem.
+//! The errors shared by several modules: a buffer of the wrong length, and what the
+//! mesh cannot work with. Each concern has its own type ([`crate::periodic::BoxError`]
+//! for the box, [`crate::dynamics::MoveError`] for the integrator,
+//! [`crate::step::StepError`] for a whole step). All are small `Copy` values so that
+//! `no_std` callers can match on them without formatting machinery; `Display` renders
+//! a sentence naming the problem.
 
 use core::fmt;
+
+/// A buffer handed to core has the wrong length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LengthError {
+    /// Which buffer.
+    pub buffer: &'static str,
+    /// Length required.
+    pub expected: usize,
+    /// Length provided.
+    pub found: usize,
+}
+
+impl LengthError {
+    /// `Ok` if `found == expected`, else the error naming `buffer`.
+    pub fn check(buffer: &'static str, expected: usize, found: usize) -> Result<(), Self> {
+        if found == expected {
+            Ok(())
+        } else {
+            Err(Self {
+                buffer,
+                expected,
+                found,
+            })
+        }
+    }
+}
+
+impl fmt::Display for LengthError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let Self {
+            buffer,
+            expected,
+            found,
+        } = *self;
+        write!(
+            f,
+            "buffer `{buffer}` has length {found}, expected {expected}"
+        )
+    }
+}
+
+impl core::error::Error for LengthError {}
+
+impl From<LengthError> for MeshError {
+    fn from(e: LengthError) -> Self {
+        MeshError::BufferLength {
+            buffer: e.buffer,
+            expected: e.expected,
+            found: e.found,
+        }
+    }
+}
 
 /// Something the mesh or the geometry cannot work with.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,13 +82,6 @@ pub enum MeshError {
     TooFewCells {
         /// Cells given.
         cells: usize,
-    },
-    /// The box side is not a finite positive number.
-    BadBox {
-        /// Side along x.
-        lx: f64,
-        /// Side along y.
-        ly: f64,
     },
     /// A coordinate is NaN or infinite.
     NonFinite {
@@ -71,16 +120,6 @@ pub enum MeshError {
         /// Triangle index.
         triangle: u32,
     },
-    /// A time step moved a cell by more than `limit` (two mean cell spacings),
-    /// or by a non-finite distance: the integration blew up.
-    LargeMove {
-        /// The cell that moved farthest (or first non-finitely).
-        cell: u32,
-        /// How far it moved in the step (NaN or infinite: a non-finite force).
-        distance: f64,
-        /// The largest move accepted.
-        limit: f64,
-    },
     /// The box is too small or too large for exact predicates in double precision:
     /// the mean cell spacing `sqrt(Lx Ly / N)` must lie in
     /// [[`crate::mesh::SPACING_MIN`], [`crate::mesh::SPACING_MAX`]] (`2^±100`), and
@@ -117,10 +156,12 @@ impl fmt::Display for MeshError {
                 buffer,
                 expected,
                 found,
-            } => write!(
-                f,
-                "buffer `{buffer}` has length {found}, expected {expected}"
-            ),
+            } => LengthError {
+                buffer,
+                expected,
+                found,
+            }
+            .fmt(f),
             MeshError::WorkspaceTooSmall {
                 needed_points,
                 capacity_points,
@@ -133,9 +174,6 @@ impl fmt::Display for MeshError {
                 "{cells} cells are too few for a periodic triangulation (need at least {})",
                 crate::limits::MIN_CELLS
             ),
-            MeshError::BadBox { lx, ly } => {
-                write!(f, "box sides must be finite and positive, got {lx} x {ly}")
-            }
             MeshError::NonFinite { cell } => write!(f, "cell {cell} has a non-finite coordinate"),
             MeshError::OutsideBox { cell } => {
                 write!(f, "cell {cell} lies outside the box [0, Lx) x [0, Ly)")
@@ -166,20 +204,6 @@ impl fmt::Display for MeshError {
                         f,
                         "mean cell spacing {spacing:e} is outside [{lo:e}, {hi:e}], where exact predicates would under- or overflow: rescale the lengths"
                     )
-                }
-            }
-            MeshError::LargeMove {
-                cell,
-                distance,
-                limit,
-            } => {
-                if distance.is_finite() {
-                    write!(
-                        f,
-                        "cell {cell} moved by {distance:.3e} in one step, more than two mean cell spacings ({limit:.3e})"
-                    )
-                } else {
-                    write!(f, "cell {cell} moved by a non-finite distance in one step")
                 }
             }
             MeshError::FlipLimit { flips } => {

@@ -19,7 +19,7 @@
 //! the current topology. The circumcentre Jacobian is the closed form of
 //! `h = r0 + (b_y|a|² - a_y|b|², a_x|b|² - b_x|a|²) / D`.
 
-use crate::cells::Cells;
+use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{Lanes, check, load_shape};
 use crate::lanes::V2;
@@ -59,13 +59,9 @@ impl Default for Moduli {
 }
 
 /// Total energy from measured areas and perimeters (cells in index order).
-pub fn energy<B: Buffer<f64>>(cells: &Cells<B>, moduli: &Moduli) -> f64 {
+pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
     let unit = moduli.perimeter_unit();
-    let (a, p, p0) = (
-        cells.area.as_ref(),
-        cells.perimeter.as_ref(),
-        cells.p0.as_ref(),
-    );
+    let (a, p, p0) = (cells.area, cells.perimeter, cells.p0);
     a.iter()
         .zip(p)
         .zip(p0)
@@ -150,11 +146,11 @@ fn force_block<R: Lanes>(
     }
 }
 
-fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     moduli: &Moduli,
-    cells: &mut Cells<B>,
+    cells: &mut CellsMut<'_>,
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
@@ -168,14 +164,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         fx,
         fy,
     } = cells;
-    let (x, y, p0, area, perimeter) = (
-        x.as_ref(),
-        y.as_ref(),
-        p0.as_ref(),
-        area.as_ref(),
-        perimeter.as_ref(),
-    );
-    let (fx, fy) = (fx.as_mut(), fy.as_mut());
+    let (x, y, p0, area, perimeter) = (&**x, &**y, &**p0, &**area, &**perimeter);
     fx.fill(0.0);
     fy.fill(0.0);
     let full = tri.len() / R::N * R::N;
@@ -198,14 +187,14 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 /// positions. SIMD over four triangles; bit-identical to [`reference::forces`]. The
 /// energy itself is [`energy`], a separate pass, since a dynamics step has no use
 /// for it.
-pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     moduli: &Moduli,
-    cells: &mut Cells<B>,
+    cells: &mut CellsMut<'_>,
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
-    forces_with::<f64x4, T, C, B>(mesh, bx, moduli, cells, sigma)
+    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma)
 }
 
 /// Scalar reference versions of the force kernels.
@@ -213,13 +202,13 @@ pub mod reference {
     use super::*;
 
     /// One triangle at a time; the definition [`super::forces`] is tested against.
-    pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
         moduli: &Moduli,
-        cells: &mut Cells<B>,
+        cells: &mut CellsMut<'_>,
         sigma: &[[f64; 4]],
     ) -> Result<(), MeshError> {
-        forces_with::<f64, T, C, B>(mesh, bx, moduli, cells, sigma)
+        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma)
     }
 }

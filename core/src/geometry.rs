@@ -20,7 +20,7 @@
 //! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
 //! for the rare edges within rounding of co-circular.
 
-use crate::cells::Cells;
+use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::lanes::{Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -223,18 +223,22 @@ fn measure_block<R: Lanes>(
     }
 }
 
-fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
+    cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
     let tri = mesh.triangles();
-    let x = cells.x.as_ref();
-    let y = cells.y.as_ref();
-    let area = cells.area.as_mut();
-    let perimeter = cells.perimeter.as_mut();
+    let Cells {
+        x,
+        y,
+        area,
+        perimeter,
+        ..
+    } = cells;
+    let (x, y) = (&**x, &**y);
     area.fill(0.0);
     perimeter.fill(0.0);
     let full = tri.len() / R::N * R::N;
@@ -247,9 +251,9 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     Ok(())
 }
 
-pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
-    cells: &Cells<B>,
+    cells: &CellsMut<'_>,
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
     if !mesh.is_ready() {
@@ -282,13 +286,13 @@ pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 ///
 /// SIMD over four triangles at a time; bit-identical to [`reference::measure`].
 /// The mesh must be Delaunay for these positions (call `repair` first after a move).
-pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
+    cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
-    measure_with::<f64x4, T, C, B>(mesh, bx, cells, sigma)
+    measure_with::<f64x4, T, C>(mesh, bx, cells, sigma)
 }
 
 /// Scalar reference versions of the geometry kernels.
@@ -296,13 +300,13 @@ pub mod reference {
     use super::*;
 
     /// One triangle at a time; the definition [`super::measure`] is tested against.
-    pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+    pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
-        cells: &mut Cells<B>,
+        cells: &mut CellsMut<'_>,
         sigma: &mut [[f64; 4]],
     ) -> Result<(), MeshError> {
-        measure_with::<f64, T, C, B>(mesh, bx, cells, sigma)
+        measure_with::<f64, T, C>(mesh, bx, cells, sigma)
     }
 }
 

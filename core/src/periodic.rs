@@ -1,6 +1,27 @@
 //! The periodic box and minimum-image displacements.
 
-use crate::error::MeshError;
+use core::fmt;
+
+/// Box sides that are not both finite and positive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoxError {
+    /// Side along x, as given.
+    pub lx: f64,
+    /// Side along y, as given.
+    pub ly: f64,
+}
+
+impl fmt::Display for BoxError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "box sides must be finite and positive, got {} x {}",
+            self.lx, self.ly
+        )
+    }
+}
+
+impl core::error::Error for BoxError {}
 
 /// A periodic rectangle `[0, lx) x [0, ly)` (a flat torus).
 ///
@@ -20,9 +41,9 @@ pub struct PeriodicBox {
 
 impl PeriodicBox {
     /// A box of sides `lx` by `ly`; both must be finite and positive.
-    pub fn new(lx: f64, ly: f64) -> Result<Self, MeshError> {
+    pub fn new(lx: f64, ly: f64) -> Result<Self, BoxError> {
         if !(lx.is_finite() && ly.is_finite() && lx > 0.0 && ly > 0.0) {
-            return Err(MeshError::BadBox { lx, ly });
+            return Err(BoxError { lx, ly });
         }
         Ok(Self {
             lx,

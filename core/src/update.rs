@@ -9,7 +9,7 @@
 //! around a flip are measured again. The result is the same mesh and the same bits
 //! as [`Mesh::repair`] followed by [`geometry::measure`], at a fraction of the cost.
 
-use crate::cells::Cells;
+use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::geometry::{self, contribution, load_shape};
 use crate::mesh::{Buffer, Flipper, Mesh, RepairReport, check_triangles, he};
@@ -31,14 +31,14 @@ const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 /// mesh (then calls `update` again). The mesh is unchanged, or, when a flip would
 /// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
-pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
+pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,
-    cells: &mut Cells<B>,
+    cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 4]],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
-    mesh.check_positions(bx, cells.x.as_ref(), cells.y.as_ref())?;
+    mesh.check_positions(bx, cells.x, cells.y)?;
     geometry::measure(mesh, bx, cells, sigma)?;
     let n = mesh.cells();
     let Cells {
@@ -48,7 +48,7 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         perimeter,
         ..
     } = cells;
-    let (x, y) = (x.as_ref(), y.as_ref());
+    let (x, y) = (&**x, &**y);
     let (tri, adj, cell_tri) = mesh.parts_mut();
     let mut report = RepairReport {
         passes: 1,
@@ -127,17 +127,7 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     let few = report.flips as usize <= mesh.triangles().len() / REFRESH_TRIANGLES_PER_FLIP;
     let refreshed = !overflow && few && {
         let (tri, adj, cell_tri) = (mesh.triangles(), mesh.adjacency(), mesh.cell_triangles());
-        refresh(
-            tri,
-            adj,
-            cell_tri,
-            bx,
-            x,
-            y,
-            sigma,
-            area.as_mut(),
-            perimeter.as_mut(),
-        )
+        refresh(tri, adj, cell_tri, bx, x, y, sigma, area, perimeter)
     };
     if !refreshed {
         geometry::measure(mesh, bx, cells, sigma)?;

@@ -333,7 +333,7 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     };
     let mut progress = Progress::new(opts.progress, &sim);
     let start = Instant::now();
-    let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};
+    let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
     while !sim.is_done() {
         let chunk = (total / 200).clamp(1, 10_000);
         let next_cp = (sim.step / every + 1).saturating_mul(every);

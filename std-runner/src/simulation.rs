@@ -5,12 +5,12 @@ use crate::substrate::Field;
 use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
 use confluent_core::dynamics::{
-    Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate, integrate,
-    integrate_capped,
+    Active, Activity, Ballistic, Fixed, Motion, MoveError, Passive, ShapeIndex, Substrate,
 };
 use confluent_core::mesh::hilbert_key;
 use confluent_core::rng::{Purpose, Stream};
-use confluent_core::{Cells, MeshError, Moduli, PeriodicBox};
+use confluent_core::step::{Dynamics, StepError, Stepper};
+use confluent_core::{CellsMut, CellsRef, MeshError, Moduli, PeriodicBox};
 use serde::{Deserialize, Serialize};
 
 /// One production sample.
@@ -385,108 +385,113 @@ impl Simulation {
     /// takes the final sample). `hook` may add forces (or change shape indices)
     /// between the force evaluation and the move of every step: the embedding point
     /// for a host simulator.
-    pub fn run_until(
-        &mut self,
-        target: u64,
-        hook: &mut dyn FnMut(&mut Cells<Vec<f64>>),
-    ) -> Result<()> {
-        let m = &self.scene.motility;
-        let (v0, dr) = (m.v0, m.rotational_diffusion);
+    pub fn run_until(&mut self, target: u64, hook: Hook<'_>) -> Result<()> {
+        // The scene's effects pick the step's types in two levels: the shape-index
+        // source here, the activity in `with_shape`.
         let field = self.substrate.take();
-        let result = match (&field, v0 == 0.0, dr == 0.0) {
-            (None, true, _) => self.advance(&Fixed, &Passive, target, hook),
-            (None, false, true) => self.advance(&Fixed, &Ballistic { v0 }, target, hook),
-            (None, false, false) => self.advance(
-                &Fixed,
-                &Active {
-                    v0,
-                    rotational_diffusion: dr,
-                },
-                target,
-                hook,
-            ),
-            (Some(f), v0_zero, dr_zero) => {
-                let s = Substrate::new(&self.tissue.bx, &f.values, f.n, f.n)?;
-                match (v0_zero, dr_zero) {
-                    (true, _) => self.advance(&s, &Passive, target, hook),
-                    (false, true) => self.advance(&s, &Ballistic { v0 }, target, hook),
-                    (false, false) => self.advance(
-                        &s,
-                        &Active {
-                            v0,
-                            rotational_diffusion: dr,
-                        },
-                        target,
-                        hook,
-                    ),
-                }
-            }
+        let result = match &field {
+            None => self.with_shape(Fixed, target, hook),
+            Some(f) => match Substrate::new(&self.tissue.bx, &f.values, f.n, f.n) {
+                Ok(s) => self.with_shape(s, target, hook),
+                Err(e) => Err(e.into()),
+            },
         };
         self.substrate = field;
         result
     }
 
-    /// The step loop, monomorphised for the scene's effects.
-    fn advance<S: ShapeIndex, A: Activity>(
+    fn with_shape<S: ShapeIndex + Clone>(
         &mut self,
-        shape: &S,
-        activity: &A,
+        shape: S,
         target: u64,
-        hook: &mut dyn FnMut(&mut Cells<Vec<f64>>),
+        hook: Hook<'_>,
+    ) -> Result<()> {
+        let m = &self.scene.motility;
+        let (v0, dr) = (m.v0, m.rotational_diffusion);
+        if v0 == 0.0 {
+            self.advance(self.stepper(shape, Passive), target, hook)
+        } else if dr == 0.0 {
+            self.advance(self.stepper(shape, Ballistic { v0 }), target, hook)
+        } else {
+            let active = Active {
+                v0,
+                rotational_diffusion: dr,
+            };
+            self.advance(self.stepper(shape, active), target, hook)
+        }
+    }
+
+    /// The production step of the scene (relaxation caps its moves).
+    fn stepper<S: ShapeIndex, A: Activity>(&self, shape: S, activity: A) -> Stepper<S, A> {
+        let dynamics = Dynamics {
+            dt: self.scene.run.dt,
+            mobility: self.scene.motility.mobility,
+            max_move: f64::INFINITY,
+        };
+        Stepper::new(
+            self.tissue.bx,
+            self.tissue.moduli,
+            dynamics,
+            shape,
+            activity,
+        )
+    }
+
+    /// The step loop: core's step, with a sample between its forces and its move.
+    fn advance<S: ShapeIndex + Clone, A: Activity + Clone>(
+        &mut self,
+        production: Stepper<S, A>,
+        target: u64,
+        hook: Hook<'_>,
     ) -> Result<()> {
         let (relax, total) = (self.scene.run.relax_steps, self.total_steps());
-        let (dt, mobility, every) = (
-            self.scene.run.dt,
-            self.scene.motility.mobility,
-            self.scene.run.msd_every,
-        );
-        let mechanics = self.scene.has_mechanics();
-        let max_move = self.scene.run.relax_max_move * self.scene.tissue.preferred_area.sqrt();
+        let every = self.scene.run.msd_every;
+        let unit = self.scene.tissue.preferred_area.sqrt();
+        let relaxation = production.with_max_move(self.scene.run.relax_max_move * unit);
         // A production move this long already crosses neighbours: counted, and the
         // run warns (beyond four times this the integrator stops the run).
-        let coarse = 0.5 * self.scene.tissue.preferred_area.sqrt();
+        let coarse = 0.5 * unit;
         let target = target.min(total + 1);
         while self.step < target {
             let s = self.step;
             if s == relax {
                 self.motion.reset_displacement();
             }
-            {
-                let c = &mut self.tissue.cells;
-                shape.refresh(&c.x, &c.y, &mut c.p0);
-            }
-            if mechanics {
-                let before = self.tissue.rebuilds;
-                let report = self.tissue.update().map_err(|e| self.blew_up(e, s))?;
-                self.counters.flips += u64::from(report.flips);
-                self.counters.exact_tests += u64::from(report.exact_tests);
-                self.counters.rebuilds += self.tissue.rebuilds - before;
-                if s > relax {
-                    self.counters.production_rebuilds += self.tissue.rebuilds - before;
-                }
-                self.tissue.forces().map_err(|e| self.blew_up(e, s))?;
-            }
-            if s >= relax && (s - relax).is_multiple_of(every) {
-                self.samples.push(self.sample(s - relax, mechanics));
-            }
-            self.step += 1;
-            if s == total {
-                break;
-            }
-            hook(&mut self.tissue.cells);
-            let bx = self.tissue.bx;
-            let (cells, motion, noise) =
-                (&mut self.tissue.cells, &mut self.motion, &mut self.noise);
-            if s < relax {
-                integrate_capped(&bx, cells, motion, activity, dt, mobility, max_move, noise)
-                    .map_err(|e| self.blew_up(e, s))?;
+            let due = s >= relax && (s - relax).is_multiple_of(every);
+            let report = if s == total {
+                // The final state: measured and sampled, not moved.
+                let report = self
+                    .tissue
+                    .evaluate_with(&production)
+                    .map_err(|e| self.blew_up(e.into(), s))?;
+                self.samples.push(self.sample(s - relax));
+                report
             } else {
-                let longest = integrate(&bx, cells, motion, activity, dt, mobility, noise)
-                    .map_err(|e| self.blew_up(e, s))?;
-                if longest > coarse {
-                    self.counters.coarse_steps += 1;
-                    self.counters.longest_move = self.counters.longest_move.max(longest);
-                }
+                let stepper = if s < relax { &relaxation } else { &production };
+                let (scene, samples, moduli) = (&self.scene, &mut self.samples, self.tissue.moduli);
+                let mut motion = self.motion.view_mut();
+                let result = self
+                    .tissue
+                    .step(stepper, &mut motion, &mut self.noise, |c, m| {
+                        if due {
+                            samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
+                        }
+                        hook(c);
+                    });
+                result.map_err(|e| self.blew_up(e, s))?
+            };
+            self.step += 1;
+            let c = &mut self.counters;
+            c.flips += u64::from(report.flips);
+            c.exact_tests += u64::from(report.exact_tests);
+            c.rebuilds += u64::from(report.rebuilt);
+            if s > relax {
+                c.production_rebuilds += u64::from(report.rebuilt);
+            }
+            // Production moves (from step `relax` on; relaxation moves are capped).
+            if s >= relax && report.longest_move > coarse {
+                c.coarse_steps += 1;
+                c.longest_move = c.longest_move.max(report.longest_move);
             }
         }
         Ok(())
@@ -494,7 +499,7 @@ impl Simulation {
 
     /// Explains a failure of step `s`: what happened, to which cell, and the likely
     /// cause in terms of the scene's keys.
-    fn blew_up(&self, e: MeshError, s: u64) -> anyhow::Error {
+    fn blew_up(&self, e: StepError, s: u64) -> anyhow::Error {
         let sc = &self.scene;
         let (t, m, r) = (&sc.tissue, &sc.motility, &sc.run);
         let phase = if s < r.relax_steps {
@@ -502,7 +507,7 @@ impl Simulation {
         } else {
             format!("production step {}", s - r.relax_steps)
         };
-        let MeshError::LargeMove { cell, distance, .. } = e else {
+        let StepError::Move(MoveError::LargeMove { cell, distance, .. }) = e else {
             return anyhow::Error::new(e).context(format!("{phase} (step {s} of the run)"));
         };
         let c = &self.tissue.cells;
@@ -543,31 +548,43 @@ impl Simulation {
         anyhow::anyhow!("{phase}: the dynamics blew up: {what}. Likely cause: {cause}")
     }
 
-    fn sample(&self, k: u64, mechanics: bool) -> Sample {
-        let c = &self.tissue.cells;
-        let n = c.x.len() as f64;
-        let (q, energy) = if mechanics {
-            let q = c
-                .perimeter
-                .iter()
-                .zip(&c.area)
-                .map(|(p, a)| p / a.sqrt())
-                .sum::<f64>()
-                / n;
-            (
-                q,
-                confluent_core::forces::energy(c, &self.tissue.moduli) / n,
-            )
-        } else {
-            // No tessellation is kept: q is undefined; the energy is zero exactly.
-            (f64::NAN, 0.0)
-        };
-        Sample {
-            t: k as f64 * self.scene.run.dt,
-            msd: self.motion.msd(),
-            q,
-            energy,
-        }
+    /// The sample of the final state (after its evaluation).
+    fn sample(&self, k: u64) -> Sample {
+        let t = &self.tissue;
+        sample(&self.scene, &t.moduli, &t.cells.view(), &self.motion, k)
+    }
+}
+
+/// What a host may do between the forces and the move of every step.
+pub type Hook<'a> = &'a mut dyn FnMut(&mut CellsMut<'_>);
+
+/// The sample `k` production steps in, from the measured geometry and the motion.
+fn sample<M: AsRef<[f64]>>(
+    scene: &Scene,
+    moduli: &Moduli,
+    cells: &CellsRef<'_>,
+    motion: &Motion<M>,
+    k: u64,
+) -> Sample {
+    let n = cells.x.len() as f64;
+    let (q, energy) = if scene.has_mechanics() {
+        let q = cells
+            .perimeter
+            .iter()
+            .zip(cells.area)
+            .map(|(p, a)| p / a.sqrt())
+            .sum::<f64>()
+            / n;
+        (q, confluent_core::forces::energy(cells, moduli) / n)
+    } else {
+        // No tessellation is kept: q is undefined; the energy is zero exactly.
+        (f64::NAN, 0.0)
+    };
+    Sample {
+        t: k as f64 * scene.run.dt,
+        msd: motion.msd(),
+        q,
+        energy,
     }
 }
 

@@ -1,10 +1,11 @@
 //! A tissue with its own buffers: the std owner of every slice core borrows.
 
+use confluent_core::dynamics::{Activity, MotionMut, ShapeIndex};
 use confluent_core::geometry;
-use confluent_core::mesh::{
-    BuildReport, BuildWorkspace, Mesh, MeshLayout, PlanarPoint, RepairReport,
-};
-use confluent_core::{Cells, MeshError, Moduli, PeriodicBox, forces, update};
+use confluent_core::mesh::{BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport};
+use confluent_core::rng::Stream;
+use confluent_core::step::{self, StepError, StepReport, StepSizes, Stepper, Workspace};
+use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, forces};
 
 /// Growable scratch for mesh builds.
 #[derive(Default)]
@@ -18,7 +19,7 @@ struct BuildBuffers {
 
 impl BuildBuffers {
     fn reserve(&mut self, cells: usize, planar_points: usize) {
-        let s = BuildWorkspace::sizes(cells, planar_points);
+        let s = StepSizes::with_build_points(cells, planar_points).build;
         self.points.resize(s.points, PlanarPoint::default());
         self.tri.resize(s.triangles, [0; 3]);
         self.adj.resize(s.triangles, [0; 3]);
@@ -37,6 +38,9 @@ impl BuildBuffers {
     }
 }
 
+/// A mesh over its own storage.
+pub type OwnedMesh = Mesh<Vec<[u32; 3]>, Vec<u32>>;
+
 /// Cells, their periodic Delaunay mesh, and the buffers to evaluate them.
 pub struct Tissue {
     /// The periodic box.
@@ -44,7 +48,7 @@ pub struct Tissue {
     /// Per-cell columns.
     pub cells: Cells<Vec<f64>>,
     /// The triangulation.
-    pub mesh: Mesh<Vec<[u32; 3]>, Vec<u32>>,
+    pub mesh: OwnedMesh,
     /// Per-triangle half Voronoi edges (see `confluent_core::geometry`).
     pub sigma: Vec<[f64; 4]>,
     /// Elastic moduli.
@@ -66,12 +70,12 @@ impl Tissue {
         moduli: Moduli,
     ) -> Result<Self, MeshError> {
         let n = x.len();
-        let layout = MeshLayout::for_cells(n);
+        let sizes = StepSizes::for_cells(n);
         let mesh = Mesh::new(
             n,
-            vec![[0; 3]; layout.triangles],
-            vec![[0; 3]; layout.triangles],
-            vec![0; layout.cells],
+            vec![[0; 3]; sizes.triangles],
+            vec![[0; 3]; sizes.triangles],
+            vec![0; sizes.cells],
         )?;
         let cells = Cells {
             x,
@@ -87,14 +91,13 @@ impl Tissue {
             bx,
             cells,
             mesh,
-            sigma: vec![[0.0; 4]; layout.triangles],
+            sigma: vec![[0.0; 4]; sizes.triangles],
             moduli,
             build: BuildBuffers::default(),
-            stack: vec![0; 3 * n],
+            stack: vec![0; sizes.stack],
             rebuilds: 0,
         };
-        let band = n + 16 * (n as f64).sqrt() as usize + 64;
-        t.build.reserve(n, band);
+        t.build.reserve(n, sizes.build.points - 3);
         t.build()?;
         Ok(t)
     }
@@ -109,18 +112,31 @@ impl Tissue {
         self.len() == 0
     }
 
-    /// Builds the mesh from scratch, growing the workspace if the images need it.
-    pub fn build(&mut self) -> Result<BuildReport, MeshError> {
+    /// The mesh, the cells and the step's workspace, borrowed together.
+    fn parts(&mut self) -> (&mut OwnedMesh, CellsMut<'_>, Workspace<'_>) {
+        let ws = Workspace {
+            sigma: &mut self.sigma,
+            stack: &mut self.stack,
+            build: self.build.workspace(),
+        };
+        (&mut self.mesh, self.cells.view_mut(), ws)
+    }
+
+    /// Runs a mesh stage `f`, growing the build workspace and running it again while
+    /// the build needs more room. Core's stages fail before changing any cell, and
+    /// build an unbuilt mesh first, so the retry continues exactly.
+    fn with_room<R>(
+        &mut self,
+        mut f: impl FnMut(&mut OwnedMesh, &mut CellsMut<'_>, &mut Workspace<'_>) -> Result<R, StepError>,
+    ) -> Result<R, StepError> {
         loop {
-            let n = self.len();
-            let result = self.mesh.build(
-                &self.bx,
-                &self.cells.x,
-                &self.cells.y,
-                &mut self.build.workspace(),
-            );
+            let result = {
+                let (mesh, mut cells, mut ws) = self.parts();
+                f(mesh, &mut cells, &mut ws)
+            };
             match result {
-                Err(MeshError::WorkspaceTooSmall { needed_points, .. }) => {
+                Err(StepError::Mesh(MeshError::WorkspaceTooSmall { needed_points, .. })) => {
+                    let n = self.len();
                     self.build.reserve(n, needed_points + needed_points / 4);
                 }
                 other => return other,
@@ -128,7 +144,16 @@ impl Tissue {
         }
     }
 
-    /// Restores the Delaunay property after a move; rebuilds when a triangle inverted.
+    /// Builds the mesh from scratch, growing the workspace if the images need it.
+    pub fn build(&mut self) -> Result<BuildReport, MeshError> {
+        let bx = self.bx;
+        self.with_room(|mesh, cells, ws| Ok(mesh.build(&bx, cells.x, cells.y, &mut ws.build)?))
+            .map_err(mesh_error)
+    }
+
+    /// Restores the Delaunay property after a move with the exact predicates alone
+    /// ([`Mesh::repair`], the reference for [`Tissue::update`]); rebuilds when a
+    /// triangle inverted.
     pub fn repair(&mut self) -> Result<RepairReport, MeshError> {
         match self
             .mesh
@@ -144,20 +169,15 @@ impl Tissue {
     }
 
     /// Repairs the mesh for the current positions and measures areas and perimeters
-    /// in one filtered pass ([`confluent_core::update`]); rebuilds the mesh when a
+    /// in one filtered pass (core's [`step::update_mesh`]), rebuilding the mesh when a
     /// triangle inverted.
-    pub fn update(&mut self) -> Result<RepairReport, MeshError> {
-        let run = |t: &mut Self| {
-            update::update(&mut t.mesh, &t.bx, &mut t.cells, &mut t.sigma, &mut t.stack)
-        };
-        match run(self) {
-            Err(MeshError::Inverted { .. }) => {
-                self.rebuilds += 1;
-                self.build()?;
-                run(self)
-            }
-            other => other,
-        }
+    pub fn update(&mut self) -> Result<StepReport, MeshError> {
+        let bx = self.bx;
+        let report = self
+            .with_room(|mesh, cells, ws| Ok(step::update_mesh(mesh, &bx, cells, ws)?))
+            .map_err(mesh_error)?;
+        self.rebuilds += u64::from(report.rebuilt);
+        Ok(report)
     }
 
     /// Forces for the geometry last measured by [`Tissue::update`].
@@ -166,9 +186,37 @@ impl Tissue {
             &self.mesh,
             &self.bx,
             &self.moduli,
-            &mut self.cells,
+            &mut self.cells.view_mut(),
             &self.sigma,
         )
+    }
+
+    /// The first half of `stepper`'s step ([`Stepper::evaluate`]): shape indices,
+    /// mesh, geometry and forces; moves nothing.
+    pub fn evaluate_with<S: ShapeIndex, A: Activity>(
+        &mut self,
+        stepper: &Stepper<S, A>,
+    ) -> Result<StepReport, MeshError> {
+        let report = self
+            .with_room(|mesh, cells, ws| Ok(stepper.evaluate(mesh, cells, ws)?))
+            .map_err(mesh_error)?;
+        self.rebuilds += u64::from(report.rebuilt);
+        Ok(report)
+    }
+
+    /// One whole step of `stepper` ([`Stepper::step`]); `hook` runs between the
+    /// forces and the move.
+    pub fn step<S: ShapeIndex, A: Activity>(
+        &mut self,
+        stepper: &Stepper<S, A>,
+        motion: &mut MotionMut<'_>,
+        rng: &mut Stream,
+        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>),
+    ) -> Result<StepReport, StepError> {
+        let report = self
+            .with_room(|mesh, cells, ws| stepper.step(mesh, cells, motion, ws, rng, &mut hook))?;
+        self.rebuilds += u64::from(report.rebuilt);
+        Ok(report)
     }
 
     /// Repairs the mesh, measures areas and perimeters and computes forces (SIMD
@@ -176,31 +224,35 @@ impl Tissue {
     pub fn evaluate(&mut self) -> Result<f64, MeshError> {
         self.update()?;
         self.forces()?;
-        Ok(forces::energy(&self.cells, &self.moduli))
+        Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
     /// Measures and computes forces with the scalar reference kernels, on the mesh as
     /// it is (no repair); returns the total energy.
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
-        geometry::reference::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
-        forces::reference::forces(
-            &self.mesh,
-            &self.bx,
-            &self.moduli,
-            &mut self.cells,
-            &self.sigma,
-        )?;
-        Ok(forces::energy(&self.cells, &self.moduli))
+        let cells = &mut self.cells.view_mut();
+        geometry::reference::measure(&self.mesh, &self.bx, cells, &mut self.sigma)?;
+        forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells, &self.sigma)?;
+        Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
     /// Total energy at the current positions with the current mesh (measures only).
     pub fn energy(&mut self) -> Result<f64, MeshError> {
-        geometry::measure(&self.mesh, &self.bx, &mut self.cells, &mut self.sigma)?;
-        Ok(forces::energy(&self.cells, &self.moduli))
+        let cells = &mut self.cells.view_mut();
+        geometry::measure(&self.mesh, &self.bx, cells, &mut self.sigma)?;
+        Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
     /// Checks every mesh invariant.
     pub fn validate(&self) -> Result<(), MeshError> {
         self.mesh.validate(&self.bx, &self.cells.x, &self.cells.y)
+    }
+}
+
+/// The mesh error of a stage that never moves cells.
+fn mesh_error(e: StepError) -> MeshError {
+    match e {
+        StepError::Mesh(e) => e,
+        StepError::Move(_) => unreachable!("mesh stages do not move cells"),
     }
 }

@@ -86,7 +86,7 @@ pub fn soak(sets: &[String], every: u64) -> Result<Soak, String> {
 fn checked(sim: &mut Simulation, every: u64, start: Instant) -> Result<Soak, String> {
     let (relax, steps) = (sim.scene.run.relax_steps, sim.scene.run.steps);
     let n = sim.tissue.len() as f64;
-    let mut hook = |_: &mut confluent_core::Cells<Vec<f64>>| {};
+    let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
     let mut run = |sim: &mut Simulation, target: u64| {
         sim.run_until(target, &mut hook)
             .map_err(|e| format!("{e:#}"))
@@ -124,7 +124,7 @@ fn checked(sim: &mut Simulation, every: u64, start: Instant) -> Result<Soak, Str
                 out.non_finite
             ));
         }
-        let e = confluent_core::forces::energy(c, &t.moduli) / n;
+        let e = confluent_core::forces::energy(&c.view(), &t.moduli) / n;
         out.energy = (out.energy.0.min(e), out.energy.1.max(e));
         out.validations += 1;
         if k == steps {

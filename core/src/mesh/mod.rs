@@ -30,7 +30,7 @@ mod repair;
 pub(crate) use flip::he;
 pub(crate) use repair::{Flipper, check_triangles};
 
-pub use build::{BuildReport, BuildWorkspace, PlanarPoint, hilbert_key};
+pub use build::{BuildReport, BuildSizes, BuildWorkspace, PlanarPoint, hilbert_key};
 pub use repair::RepairReport;
 
 use crate::error::MeshError;

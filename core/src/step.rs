@@ -1,0 +1,354 @@
+//! One time step of a tissue, the way a host simulator calls it: once per step,
+//! over buffers it allocated once from [`StepSizes`].
+//!
+//! A step is: the scene's shape-index source refreshes `p0` → the filtered mesh
+//! update (rebuilding the mesh when a move inverted a triangle) measures areas and
+//! perimeters → the SPV forces → the host's hook (add its own forces, change `p0`)
+//! → the integrator moves the cells. [`Stepper`] is generic over the scene's
+//! effects ([`ShapeIndex`], [`Activity`]), so a step is compiled for exactly the
+//! effects a scene has: a fixed shape index costs nothing, a scene without noise
+//! draws no random numbers.
+//!
+//! A step that fails before the move ([`StepError::Mesh`]) has not moved any cell,
+//! and the next call starts by building the mesh if it is unbuilt: a host that
+//! grows its build workspace after [`MeshError::WorkspaceTooSmall`] and steps again
+//! continues exactly as if the workspace had been large enough.
+
+use crate::cells::{CellsMut, CellsRef};
+use crate::dynamics::{Activity, MotionMut, MoveError, ShapeIndex, integrate, integrate_capped};
+use crate::error::MeshError;
+use crate::forces::{self, Moduli};
+use crate::mesh::{Buffer, BuildSizes, BuildWorkspace, Mesh, MeshLayout};
+use crate::periodic::PeriodicBox;
+use crate::rng::Stream;
+use crate::update::update;
+use core::fmt;
+
+/// Buffer lengths for a step of `cells` cells: the mesh, the step's scratch and the
+/// build workspace. `const`, so a `no_std` host can size static arrays by it.
+///
+/// ```
+/// use confluent_core::step::StepSizes;
+/// const SIZES: StepSizes = StepSizes::for_cells(1024);
+/// let sigma = [[0.0f64; 4]; SIZES.triangles];
+/// assert_eq!(sigma.len(), 2048);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepSizes {
+    /// Per-cell columns and the mesh's per-cell buffer.
+    pub cells: usize,
+    /// The mesh's triangle and adjacency buffers, and `sigma`.
+    pub triangles: usize,
+    /// The flip stack.
+    pub stack: usize,
+    /// The build workspace ([`BuildWorkspace::sizes`]).
+    pub build: BuildSizes,
+}
+
+impl StepSizes {
+    /// Sizes with a build workspace for a tissue: its cells plus a band of periodic
+    /// images two or three cell spacings wide (`16 sqrt(N) + 64` images). A
+    /// configuration with a wider gap needs more; its build then reports
+    /// [`MeshError::WorkspaceTooSmall`] with the number, and the step can be retried
+    /// after growing ([`StepSizes::with_build_points`]).
+    pub const fn for_cells(cells: usize) -> Self {
+        Self::with_build_points(cells, cells + 16 * cells.isqrt() + 64)
+    }
+
+    /// Sizes whose build workspace holds a full 3 x 3 replication of the cells: every
+    /// configuration the build accepts fits, so a host that cannot grow buffers never
+    /// sees [`MeshError::WorkspaceTooSmall`]. Nine times the memory of
+    /// [`StepSizes::for_cells`] for the build.
+    pub const fn worst_case(cells: usize) -> Self {
+        Self::with_build_points(cells, 9 * cells)
+    }
+
+    /// Sizes with room for `planar_points` points (cells and images) in the build.
+    pub const fn with_build_points(cells: usize, planar_points: usize) -> Self {
+        let layout = MeshLayout::for_cells(cells);
+        Self {
+            cells: layout.cells,
+            triangles: layout.triangles,
+            stack: 3 * cells,
+            build: BuildWorkspace::sizes(cells, planar_points),
+        }
+    }
+}
+
+/// The scratch a step works in, lent by the host for the duration of the step.
+pub struct Workspace<'a> {
+    /// Per-triangle Voronoi records ([`crate::geometry`]), `StepSizes::triangles` long.
+    /// After a step they describe the geometry the forces were computed from.
+    pub sigma: &'a mut [[f64; 4]],
+    /// The flip stack, `StepSizes::stack` long (any length works; a short one costs
+    /// extra passes).
+    pub stack: &'a mut [u32],
+    /// Scratch for rebuilding the mesh.
+    pub build: BuildWorkspace<'a>,
+}
+
+/// The time-stepping parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dynamics {
+    /// Time step `dt`.
+    pub dt: f64,
+    /// Mobility `μ`.
+    pub mobility: f64,
+    /// Longest move allowed in one step, or infinity. Finite, moves are shortened
+    /// to it ([`integrate_capped`]: a relaxation from random positions); infinite,
+    /// a move of more than two cell spacings is an error ([`integrate`]).
+    pub max_move: f64,
+}
+
+/// What one step did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepReport {
+    /// Edges flipped by the mesh update.
+    pub flips: u32,
+    /// Edges and triangles the filter sent to the exact predicates.
+    pub exact_tests: u32,
+    /// Whether the mesh was rebuilt (a move inverted a triangle, or the mesh was
+    /// unbuilt); the rebuild absorbs the step's topology changes, so `flips` is 0.
+    pub rebuilt: bool,
+    /// The longest move of any cell (0 if the step did not move).
+    pub longest_move: f64,
+}
+
+/// Why a step failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepError {
+    /// The mesh could not be updated or built, or a buffer has the wrong length. No
+    /// cell has moved.
+    Mesh(MeshError),
+    /// The integrator refused the move (the cells have moved; see [`MoveError`]).
+    Move(MoveError),
+}
+
+impl From<MeshError> for StepError {
+    fn from(e: MeshError) -> Self {
+        StepError::Mesh(e)
+    }
+}
+
+impl From<MoveError> for StepError {
+    fn from(e: MoveError) -> Self {
+        StepError::Move(e)
+    }
+}
+
+impl fmt::Display for StepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StepError::Mesh(e) => e.fmt(f),
+            StepError::Move(e) => e.fmt(f),
+        }
+    }
+}
+
+impl core::error::Error for StepError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            StepError::Mesh(e) => Some(e),
+            StepError::Move(e) => Some(e),
+        }
+    }
+}
+
+/// The step of one scene: the box, the moduli, the time stepping and the scene's
+/// effects. It holds no per-cell state; the host lends that to every call.
+///
+/// ```
+/// use confluent_core::dynamics::{Active, Fixed, Motion};
+/// use confluent_core::mesh::{Mesh, PlanarPoint};
+/// use confluent_core::rng::{Purpose, Stream};
+/// use confluent_core::step::{Dynamics, StepSizes, Stepper, Workspace};
+/// use confluent_core::mesh::BuildWorkspace;
+/// use confluent_core::{Cells, Moduli, PeriodicBox};
+///
+/// let n = 64;
+/// let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+/// let s = StepSizes::for_cells(n);
+/// // Cells on a slightly perturbed square lattice.
+/// let mut cells = Cells {
+///     x: (0..n).map(|i| (i % 8) as f64 + 0.5 + 0.01 * (i % 3) as f64).collect::<Vec<_>>(),
+///     y: (0..n).map(|i| (i / 8) as f64 + 0.5 + 0.01 * (i % 5) as f64).collect(),
+///     p0: vec![3.8; n],
+///     area: vec![0.0; n],
+///     perimeter: vec![0.0; n],
+///     fx: vec![0.0; n],
+///     fy: vec![0.0; n],
+/// };
+/// let mut motion = Motion { theta: vec![0.0; n], dx: vec![0.0; n], dy: vec![0.0; n] };
+/// let mut mesh =
+///     Mesh::new(n, vec![[0; 3]; s.triangles], vec![[0; 3]; s.triangles], vec![0; s.cells])
+///         .unwrap();
+/// let (mut sigma, mut stack) = (vec![[0.0; 4]; s.triangles], vec![0; s.stack]);
+/// let mut points = vec![PlanarPoint::default(); s.build.points];
+/// let (mut tri, mut adj) = (vec![[0; 3]; s.build.triangles], vec![[0; 3]; s.build.triangles]);
+/// let (mut bstack, mut edges) = (vec![0; s.build.stack], vec![(0, 0); s.build.edges]);
+/// let mut ws = Workspace {
+///     sigma: &mut sigma,
+///     stack: &mut stack,
+///     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
+/// };
+/// let dynamics = Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY };
+/// let activity = Active { v0: 0.1, rotational_diffusion: 1.0 };
+/// let stepper = Stepper::new(bx, Moduli::default(), dynamics, Fixed, activity);
+/// let mut noise = Stream::new(1, 0, Purpose::Noise);
+/// for _ in 0..10 {
+///     let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
+///     // The host's own force on cell 0, added to the SPV forces before the move.
+///     stepper
+///         .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _| c.fx[0] += 5.0)
+///         .unwrap();
+/// }
+/// // Pushed by 5 for 10 steps of 0.01, against the other cells.
+/// assert!(motion.dx[0] > 0.2, "{}", motion.dx[0]);
+/// ```
+#[derive(Clone, Copy, Debug)]
+pub struct Stepper<S, A> {
+    bx: PeriodicBox,
+    moduli: Moduli,
+    dynamics: Dynamics,
+    shape: S,
+    activity: A,
+    mechanics: bool,
+}
+
+impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
+    /// The step of a scene. With both moduli zero the cells feel no forces, and the
+    /// step neither updates the mesh nor computes forces (an active gas).
+    pub fn new(bx: PeriodicBox, moduli: Moduli, dynamics: Dynamics, shape: S, activity: A) -> Self {
+        Self {
+            bx,
+            moduli,
+            dynamics,
+            shape,
+            activity,
+            mechanics: moduli.area != 0.0 || moduli.perimeter != 0.0,
+        }
+    }
+
+    /// The same step with another longest move (see [`Dynamics::max_move`]).
+    pub fn with_max_move(&self, max_move: f64) -> Self
+    where
+        S: Clone,
+        A: Clone,
+    {
+        Self {
+            dynamics: Dynamics {
+                max_move,
+                ..self.dynamics
+            },
+            ..self.clone()
+        }
+    }
+
+    /// The box.
+    pub fn periodic_box(&self) -> &PeriodicBox {
+        &self.bx
+    }
+
+    /// The moduli.
+    pub fn moduli(&self) -> &Moduli {
+        &self.moduli
+    }
+
+    /// The energy of the geometry last measured (by [`Stepper::evaluate`] or a step).
+    pub fn energy(&self, cells: &CellsRef<'_>) -> f64 {
+        forces::energy(cells, &self.moduli)
+    }
+
+    /// The first half of a step: refreshes `p0`, updates the mesh and measures the
+    /// geometry (rebuilding the mesh if a move inverted a triangle or it is unbuilt),
+    /// and computes the forces. Moves nothing. Without mechanics, refreshes `p0`
+    /// and sets the forces to zero.
+    pub fn evaluate<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        &self,
+        mesh: &mut Mesh<T, C>,
+        cells: &mut CellsMut<'_>,
+        ws: &mut Workspace<'_>,
+    ) -> Result<StepReport, MeshError> {
+        self.shape.refresh(cells.x, cells.y, cells.p0);
+        if !self.mechanics {
+            // No forces; cleared so that a host's hook never adds to last step's.
+            cells.fx.fill(0.0);
+            cells.fy.fill(0.0);
+            return Ok(StepReport::default());
+        }
+        let bx = &self.bx;
+        let report = update_mesh(mesh, bx, cells, ws)?;
+        forces::forces(mesh, bx, &self.moduli, cells, ws.sigma)?;
+        Ok(report)
+    }
+
+    /// The second half of a step: moves the cells by the forces they hold and their
+    /// self-propulsion, then rotates their polarities. Returns the longest move.
+    pub fn advance(
+        &self,
+        cells: &mut CellsMut<'_>,
+        motion: &mut MotionMut<'_>,
+        rng: &mut Stream,
+    ) -> Result<f64, MoveError> {
+        let Dynamics {
+            dt,
+            mobility,
+            max_move,
+        } = self.dynamics;
+        let (bx, act) = (&self.bx, &self.activity);
+        if max_move.is_finite() {
+            integrate_capped(bx, cells, motion, act, dt, mobility, max_move, rng)
+        } else {
+            integrate(bx, cells, motion, act, dt, mobility, rng)
+        }
+    }
+
+    /// One whole step: [`Stepper::evaluate`], then `hook` (which may add forces to
+    /// `fx`, `fy` or change `p0`; it sees the measured geometry and the motion),
+    /// then [`Stepper::advance`].
+    pub fn step<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        &self,
+        mesh: &mut Mesh<T, C>,
+        cells: &mut CellsMut<'_>,
+        motion: &mut MotionMut<'_>,
+        ws: &mut Workspace<'_>,
+        rng: &mut Stream,
+        hook: impl FnOnce(&mut CellsMut<'_>, &MotionMut<'_>),
+    ) -> Result<StepReport, StepError> {
+        let mut report = self.evaluate(mesh, cells, ws)?;
+        hook(cells, motion);
+        report.longest_move = self.advance(cells, motion, rng)?;
+        Ok(report)
+    }
+}
+
+/// Makes the mesh Delaunay for the cells' positions and measures `area`, `perimeter`
+/// and `ws.sigma`: the filtered [`update`], or a fresh build when the mesh is unbuilt
+/// or a move inverted a triangle (then the update on the new mesh only measures).
+/// The step's mesh stage, for hosts that evaluate the geometry without a step.
+pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    mesh: &mut Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    ws: &mut Workspace<'_>,
+) -> Result<StepReport, MeshError> {
+    let mut rebuilt = false;
+    if !mesh.is_ready() {
+        mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
+        rebuilt = true;
+    }
+    let repaired = match update(mesh, bx, cells, ws.sigma, ws.stack) {
+        Err(MeshError::Inverted { .. }) => {
+            mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
+            rebuilt = true;
+            update(mesh, bx, cells, ws.sigma, ws.stack)?
+        }
+        other => other?,
+    };
+    Ok(StepReport {
+        flips: repaired.flips,
+        exact_tests: repaired.exact_tests,
+        rebuilt,
+        longest_move: 0.0,
+    })
+}
