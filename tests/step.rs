@@ -7,7 +7,7 @@ use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::StepError;
 use confluent_core::{
-    Cells, Dynamics, MeshError, Moduli, PeriodicBox, StepSizes, Stepper, Workspace, forces, update,
+    Cells, Dynamics, MeshError, Moduli, StepSizes, Stepper, Workspace, forces, update,
 };
 use confluent_suite::{Points, Rng};
 
