@@ -202,7 +202,13 @@ fn clustered_points_match_oracle() {
                 assert_eq!(mesh_triangles(&t), oracle_triangles(&p), "case {case}");
                 accepted += 1;
             }
-            Err(MeshError::EdgeTooLong { .. }) => {}
+            // Refused only for an edge the oracle finds too long.
+            Err(MeshError::EdgeTooLong { a, b }) => {
+                assert!(
+                    oracle(&p).has_long_edge(a, b, EDGE_LIMIT),
+                    "case {case}: refused for edge {a}-{b}"
+                );
+            }
             Err(e) => panic!("case {case}: {e}"),
         }
     }

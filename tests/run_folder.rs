@@ -159,7 +159,9 @@ fn a_folder_that_is_not_a_run_is_never_written() {
     // A file where the folder should be.
     let f = dir("a-file");
     std::fs::write(&f, b"mine").unwrap();
-    assert!(run(sc, &opts(&f, false, false)).is_err());
+    // Refused when reading it as a folder, naming it (the system's words follow).
+    let e = format!("{:#}", run(sc, &opts(&f, false, false)).err().unwrap());
+    assert!(e.contains(&format!("reading {}", f.display())), "{e}");
     assert_eq!(std::fs::read(&f).unwrap(), b"mine");
     std::fs::remove_file(&f).unwrap();
 }

@@ -86,7 +86,8 @@ mod tests {
             assert_eq!(s, shape);
             assert_eq!(f.into_vec::<f64>().unwrap(), data);
         }
-        assert!(npy_f64(&[3], &[1.0]).is_err());
+        let e = npy_f64(&[3], &[1.0]).unwrap_err().to_string();
+        assert!(e.contains("shape [3] does not match 1 values"), "{e}");
     }
 
     #[test]
@@ -113,7 +114,10 @@ mod tests {
         assert_eq!(left.len(), 1, "no temporary file is left");
         assert!(is_temporary_of(".a.txt.Xy12ab.tmp", "a.txt"));
         assert!(!is_temporary_of(".a.txt", "a.txt") && !is_temporary_of("a.txt.x.tmp", "a.txt"));
-        assert!(write_atomic(&dir.join("missing/b.txt"), b"x").is_err());
+        let e = write_atomic(&dir.join("missing/b.txt"), b"x").unwrap_err();
+        let io = e.downcast_ref::<std::io::Error>().map(|e| e.kind());
+        assert_eq!(io, Some(std::io::ErrorKind::NotFound), "{e:#}");
+        assert!(format!("{e:#}").contains("missing"), "{e:#}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
