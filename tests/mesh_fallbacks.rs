@@ -79,7 +79,7 @@ fn updated(p: &Points, moves: &[(f64, f64)], stack: usize) -> (Tissue, RepairRep
     let report = update::update(
         &mut t.mesh,
         &t.bx,
-        &mut t.cells,
+        &mut t.cells.view_mut(),
         &mut t.sigma,
         &mut vec![0; stack],
     )
@@ -103,7 +103,7 @@ fn reference(p: &Points, moves: &[(f64, f64)]) -> (Tissue, RepairReport) {
         .repair(&t.bx, &t.cells.x, &t.cells.y, &mut vec![0; large(p)])
         .unwrap();
     assert_eq!(report.passes, 1, "the reference's stack overflowed");
-    geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap();
+    geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&rebuilt(&t).unwrap()));
     (t, report)
@@ -141,7 +141,7 @@ fn gaussian(n: usize, amp: f64, rng: &mut Rng) -> Vec<(f64, f64)> {
 fn uncertain_edges(p: &Points, moves: &[(f64, f64)]) -> usize {
     let mut t = p.tissue(3.8);
     shift(&mut t, moves);
-    geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap();
+    geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
     let adj = t.mesh.adjacency();
     let mut count = 0;
     for (tri, r) in t.sigma.iter().enumerate() {
@@ -200,7 +200,13 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
         let n = t.len();
         let mut stack = vec![0; 3 * n];
         let e = if via_update {
-            update::update(&mut t.mesh, &t.bx, &mut t.cells, &mut t.sigma, &mut stack)
+            update::update(
+                &mut t.mesh,
+                &t.bx,
+                &mut t.cells.view_mut(),
+                &mut t.sigma,
+                &mut stack,
+            )
         } else {
             t.mesh.repair(&t.bx, &t.cells.x, &t.cells.y, &mut stack)
         }
@@ -213,7 +219,8 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
         assert!(!t.mesh.is_ready(), "{what}");
         // Refused, not measured on the non-Delaunay triangulation.
         let area = t.cells.area.clone();
-        let e = geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap_err();
+        let e =
+            geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
         assert_same(
             &bits(&t.cells.area),
@@ -225,8 +232,14 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
             .repair(&t.bx, &t.cells.x, &t.cells.y, &mut stack)
             .unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
-        let e =
-            update::update(&mut t.mesh, &t.bx, &mut t.cells, &mut t.sigma, &mut stack).unwrap_err();
+        let e = update::update(
+            &mut t.mesh,
+            &t.bx,
+            &mut t.cells.view_mut(),
+            &mut t.sigma,
+            &mut stack,
+        )
+        .unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
         let e = t.validate().unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
@@ -244,7 +257,7 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
             .unwrap();
         assert_eq!(r.flips, 0, "{what}");
         // The cells sit on the sites of a lattice of unit cells again.
-        geometry::measure(&t.mesh, &t.bx, &mut t.cells, &mut t.sigma).unwrap();
+        geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
         for (i, a) in t.cells.area.iter().enumerate() {
             assert!((a - 1.0).abs() < 1e-9, "{what}: cell {i} area {a}");
         }
@@ -308,7 +321,7 @@ fn overflowing_flip_stack_falls_back_to_repair() {
                 bits(&a.cells.perimeter),
                 sigma_bits(&a.sigma),
             );
-            geometry::measure(&a.mesh, &a.bx, &mut a.cells, &mut a.sigma).unwrap();
+            geometry::measure(&a.mesh, &a.bx, &mut a.cells.view_mut(), &mut a.sigma).unwrap();
             assert_same(&area, &bits(&a.cells.area), &format!("{what}: area"));
             let again = bits(&a.cells.perimeter);
             assert_same(&perimeter, &again, &format!("{what}: perimeter"));
