@@ -2,7 +2,9 @@
 
 use crate::config::Scene;
 use crate::io::{fmt_f64, parse_point_file};
+use crate::output::write_atomic;
 use crate::run::{Outcome, RunOptions};
+use crate::sweep::{Sweep, SweepOptions};
 use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -10,8 +12,9 @@ use confluent_core::{MeshError, Moduli};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-/// Self-Propelled Voronoi tissue simulator: runs one scene (`run`), or computes the
-/// areas, perimeters and forces of a configuration (`forces`).
+/// Self-Propelled Voronoi tissue simulator: runs one scene (`run`) or a sweep of
+/// them (`sweep`, `merge`), or computes the areas, perimeters and forces of a
+/// configuration (`forces`).
 #[derive(Parser, Debug)]
 #[command(name = "confluent", version, about)]
 pub struct Cli {
@@ -50,6 +53,60 @@ enum Command {
         /// Print the resolved scene (with --resume: the checkpoint's) as TOML and exit.
         #[arg(long)]
         print_scene: bool,
+    },
+    /// Runs a sweep: a scene file with a [sweep] table of axes, one run per point
+    /// and sample, each in its own folder under --out.
+    ///
+    /// The runs are the Cartesian product of the axes in file order (the last varies
+    /// fastest) times `samples` (run.index = 0..samples). Finished runs are skipped and
+    /// unfinished ones resumed, so a killed or resubmitted sweep finishes with nothing
+    /// lost and nothing done twice. Without --shard, the table of all runs is written
+    /// to --out/table.csv at the end (`confluent merge` makes it from shards).
+    Sweep {
+        /// Sweep file (TOML): scene tables plus [sweep].
+        sweep: PathBuf,
+        /// Override a scene key for every run (not a swept key).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// The sweep's folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Runs at once (default: the number of cores); each run is single-threaded.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run shard K of M (0 <= K < M), shards balanced by cost.
+        #[arg(long, value_name = "K/M")]
+        shard: Option<String>,
+        /// List the runs and their cost, with a time estimate; write nothing.
+        #[arg(long)]
+        dry_run: bool,
+        /// Allow more than 100000 runs.
+        #[arg(long)]
+        yes: bool,
+        /// Write --out/sweep.sbatch (a SLURM job array, one task per shard) and
+        /// --out/merge.sbatch, with --out/submit.sh to submit both; submit nothing.
+        #[arg(long, conflicts_with_all = ["shard", "dry_run"])]
+        slurm: bool,
+        /// Shards of the SLURM job array (default: from the estimated cost, about an
+        /// hour each).
+        #[arg(long, requires = "slurm")]
+        shards: Option<usize>,
+        /// Time limit of each shard, as SLURM writes it (default: from the estimate).
+        #[arg(long, requires = "slurm", value_name = "T")]
+        time_per_shard: Option<String>,
+        /// No progress output.
+        #[arg(short, long)]
+        quiet: bool,
+    },
+    /// Merges sweep folders (one sweep, possibly in several folders, one per shard)
+    /// into one CSV table, one row per run.
+    Merge {
+        /// Sweep folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output file (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
@@ -117,6 +174,102 @@ fn read_input(path: &Path) -> Result<String> {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+        Command::Sweep {
+            sweep,
+            set,
+            out,
+            jobs,
+            shard,
+            dry_run,
+            yes,
+            slurm,
+            shards,
+            time_per_shard,
+            quiet,
+        } => {
+            let text = read_input(&sweep)?;
+            let expanded = Sweep::parse(&text, &set, yes)
+                .with_context(|| format!("in {}", sweep.display()))?;
+            let jobs = match jobs {
+                Some(0) => bail!("--jobs 0: give at least 1"),
+                Some(j) => j,
+                None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            };
+            let shard = match shard {
+                Some(s) => parse_shard(&s)?,
+                None => (0, 1),
+            };
+            if dry_run {
+                return dry_run_report(&expanded, jobs, shard);
+            }
+            if slurm {
+                let line = crate::cluster::write_slurm(
+                    &expanded,
+                    &sweep,
+                    &set,
+                    &out,
+                    shards,
+                    time_per_shard.as_deref(),
+                )?;
+                let _ = writeln!(std::io::stdout(), "{line}");
+                return Ok(());
+            }
+            let opts = SweepOptions {
+                out: out.clone(),
+                jobs,
+                shard,
+                progress: !quiet,
+            };
+            let report = crate::sweep::execute(&expanded, &opts)?;
+            let mut line = format!(
+                "{} runs: {} run, {} resumed, {} already finished, {} failed -> {}",
+                report.runs,
+                report.started,
+                report.resumed,
+                report.skipped,
+                report.failed.len(),
+                out.display()
+            );
+            if shard.1 == 1 {
+                let merged = crate::sweep::merge(std::slice::from_ref(&out))?;
+                write_atomic(&out.join("table.csv"), merged.csv.as_bytes())?;
+                line.push_str(&format!(" (table: {})", out.join("table.csv").display()));
+            }
+            let _ = writeln!(std::io::stdout(), "{line}");
+            if !report.failed.is_empty() {
+                for (f, e) in &report.failed {
+                    say(&format!("confluent: failed: {}: {e}", f.display()));
+                }
+                bail!(
+                    "{} of {} runs failed (each folder's failed.json says why)",
+                    report.failed.len(),
+                    report.runs
+                );
+            }
+            Ok(())
+        }
+        Command::Merge { dirs, out } => {
+            let merged = crate::sweep::merge(&dirs)?;
+            for (folder, status) in &merged.problems {
+                say(&format!("confluent: {status}: {folder}"));
+            }
+            match out {
+                Some(path) => write_atomic(&path, merged.csv.as_bytes())?,
+                None => {
+                    let mut o = std::io::stdout().lock();
+                    o.write_all(merged.csv.as_bytes())
+                        .and_then(|()| o.flush())
+                        .context("writing standard output")?;
+                }
+            }
+            if !merged.problems.is_empty() {
+                say(&format!(
+                    "confluent: {} runs are not finished (their rows have no results)",
+                    merged.problems.len()
+                ));
+            }
+            Ok(())
+        }
         Command::Run {
             scene,
             set,
@@ -275,4 +428,45 @@ pub fn forces_report(text: &str, name: &str, moduli: Moduli) -> Result<String> {
     }
     out.push_str(&format!("# E {}\n", fmt_f64(energy)));
     Ok(out)
+}
+
+/// `K/M` with `0 <= K < M`.
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let parsed = s
+        .split_once('/')
+        .and_then(|(k, m)| Some((k.trim().parse().ok()?, m.trim().parse().ok()?)));
+    match parsed {
+        Some((k, m)) if k < m => Ok((k, m)),
+        _ => bail!("--shard `{s}`: expected K/M with 0 <= K < M, e.g. 0/4"),
+    }
+}
+
+/// The runs, their cost, and a time estimate from a short calibration of each kind
+/// of scene in the sweep.
+fn dry_run_report(sweep: &Sweep, jobs: usize, (k, m): (usize, usize)) -> Result<()> {
+    let mine = sweep.shard(k, m);
+    let mut o = String::new();
+    for &i in &mine {
+        let r = &sweep.runs[i];
+        let params: Vec<String> = r.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        o.push_str(&format!("{}\t{}\n", r.folder.display(), params.join(" ")));
+    }
+    let cost: u64 = mine.iter().map(|&i| sweep.runs[i].cost()).sum();
+    let seconds = crate::cluster::estimate_seconds(sweep, &mine)?;
+    let part = if m > 1 {
+        format!(" (shard {k} of {m})")
+    } else {
+        String::new()
+    };
+    o.push_str(&format!(
+        "# {} runs{part}, {:.3e} cell-steps: about {} on one core, {} with --jobs {jobs}\n",
+        mine.len(),
+        cost as f64,
+        crate::cluster::duration(seconds),
+        crate::cluster::duration(seconds / jobs.min(mine.len().max(1)) as f64),
+    ));
+    let mut out = std::io::stdout().lock();
+    out.write_all(o.as_bytes())
+        .and_then(|()| out.flush())
+        .context("writing standard output")
 }

@@ -544,6 +544,11 @@ impl Scene {
         let known = toml::Table::try_from(Scene::default())?;
         let mut prov = Provenance::default();
         for (section, v) in &table {
+            if section == "sweep" {
+                bail!(
+                    "the file has a [sweep] table: it is a sweep file; run it with `confluent sweep`"
+                );
+            }
             if !known.contains_key(section) {
                 bail!(
                     "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder] and [run])"
