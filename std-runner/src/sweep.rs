@@ -449,13 +449,14 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     });
     let progress = SweepProgress::new(opts.progress, sweep, &mine, out);
     let next = AtomicUsize::new(0);
+    let log = Log::open(out)?;
     let work = || {
         loop {
             let i = next.fetch_add(1, Ordering::Relaxed);
             let Some(&r) = mine.get(i) else { break };
             let spec = &sweep.runs[r];
             let folder = out.join(&spec.folder);
-            let result = run_one(spec, &folder);
+            let result = run_one(spec, &folder, &|what| log.write(what, &spec.folder));
             let mut rep = report.lock().expect("no thread panics holding it");
             let line = match &result {
                 Ok(Step::Skipped) => {
@@ -549,8 +550,34 @@ enum Step {
     Done { resumed: bool, seconds: f64 },
 }
 
-/// Runs, resumes or skips one run, by what its folder holds.
-fn run_one(spec: &RunSpec, folder: &Path) -> Result<Step> {
+/// `sweep.log`: a line per run started, resumed, finished or failed, from every
+/// process working on the sweep (each line is one append, so shards sharing the
+/// folder do not interleave within a line). Best effort: a full disk must not stop
+/// runs whose own outputs are safe.
+struct Log(Mutex<std::fs::File>);
+
+impl Log {
+    fn open(out: &Path) -> Result<Self> {
+        let path = out.join("sweep.log");
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        Ok(Self(Mutex::new(f)))
+    }
+
+    fn write(&self, what: &str, folder: &Path) {
+        let line = format!("{what} {}\n", folder.display());
+        if let Ok(mut f) = self.0.lock() {
+            let _ = f.write_all(line.as_bytes());
+        }
+    }
+}
+
+/// Runs, resumes or skips one run, by what its folder holds; `log` is told what
+/// happens.
+fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
     let state = inspect(folder)?;
     let (resume, force) = match state {
         Folder::Finished => return Ok(Step::Skipped),
@@ -583,12 +610,17 @@ fn run_one(spec: &RunSpec, folder: &Path) -> Result<Step> {
         progress: false,
     };
     let start = Instant::now();
-    match crate::run::run(spec.scene.clone(), &opts)? {
+    log(if resume { "resume" } else { "start" });
+    let outcome = crate::run::run(spec.scene.clone(), &opts).inspect_err(|_| log("fail"))?;
+    match outcome {
         Outcome::AlreadyFinished(_) => Ok(Step::Skipped),
-        Outcome::Ran(_) => Ok(Step::Done {
-            resumed: resume,
-            seconds: start.elapsed().as_secs_f64(),
-        }),
+        Outcome::Ran(_) => {
+            log("finish");
+            Ok(Step::Done {
+                resumed: resume,
+                seconds: start.elapsed().as_secs_f64(),
+            })
+        }
     }
 }
 

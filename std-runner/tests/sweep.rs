@@ -1,0 +1,358 @@
+//! `confluent sweep` and `confluent merge` as a user runs them: the expansion is
+//! stable, shards merge to the unsharded table, a killed sweep finishes with
+//! nothing lost or done twice, and bad sweep files are refused before any run.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_confluent"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("confluent-sweep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(o: Output) -> String {
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).unwrap()
+}
+
+/// Eight short runs: two shape indices x two disorder kinds x two samples.
+const SMALL: &str = r#"
+[tissue]
+cells = 64
+[run]
+relax_steps = 100
+steps = 300
+checkpoint_every = 50
+[sweep]
+samples = 2
+"tissue.shape_index" = { start = 3.8, stop = 3.85, step = 0.05 }
+"disorder.kind" = ["cell", "substrate"]
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The table without the columns that time the runs.
+fn table(path: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let rows: Vec<Vec<String>> = text
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let timing: Vec<usize> = rows[0]
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| *h == "wall_seconds" || *h == "cell_steps_per_second")
+        .map(|(i, _)| i)
+        .collect();
+    rows.into_iter()
+        .map(|r| {
+            r.into_iter()
+                .enumerate()
+                .filter(|(i, _)| !timing.contains(i))
+                .map(|(_, v)| v)
+                .collect()
+        })
+        .collect()
+}
+
+/// The expansion order, folder names, parameters and seeds of a small sweep file
+/// never change (a golden listing): folders already on disk stay valid.
+#[test]
+fn expansion_is_stable() {
+    let d = tmp("golden");
+    let f = write(&d, "s.toml", SMALL);
+    let text = ok(bin()
+        .args(["sweep", f.to_str().unwrap(), "--out"])
+        .arg(d.join("out"))
+        .arg("--dry-run")
+        .output()
+        .unwrap());
+    let listing: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(
+        listing,
+        [
+            "shape_index=3.8/kind=cell/index=000\ttissue.shape_index=3.8 disorder.kind=cell run.index=0",
+            "shape_index=3.8/kind=cell/index=001\ttissue.shape_index=3.8 disorder.kind=cell run.index=1",
+            "shape_index=3.8/kind=substrate/index=000\ttissue.shape_index=3.8 disorder.kind=substrate run.index=0",
+            "shape_index=3.8/kind=substrate/index=001\ttissue.shape_index=3.8 disorder.kind=substrate run.index=1",
+            "shape_index=3.85/kind=cell/index=000\ttissue.shape_index=3.85 disorder.kind=cell run.index=0",
+            "shape_index=3.85/kind=cell/index=001\ttissue.shape_index=3.85 disorder.kind=cell run.index=1",
+            "shape_index=3.85/kind=substrate/index=000\ttissue.shape_index=3.85 disorder.kind=substrate run.index=0",
+            "shape_index=3.85/kind=substrate/index=001\ttissue.shape_index=3.85 disorder.kind=substrate run.index=1",
+        ]
+    );
+    assert!(text.contains("# 8 runs, 2.048e5 cell-steps"), "{text}");
+    assert!(!d.join("out").exists(), "a dry run writes nothing");
+    // Seeds come from run.seed and run.index only.
+    let out = d.join("run");
+    ok(bin()
+        .args([
+            "sweep",
+            f.to_str().unwrap(),
+            "--quiet",
+            "--set",
+            "run.seed=9",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap());
+    let rows = table(&out.join("table.csv"));
+    let col = |name: &str| rows[0].iter().position(|h| h == name).unwrap();
+    for r in &rows[1..] {
+        assert_eq!(r[col("run.seed")], "9");
+        assert_eq!(r[col("status")], "finished");
+    }
+    let scene =
+        std::fs::read_to_string(out.join("shape_index=3.85/kind=cell/index=001/scene.toml"))
+            .unwrap();
+    assert!(
+        scene.contains("index = 1") && scene.contains("seed = 9"),
+        "{scene}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Shards (several K/M, one folder per shard) merged give the unsharded table,
+/// value for value; M above the number of runs leaves some shards empty.
+#[test]
+fn shards_merge_to_the_unsharded_table() {
+    let d = tmp("shards");
+    let f = write(&d, "s.toml", SMALL);
+    let whole = d.join("whole");
+    ok(bin()
+        .args([
+            "sweep",
+            f.to_str().unwrap(),
+            "--quiet",
+            "--jobs",
+            "2",
+            "--out",
+        ])
+        .arg(&whole)
+        .output()
+        .unwrap());
+    let want = table(&whole.join("table.csv"));
+    assert_eq!(want.len(), 9);
+    for m in [3usize, 11] {
+        let dirs: Vec<PathBuf> = (0..m).map(|k| d.join(format!("m{m}-{k}"))).collect();
+        for (k, dir) in dirs.iter().enumerate() {
+            ok(bin()
+                .args(["sweep", f.to_str().unwrap(), "--quiet", "--jobs", "1"])
+                .arg("--shard")
+                .arg(format!("{k}/{m}"))
+                .arg("--out")
+                .arg(dir)
+                .output()
+                .unwrap());
+            assert!(!dir.join("table.csv").exists(), "a shard writes no table");
+        }
+        let merged = d.join(format!("merged-{m}.csv"));
+        let o = bin()
+            .arg("merge")
+            .args(&dirs)
+            .arg("--out")
+            .arg(&merged)
+            .output()
+            .unwrap();
+        ok(o);
+        assert_eq!(table(&merged), want, "M = {m}");
+    }
+    // A missing shard is named, and its rows say so.
+    let o = bin()
+        .arg("merge")
+        .arg(d.join("m3-0"))
+        .arg(d.join("m3-1"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("missing: "), "{stderr}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains(",missing,"));
+    // Folders of different sweeps are refused.
+    let other = d.join("other");
+    ok(bin()
+        .args([
+            "sweep",
+            f.to_str().unwrap(),
+            "--quiet",
+            "--set",
+            "run.seed=2",
+            "--out",
+        ])
+        .arg(&other)
+        .output()
+        .unwrap());
+    let o = bin().arg("merge").arg(&whole).arg(&other).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("holds another sweep"));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A sweep killed with SIGKILL at several moments and run again ends with the
+/// uninterrupted sweep's table; every run finishes exactly once (sweep.log) and no
+/// file is partial (every table row is finished, every run's outputs are whole).
+#[test]
+fn a_killed_sweep_finishes_with_nothing_lost_or_done_twice() {
+    let d = tmp("kill");
+    let f = write(&d, "s.toml", &SMALL.replace("steps = 300", "steps = 3000"));
+    let whole = d.join("whole");
+    ok(bin()
+        .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&whole)
+        .output()
+        .unwrap());
+    let out = d.join("killed");
+    let mut kills = 0;
+    for wait_ms in [150u64, 400, 300, 700, 500, 900] {
+        let mut child = bin()
+            .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(wait_ms));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            kills += 1;
+        }
+        child.wait().unwrap();
+    }
+    assert!(
+        kills >= 2,
+        "the sweep finished before it could be killed twice"
+    );
+    ok(bin()
+        .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap());
+    assert_eq!(
+        table(&out.join("table.csv")),
+        table(&whole.join("table.csv"))
+    );
+    let log = std::fs::read_to_string(out.join("sweep.log")).unwrap();
+    let finished: Vec<&str> = log.lines().filter(|l| l.starts_with("finish ")).collect();
+    let mut unique = finished.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(finished.len(), 8, "{log}");
+    assert_eq!(unique.len(), 8, "a run finished twice:\n{log}");
+    assert!(
+        log.lines().any(|l| l.starts_with("resume ")),
+        "nothing was resumed:\n{log}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Every bad sweep file is refused before any run, with a non-zero exit, an error
+/// naming the problem, and no folder created.
+#[test]
+fn bad_sweep_files_are_refused_before_any_run() {
+    let d = tmp("bad");
+    let cases: &[(&str, &str)] = &[
+        (
+            "[sweep]\n\"tissue.shape_idx\" = [3.8]\n",
+            "`tissue.shape_idx`: not a scene key",
+        ),
+        (
+            "[sweep]\nshape_index = [3.8]\n",
+            "`shape_index`: not a scene key",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = []\n",
+            "the list is empty",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = { start = 3.8, stop = 3.9, step = 0 }\n",
+            "range step is 0",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = { start = 3.8, stop = 3.9, step = -0.01 }\n",
+            "flip its sign",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = { start = 3.8, stop = 3.9 }\n",
+            "the range needs `step`",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = { start = 3.8, stop = 3.9, step = 0.1, by = 2 }\n",
+            "unknown range field `by`",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = { start = 1, stop = 20, step = 0.0001 }\n",
+            "more than 100000: check the ranges, or pass --yes",
+        ),
+        (
+            "[sweep]\n\"disorder.kind\" = [\"cell\", \"tiles\"]\n",
+            "disorder.kind",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = [3.8, 300]\n",
+            "tissue.shape_index = 300",
+        ),
+        ("[sweep]\nsamples = 0\n", "samples = 0"),
+        ("[sweep]\n", "has no axes"),
+        (
+            "[tisue]\ncells = 64\n[sweep]\nsamples = 2\n",
+            "unknown key `tisue`",
+        ),
+        ("[tissue]\ncells = 64\n", "no [sweep] table"),
+    ];
+    for (i, (text, want)) in cases.iter().enumerate() {
+        let f = write(&d, &format!("bad{i}.toml"), text);
+        let out = d.join(format!("out{i}"));
+        let o = bin()
+            .args(["sweep", f.to_str().unwrap(), "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{text}: accepted");
+        assert!(e.contains(want), "{text}: error {e:?} lacks {want:?}");
+        assert!(!out.exists(), "{text}: created the folder");
+    }
+    // A swept key given to --set as well.
+    let f = write(&d, "s.toml", SMALL);
+    let o = bin()
+        .args([
+            "sweep",
+            f.to_str().unwrap(),
+            "--set",
+            "disorder.kind=none",
+            "--out",
+        ])
+        .arg(d.join("set"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("names a swept key"));
+    // `run` refuses a sweep file, saying what to use.
+    let o = bin()
+        .args(["run", f.to_str().unwrap(), "--out"])
+        .arg(d.join("run"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("use `confluent sweep`")
+            || String::from_utf8_lossy(&o.stderr).contains("with `confluent sweep`")
+    );
+    assert!(!d.join("run").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
