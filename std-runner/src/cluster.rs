@@ -9,24 +9,29 @@ use anyhow::{Context, Result, bail};
 use std::path::Path;
 use std::time::Instant;
 
-/// Steps timed per calibration, after as many to warm up.
-const CALIBRATION_STEPS: u64 = 200;
+/// Steps timed per calibration.
+const CALIBRATION_STEPS: u64 = 300;
+
+/// Steps before the timed ones: a random start costs several times a relaxed
+/// tissue's step (flips and rebuilds) for its first few hundred steps.
+const WARM_UP_STEPS: u64 = 1500;
 
 /// Seconds per cell-step of `scene`, timed on a short run of the same kind (its
-/// disorder, moduli and activity) at up to 4096 cells.
+/// disorder, moduli and activity) at up to 4096 cells, after a warm-up from its
+/// random start.
 fn calibrate(scene: &Scene) -> Result<f64> {
     let mut s = scene.clone();
     s.tissue.cells = s.tissue.cells.min(4096);
-    s.run.relax_steps = CALIBRATION_STEPS;
+    s.run.relax_steps = WARM_UP_STEPS;
     s.run.steps = CALIBRATION_STEPS;
     s.run.msd_every = CALIBRATION_STEPS / 10;
     s.run.fit_from_step = 0;
     s.run.checkpoint_every = 0;
     let mut sim = Simulation::new(s.clone()).context("calibrating the time estimate")?;
     let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
-    sim.run_until(CALIBRATION_STEPS, &mut hook)?;
+    sim.run_until(WARM_UP_STEPS, &mut hook)?;
     let start = Instant::now();
-    sim.run_until(2 * CALIBRATION_STEPS, &mut hook)?;
+    sim.run_until(WARM_UP_STEPS + CALIBRATION_STEPS, &mut hook)?;
     Ok(start.elapsed().as_secs_f64() / (CALIBRATION_STEPS as f64 * s.tissue.cells as f64))
 }
 
