@@ -356,3 +356,22 @@ fn bad_sweep_files_are_refused_before_any_run() {
     assert!(!d.join("run").exists());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Every shipped sweep file expands and validates (the cost column of its README
+/// is what these counts give).
+#[test]
+fn shipped_sweep_files_expand() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/sweeps");
+    let mut seen = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let s = confluent::sweep::Sweep::parse(&text, &[], false)
+                .unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+            assert!(!s.runs.is_empty());
+            seen += 1;
+        }
+    }
+    assert!(seen >= 10, "{seen} sweep files");
+}
