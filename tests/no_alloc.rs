@@ -1,6 +1,6 @@
 //! Core never allocates: a counting global allocator sees zero allocations across
-//! repeated moves, mesh repairs (with flips), rebuilds, and force evaluations once
-//! the buffers exist.
+//! repeated moves, mesh repairs (with flips), rebuilds, force evaluations and the
+//! rigidity observers once the buffers exist.
 
 use confluent_suite::{Points, Rng};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -44,6 +44,10 @@ fn repair_and_forces_do_not_allocate() {
         .map(|_| (0.01 * rng.normal(), 0.01 * rng.normal()))
         .collect();
     let mut flips = 0;
+    let n = t.len();
+    let mut nodes = vec![confluent_core::rigidity::ClusterNode::default(); n];
+    let (mut lp, mut ls) = (vec![0i32; n], vec![0i32; n]);
+    let mut wraps = 0;
     COUNTING.with(|c| c.set(true));
     for s in 0..50 {
         for i in 0..t.len() {
@@ -54,12 +58,25 @@ fn repair_and_forces_do_not_allocate() {
         }
         flips += t.repair().unwrap().flips;
         t.evaluate().unwrap();
+        // The rigidity observers too, labels included.
+        let o = confluent_core::rigidity::observe(
+            &t.mesh,
+            &t.bx,
+            &t.cells.view(),
+            1.0,
+            3.81,
+            &mut nodes,
+            [Some(&mut lp), Some(&mut ls)],
+        )
+        .unwrap();
+        wraps += o.wraps[0] + o.wraps[1];
         if s % 10 == 0 {
             t.build().unwrap();
         }
     }
     COUNTING.with(|c| c.set(false));
     assert!(flips > 0, "the test should exercise flips");
+    assert!(wraps > 0, "the observers should find wrapping clusters");
     assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0);
     // The counter does see allocations made while counting.
     COUNTING.with(|c| c.set(true));

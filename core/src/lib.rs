@@ -92,6 +92,7 @@ mod limits;
 pub mod mesh;
 pub mod periodic;
 pub mod predicates;
+pub mod rigidity;
 pub mod rng;
 pub mod step;
 pub mod update;
