@@ -15,6 +15,39 @@ pub struct Scene {
     pub disorder: Disorder,
     /// Time stepping, sampling and seeds.
     pub run: RunConfig,
+    /// What is measured beyond the MSD, q and the energy.
+    pub observe: ObserveConfig,
+}
+
+/// `[observe]`: the rigidity observers (off by default: nothing of them runs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserveConfig {
+    /// Turns the rigidity observers on.
+    pub rigidity: bool,
+    /// p0*: a cell is rigid below it, by preference (p0_i) or by shape (P_i / sqrt(A_i)).
+    pub threshold: f64,
+    /// Production steps between observations (default: run.msd_every).
+    pub every: u64,
+    /// Bins of the tension histogram, over [tension_min, tension_max).
+    pub tension_bins: u64,
+    /// Lower edge of the tension histogram (tau = P_i / sqrt(A_0) - p0_i).
+    pub tension_min: f64,
+    /// Upper edge of the tension histogram.
+    pub tension_max: f64,
+}
+
+impl Default for ObserveConfig {
+    fn default() -> Self {
+        Self {
+            rigidity: false,
+            threshold: 3.8,
+            every: 100,
+            tension_bins: 100,
+            tension_min: -1.0,
+            tension_max: 1.0,
+        }
+    }
 }
 
 /// `[tissue]`
@@ -157,6 +190,7 @@ impl Default for Scene {
             motility: Motility::default(),
             disorder: Disorder::default(),
             run: RunConfig::default(),
+            observe: ObserveConfig::default(),
         }
     }
 }
@@ -477,6 +511,40 @@ impl Scene {
             ),
             self.value_of(key),
         )?;
+        let o = &self.observe;
+        c.check(
+            finite(o.threshold) && o.threshold > 0.0 && o.threshold <= 100.0,
+            "observe.threshold",
+            "finite, > 0 and <= 100 (a shape index)",
+            show(o.threshold),
+        )?;
+        let key = c.blame(&["observe.every", "run.steps"]);
+        c.check(
+            o.every >= 1 && o.every <= r.steps,
+            key,
+            &format!(
+                "observe.every = {} must be from 1 to run.steps = {}",
+                o.every, r.steps
+            ),
+            self.value_of(key),
+        )?;
+        c.check(
+            (1..=100_000).contains(&o.tension_bins),
+            "observe.tension_bins",
+            "an integer from 1 to 100000",
+            o.tension_bins,
+        )?;
+        let key = c.blame(&["observe.tension_min", "observe.tension_max"]);
+        c.check(
+            finite(o.tension_min) && finite(o.tension_max) && o.tension_min < o.tension_max,
+            key,
+            &format!(
+                "finite, with observe.tension_min = {} below observe.tension_max = {}",
+                show(o.tension_min),
+                show(o.tension_max)
+            ),
+            self.value_of(key),
+        )?;
         Ok(())
     }
 
@@ -551,7 +619,7 @@ impl Scene {
             }
             if !known.contains_key(section) {
                 bail!(
-                    "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder] and [run])"
+                    "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder], [run] and [observe])"
                 );
             }
             let Some(keys) = v.as_table() else {
@@ -658,6 +726,7 @@ fn coerce_integers(table: &mut toml::Table, known: &toml::Table) {
 /// - `disorder.sigma` is 0 without disorder (it has no effect there);
 /// - `run.msd_every` is 100, or `run.steps / 100` for runs shorter than 10^4 steps;
 /// - `run.fit_from_step` is a quarter of `run.steps`;
+/// - `observe.every` is `run.msd_every`;
 /// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32 (at most
 ///   16384 per side).
 ///
@@ -701,6 +770,12 @@ fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
         "run",
         "fit_from_step",
         toml::Value::Integer((steps / 4) as i64),
+    );
+    set(
+        table,
+        "observe",
+        "every",
+        toml::Value::Integer(every as i64),
     );
     let cells = int(table, "tissue", "cells", d.tissue.cells as u64);
     let l = (cells as f64).sqrt();
