@@ -2,7 +2,9 @@
 
 use confluent_core::dynamics::{Activity, MotionMut, ShapeIndex};
 use confluent_core::geometry;
-use confluent_core::mesh::{BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport};
+use confluent_core::mesh::{
+    BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport, hilbert_key,
+};
 use confluent_core::rng::Stream;
 use confluent_core::step::{self, StepError, StepReport, StepSizes, Stepper, Workspace};
 use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, forces};
@@ -247,6 +249,15 @@ impl Tissue {
     pub fn validate(&self) -> Result<(), MeshError> {
         self.mesh.validate(&self.bx, &self.cells.x, &self.cells.y)
     }
+}
+
+/// Positions `(x, y)` renumbered along a Hilbert curve through the box
+/// ([`hilbert_key`]), so that neighbours sit close in memory: how a fresh tissue
+/// numbers its cells. The index breaks ties, so the order does not depend on the sort.
+pub fn hilbert_sorted(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let mut order: Vec<usize> = (0..x.len()).collect();
+    order.sort_unstable_by_key(|&i| (hilbert_key(bx, x[i], y[i]), i));
+    order.iter().map(|&i| (x[i], y[i])).unzip()
 }
 
 /// The mesh error of a stage that never moves cells.

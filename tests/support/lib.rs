@@ -4,6 +4,7 @@
 pub mod soak;
 
 use confluent::Tissue;
+use confluent::tissue::hilbert_sorted;
 use confluent_core::{Moduli, PeriodicBox};
 use rand_core::{Rng as _, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -257,11 +258,7 @@ pub fn relaxed_tissue(n: usize, p0: f64, steps: usize, seed: u64) -> Tissue {
     let mut rng = Rng::new(seed);
     let mut t = loop {
         let p = Points::uniform(n, &mut rng);
-        // Numbered along a Hilbert curve, as `Simulation::new` numbers cells.
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by_key(|&i| (confluent_core::mesh::hilbert_key(&p.bx, p.x[i], p.y[i]), i));
-        let x = order.iter().map(|&i| p.x[i]).collect();
-        let y = order.iter().map(|&i| p.y[i]).collect();
+        let (x, y) = hilbert_sorted(&p.bx, &p.x, &p.y);
         if let Ok(t) = Tissue::new(p.bx, x, y, vec![p0; n], Moduli::default()) {
             break t;
         }

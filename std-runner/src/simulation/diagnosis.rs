@@ -1,0 +1,98 @@
+//! What makes a run's numbers suspect, and why a step failed, in words that name the
+//! scene's keys.
+
+use super::Simulation;
+use confluent_core::dynamics::MoveError;
+use confluent_core::step::StepError;
+
+/// More production steps than one in this many rebuilding the mesh draws a warning.
+const REBUILD_WARNING_RATIO: u64 = 5;
+
+impl Simulation {
+    /// What makes this run's numbers suspect, in words (empty for a sound run).
+    ///
+    /// Continuous motion never inverts a Delaunay triangle (a flip always comes
+    /// first), so a rebuild means a step moved a cell across a neighbour's edge: a
+    /// discretisation event. At large shape indices (p0 above about 5) the tissue
+    /// fills with thin, nearly flat Delaunay triangles whose Voronoi vertices, and so
+    /// the forces, are very sensitive to the cells' positions; a time step too large
+    /// for them inverts triangles in most steps, keeps the tissue far from its
+    /// relaxed states (q well below p0) and pays a full rebuild every step.
+    pub fn warnings(&self) -> Vec<String> {
+        let relax = self.scene.run.relax_steps;
+        let production = self.step.saturating_sub(relax + 1);
+        let rebuilt = self.counters.production_rebuilds;
+        let mut w = Vec::new();
+        let coarse = self.counters.coarse_steps;
+        if coarse > 0 {
+            w.push(format!(
+                "{coarse} of {production} production steps moved a cell by more than half a cell spacing (longest {:.3}): \
+                 run.dt = {} is too coarse for the forces there (cells pressed together, or stiff thin cells), \
+                 so those steps are approximate; a smaller run.dt avoids it",
+                self.counters.longest_move, self.scene.run.dt
+            ));
+        }
+        if rebuilt >= 10 && REBUILD_WARNING_RATIO * rebuilt > production {
+            w.push(format!(
+                "the mesh was rebuilt after {rebuilt} of {production} production steps: \
+                 moves inverted Delaunay triangles (cells crossed a neighbour's edge within \
+                 one step), so run.dt = {} is too large for these forces and q, D and the \
+                 energy are distorted; reduce run.dt (at shape index 5.5, 0.001 keeps \
+                 rebuilds rare)",
+                self.scene.run.dt
+            ));
+        }
+        w
+    }
+
+    /// Explains a failure of step `s`: what happened, to which cell, and the likely
+    /// cause in terms of the scene's keys.
+    pub(super) fn blew_up(&self, e: StepError, s: u64) -> anyhow::Error {
+        let sc = &self.scene;
+        let (t, m, r) = (&sc.tissue, &sc.motility, &sc.run);
+        let phase = if s < r.relax_steps {
+            format!("relaxation step {s}")
+        } else {
+            format!("production step {}", s - r.relax_steps)
+        };
+        let StepError::Move(MoveError::LargeMove { cell, distance, .. }) = e else {
+            return anyhow::Error::new(e).context(format!("{phase} (step {s} of the run)"));
+        };
+        let c = &self.tissue.cells;
+        let i = cell as usize;
+        let (fx, fy) = (c.fx[i], c.fy[i]);
+        let what = if fx.is_finite() && fy.is_finite() {
+            format!(
+                "cell {cell} moved by {distance:.3e} in one step (more than two cell spacings; force {:.3e}, perimeter {:.3e}, area {:.3e})",
+                fx.hypot(fy),
+                c.perimeter[i],
+                c.area[i]
+            )
+        } else {
+            format!(
+                "the force on cell {cell} is not finite (perimeter {:.3e}, area {:.3e})",
+                c.perimeter[i], c.area[i]
+            )
+        };
+        let stiffness =
+            r.dt * m.mobility * (t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus);
+        let cause = if r.relax_steps == 0 && s < 1000 {
+            "production started from random positions (run.relax_steps = 0), where cells almost on top of each other feel huge forces: relax first".to_string()
+        } else if stiffness > 0.1 {
+            format!(
+                "the Euler step is unstable for these moduli (run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {stiffness:.2e}): reduce run.dt"
+            )
+        } else if t.shape_index > 4.4 {
+            format!(
+                "above a shape index of about 4.5 (tissue.shape_index = {}) the tissue is full of thin triangles whose forces are far stiffer than the moduli: reduce run.dt (0.001 suits p0 = 5.5)",
+                t.shape_index
+            )
+        } else {
+            format!(
+                "the time step is too large for these forces and speeds (motility.v0 x run.dt = {:.2e}): reduce run.dt",
+                m.v0 * r.dt
+            )
+        };
+        anyhow::anyhow!("{phase}: the dynamics blew up: {what}. Likely cause: {cause}")
+    }
+}

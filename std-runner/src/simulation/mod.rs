@@ -1,0 +1,245 @@
+//! One simulation: a scene's tissue, its disorder and its dynamics, stepped.
+//!
+//! This module holds the run and its step loop; `init` draws a fresh run, `state`
+//! checkpoints and resumes one, `sample` measures what production records, `fit`
+//! fits D to it, and `diagnosis` puts what went wrong in the scene's terms.
+
+mod diagnosis;
+mod fit;
+mod init;
+mod sample;
+mod state;
+
+pub use fit::fit_diffusion;
+pub use sample::Sample;
+pub use state::State;
+
+use crate::config::{DisorderKind, Scene};
+use crate::substrate::Field;
+use crate::tissue::Tissue;
+use anyhow::Result;
+use confluent_core::dynamics::{
+    Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate,
+};
+use confluent_core::rng::{Purpose, Stream};
+use confluent_core::step::{Dynamics, Stepper};
+use confluent_core::{CellsMut, Moduli};
+use sample::sample;
+use serde::{Deserialize, Serialize};
+
+/// Mesh maintenance counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshCounters {
+    /// Edge flips.
+    pub flips: u64,
+    /// Full rebuilds after a move inverted a triangle.
+    pub rebuilds: u64,
+    /// Of `rebuilds`, those during production (after the relaxation). A step that
+    /// rebuilds reports no flips: the rebuild absorbs the topology changes.
+    #[serde(default)]
+    pub production_rebuilds: u64,
+    /// Edges and triangles sent to the exact predicates by the filter.
+    pub exact_tests: u64,
+    /// Production steps whose longest move exceeded half a cell spacing: steps too
+    /// coarse for the forces there (the run warns).
+    #[serde(default)]
+    pub coarse_steps: u64,
+    /// The longest of those moves.
+    #[serde(default)]
+    pub longest_move: f64,
+}
+
+/// A running simulation.
+pub struct Simulation {
+    /// The scene (validated).
+    pub scene: Scene,
+    /// Cells, mesh and buffers.
+    pub tissue: Tissue,
+    /// Polarities and unwrapped displacements.
+    pub motion: Motion<Vec<f64>>,
+    /// The substrate the cells sit on (substrate scenes), already averaged.
+    pub substrate: Option<Field>,
+    /// Tiles in the substrate's averaging disk.
+    pub substrate_disk: usize,
+    /// The noise stream.
+    pub noise: Stream,
+    /// Steps done, relaxation included.
+    pub step: u64,
+    /// Production samples so far.
+    pub samples: Vec<Sample>,
+    /// Mesh maintenance counters.
+    pub counters: MeshCounters,
+}
+
+/// The scene's elastic moduli.
+fn moduli(scene: &Scene) -> Moduli {
+    Moduli {
+        area: scene.tissue.area_modulus,
+        perimeter: scene.tissue.perimeter_modulus,
+        preferred_area: scene.tissue.preferred_area,
+    }
+}
+
+/// What a long preparation reports: `(what, done, total)`.
+pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// What a host may do between the forces and the move of every step.
+pub type Hook<'a> = &'a mut dyn FnMut(&mut CellsMut<'_>);
+
+/// The scene's substrate, averaged, and the tiles in its averaging disk (none for
+/// other scenes). Drawn from the scene's own stream, so a resumed run redraws it
+/// instead of saving it.
+fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
+    if scene.disorder.kind != DisorderKind::Substrate {
+        return (None, 0);
+    }
+    let d = &scene.disorder;
+    let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);
+    let raw = Field::gaussian(
+        scene.tiles_per_side(),
+        d.tile,
+        scene.tissue.shape_index,
+        d.sigma,
+        &mut rng,
+    );
+    let rows = raw.n;
+    let (field, n) =
+        raw.disk_average_reporting(d.xi, &|k| report("averaging the substrate", k, rows));
+    (Some(field), n)
+}
+
+impl Simulation {
+    /// Total steps of the run: relaxation plus production.
+    pub fn total_steps(&self) -> u64 {
+        self.scene.run.relax_steps + self.scene.run.steps
+    }
+
+    /// Whether the run has taken all its steps and its last sample.
+    pub fn is_done(&self) -> bool {
+        self.step > self.total_steps()
+    }
+
+    /// Steps until `target` steps are done (capped at the end of the run, where it
+    /// takes the final sample). `hook` may add forces (or change shape indices)
+    /// between the force evaluation and the move of every step: the embedding point
+    /// for a host simulator.
+    pub fn run_until(&mut self, target: u64, hook: Hook<'_>) -> Result<()> {
+        // The scene's effects pick the step's types in two levels: the shape-index
+        // source here, the activity in `with_shape`.
+        let field = self.substrate.take();
+        let result = match &field {
+            None => self.with_shape(Fixed, target, hook),
+            Some(f) => match Substrate::new(&self.tissue.bx, &f.values, f.n, f.n) {
+                Ok(s) => self.with_shape(s, target, hook),
+                Err(e) => Err(e.into()),
+            },
+        };
+        self.substrate = field;
+        result
+    }
+
+    fn with_shape<S: ShapeIndex + Clone>(
+        &mut self,
+        shape: S,
+        target: u64,
+        hook: Hook<'_>,
+    ) -> Result<()> {
+        let m = &self.scene.motility;
+        let (v0, dr) = (m.v0, m.rotational_diffusion);
+        if v0 == 0.0 {
+            self.advance(self.stepper(shape, Passive), target, hook)
+        } else if dr == 0.0 {
+            self.advance(self.stepper(shape, Ballistic { v0 }), target, hook)
+        } else {
+            let active = Active {
+                v0,
+                rotational_diffusion: dr,
+            };
+            self.advance(self.stepper(shape, active), target, hook)
+        }
+    }
+
+    /// The production step of the scene (relaxation caps its moves).
+    fn stepper<S: ShapeIndex, A: Activity>(&self, shape: S, activity: A) -> Stepper<S, A> {
+        let dynamics = Dynamics {
+            dt: self.scene.run.dt,
+            mobility: self.scene.motility.mobility,
+            max_move: f64::INFINITY,
+        };
+        Stepper::new(
+            self.tissue.bx,
+            self.tissue.moduli,
+            dynamics,
+            shape,
+            activity,
+        )
+    }
+
+    /// The step loop: core's step, with a sample between its forces and its move.
+    fn advance<S: ShapeIndex + Clone, A: Activity + Clone>(
+        &mut self,
+        production: Stepper<S, A>,
+        target: u64,
+        hook: Hook<'_>,
+    ) -> Result<()> {
+        let (relax, total) = (self.scene.run.relax_steps, self.total_steps());
+        let every = self.scene.run.msd_every;
+        let unit = self.scene.tissue.preferred_area.sqrt();
+        let relaxation = production.with_max_move(self.scene.run.relax_max_move * unit);
+        // A production move this long already crosses neighbours: counted, and the
+        // run warns (beyond four times this the integrator stops the run).
+        let coarse = 0.5 * unit;
+        let target = target.min(total + 1);
+        while self.step < target {
+            let s = self.step;
+            if s == relax {
+                self.motion.reset_displacement();
+            }
+            let due = s >= relax && (s - relax).is_multiple_of(every);
+            let report = if s == total {
+                // The final state: measured and sampled, not moved.
+                let report = self
+                    .tissue
+                    .evaluate_with(&production)
+                    .map_err(|e| self.blew_up(e.into(), s))?;
+                let t = &self.tissue;
+                let k = s - relax;
+                self.samples.push(sample(
+                    &self.scene,
+                    &t.moduli,
+                    &t.cells.view(),
+                    &self.motion,
+                    k,
+                ));
+                report
+            } else {
+                let stepper = if s < relax { &relaxation } else { &production };
+                let (scene, samples, moduli) = (&self.scene, &mut self.samples, self.tissue.moduli);
+                let mut motion = self.motion.view_mut();
+                let result = self
+                    .tissue
+                    .step(stepper, &mut motion, &mut self.noise, |c, m| {
+                        if due {
+                            samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
+                        }
+                        hook(c);
+                    });
+                result.map_err(|e| self.blew_up(e, s))?
+            };
+            self.step += 1;
+            let c = &mut self.counters;
+            c.flips += u64::from(report.flips);
+            c.exact_tests += u64::from(report.exact_tests);
+            c.rebuilds += u64::from(report.rebuilt);
+            if s > relax {
+                c.production_rebuilds += u64::from(report.rebuilt);
+            }
+            // Production moves (from step `relax` on; relaxation moves are capped).
+            if s >= relax && report.longest_move > coarse {
+                c.coarse_steps += 1;
+                c.longest_move = c.longest_move.max(report.longest_move);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,162 @@
+//! Checkpoints: the state that determines a run's future, saved and resumed.
+
+use super::sample::Sample;
+use super::{MeshCounters, Report, Simulation, moduli, substrate_of};
+use crate::config::Scene;
+use crate::tissue::Tissue;
+use anyhow::{Context, Result, bail};
+use confluent_core::PeriodicBox;
+use confluent_core::dynamics::Motion;
+use confluent_core::rng::Stream;
+use serde::{Deserialize, Serialize};
+
+/// Everything that determines the future of a run (the rest is rebuilt from the
+/// scene): what a checkpoint holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    /// Format version.
+    pub version: u32,
+    /// The scene.
+    pub scene: Scene,
+    /// Steps done.
+    pub step: u64,
+    /// Positions.
+    pub x: Vec<f64>,
+    /// Positions.
+    pub y: Vec<f64>,
+    /// Shape indices.
+    pub p0: Vec<f64>,
+    /// Polarities.
+    pub theta: Vec<f64>,
+    /// Unwrapped displacements.
+    pub dx: Vec<f64>,
+    /// Unwrapped displacements.
+    pub dy: Vec<f64>,
+    /// Noise generator.
+    pub noise: rand_xoshiro::Xoshiro256PlusPlus,
+    /// Mesh storage (triangles, adjacency, one triangle per cell), restored as saved
+    /// so that every later sum runs in the same order.
+    pub mesh: (Vec<[u32; 3]>, Vec<[u32; 3]>, Vec<u32>),
+    /// Samples so far.
+    pub samples: Vec<Sample>,
+    /// Counters so far.
+    pub counters: MeshCounters,
+}
+
+// 2: p0 is the shape index (P0 = p0 sqrt(A0)), substrate lengths are in units of
+// sqrt(A0), and relaxation moves are capped; a version-1 checkpoint would resume
+// into different physics.
+const STATE_VERSION: u32 = 2;
+
+impl Simulation {
+    /// Resumes from a checkpointed state.
+    pub fn from_state(state: State) -> Result<Self> {
+        Self::from_state_reporting(state, &|_, _, _| {})
+    }
+
+    /// [`Simulation::from_state`], reporting the progress of long preparations.
+    pub fn from_state_reporting(state: State, report: Report<'_>) -> Result<Self> {
+        if state.version != STATE_VERSION {
+            bail!(
+                "checkpoint format {} is not the supported {}",
+                state.version,
+                STATE_VERSION
+            );
+        }
+        let scene = state.scene;
+        scene.validate()?;
+        let n = scene.tissue.cells;
+        for (name, len) in [
+            ("x", state.x.len()),
+            ("y", state.y.len()),
+            ("p0", state.p0.len()),
+            ("theta", state.theta.len()),
+            ("dx", state.dx.len()),
+            ("dy", state.dy.len()),
+        ] {
+            if len != n {
+                bail!("checkpoint column `{name}` has {len} entries for {n} cells");
+            }
+        }
+        for (name, col) in [
+            ("p0", &state.p0),
+            ("theta", &state.theta),
+            ("dx", &state.dx),
+            ("dy", &state.dy),
+        ] {
+            if let Some(i) = col.iter().position(|v| !v.is_finite()) {
+                bail!("checkpoint column `{name}` has a non-finite value at cell {i}");
+            }
+        }
+        let end = scene.run.relax_steps + scene.run.steps + 1;
+        if state.step > end {
+            bail!(
+                "checkpoint step {} is past the end of its run ({end} steps)",
+                state.step
+            );
+        }
+        let l = scene.box_side();
+        let bx = PeriodicBox::new(l, l)?;
+        let mut tissue = Tissue::new(bx, state.x, state.y, state.p0, moduli(&scene))
+            .context("rebuilding the mesh from the checkpoint")?;
+        let (tri, adj, cell_tri) = &state.mesh;
+        {
+            let (t, a, c) = tissue.mesh.storage_mut();
+            if t.len() != tri.len() || a.len() != adj.len() || c.len() != cell_tri.len() {
+                bail!("checkpoint mesh does not have the sizes of {n} cells");
+            }
+            t.copy_from_slice(tri);
+            a.copy_from_slice(adj);
+            c.copy_from_slice(cell_tri);
+        }
+        tissue.mesh.restore().context("checkpoint mesh")?;
+        let (substrate, substrate_disk) = substrate_of(&scene, report);
+        if scene.has_mechanics() && state.step > scene.run.relax_steps + scene.run.steps {
+            // A finished run's areas and perimeters, which its outputs are written
+            // from: measured without repair (the last step measured these positions,
+            // so the mesh is theirs), in the same summation order as the update.
+            tissue
+                .energy()
+                .context("measuring the checkpoint's tissue")?;
+        }
+        Ok(Self {
+            tissue,
+            motion: Motion {
+                theta: state.theta,
+                dx: state.dx,
+                dy: state.dy,
+            },
+            substrate,
+            substrate_disk,
+            noise: Stream::from_generator(state.noise),
+            step: state.step,
+            samples: state.samples,
+            counters: state.counters,
+            scene,
+        })
+    }
+
+    /// The state a checkpoint needs.
+    pub fn state(&self) -> State {
+        let c = &self.tissue.cells;
+        State {
+            version: STATE_VERSION,
+            scene: self.scene.clone(),
+            step: self.step,
+            x: c.x.clone(),
+            y: c.y.clone(),
+            p0: c.p0.clone(),
+            theta: self.motion.theta.clone(),
+            dx: self.motion.dx.clone(),
+            dy: self.motion.dy.clone(),
+            noise: self.noise.generator().clone(),
+            mesh: (
+                self.tissue.mesh.triangles().to_vec(),
+                self.tissue.mesh.adjacency().to_vec(),
+                self.tissue.mesh.cell_triangles().to_vec(),
+            ),
+            samples: self.samples.clone(),
+            counters: self.counters,
+        }
+    }
+}
