@@ -50,12 +50,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             stepper.with_max_move(f64::INFINITY)
         };
         let mut pull = (0.0, 0.0);
-        tissue.step(&stepper, &mut motion.view_mut(), &mut noise, |cells, _| {
-            // The host's own force: a harmonic trap on cell 0.
-            pull = bx.min_image(trap.0 - cells.x[0], trap.1 - cells.y[0]);
-            cells.fx[0] += 0.5 * pull.0;
-            cells.fy[0] += 0.5 * pull.1;
-        })?;
+        tissue.step(
+            &stepper,
+            &mut motion.view_mut(),
+            &mut noise,
+            |cells, _, _| {
+                // The host's own force: a harmonic trap on cell 0.
+                pull = bx.min_image(trap.0 - cells.x[0], trap.1 - cells.y[0]);
+                cells.fx[0] += 0.5 * pull.0;
+                cells.fy[0] += 0.5 * pull.1;
+            },
+        )?;
         if step % 1000 == 0 {
             let c = &tissue.cells;
             println!(

@@ -340,7 +340,12 @@ fn resumed_run_writes_the_same_outputs() {
     use confluent::run::{Outcome, RunOptions, checkpoint, run as run_scene};
     let base = std::env::temp_dir().join(format!("confluent-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
-    let sc = small(&["disorder.kind=cell", "run.checkpoint_every=400"]);
+    let sc = small(&[
+        "disorder.kind=cell",
+        "run.checkpoint_every=400",
+        "observe.rigidity=true",
+        "observe.every=150",
+    ]);
     let opts = |d: &str, resume| RunOptions {
         out: base.join(d),
         resume,
@@ -367,6 +372,9 @@ fn resumed_run_writes_the_same_outputs() {
         "area.npy",
         "perimeter.npy",
         "theta.npy",
+        "observables.csv",
+        "cluster_pref.npy",
+        "cluster_shape.npy",
     ] {
         assert_eq!(
             std::fs::read(base.join("whole").join(f)).unwrap(),
@@ -378,6 +386,60 @@ fn resumed_run_writes_the_same_outputs() {
     let again = run_scene(sc, &opts("whole", false)).err().unwrap();
     assert!(format!("{again}").contains("finished run"), "{again}");
     std::fs::remove_dir_all(&base).unwrap();
+}
+
+/// The observers change nothing of the dynamics; they observe every
+/// `observe.every` production steps and the final state, whose labels agree with
+/// its shape indices and shapes.
+#[test]
+fn observers_observe_without_changing_the_run() {
+    let plain = small(&["disorder.kind=cell", "tissue.shape_index=3.82"]);
+    let observed = small(&[
+        "disorder.kind=cell",
+        "tissue.shape_index=3.82",
+        "observe.rigidity=true",
+        "observe.every=500",
+    ]);
+    let (mut a, mut b) = (
+        Simulation::new(plain).unwrap(),
+        Simulation::new(observed).unwrap(),
+    );
+    run(&mut a);
+    run(&mut b);
+    assert_eq!(a.samples, b.samples);
+    assert!(a.state().x == b.state().x && a.state().theta == b.state().theta);
+    assert!(a.observers.is_none() && a.observed.rows.is_empty());
+    // Production steps 0, 500 and 1000, then the final state at 1200.
+    let t: Vec<f64> = b.observed.rows.iter().map(|r| r.t).collect();
+    assert_eq!(t, [0.0, 5.0, 10.0, 12.0]);
+    let last = b.observed.rows.last().unwrap();
+    let c = &b.tissue.cells;
+    let n = c.x.len();
+    let labels = &b.observers.as_ref().unwrap().labels;
+    let by_pref: Vec<bool> = c.p0.iter().map(|&p| p < 3.8).collect();
+    let by_shape: Vec<bool> = (0..n)
+        .map(|i| c.perimeter[i] / c.area[i].sqrt() < 3.8)
+        .collect();
+    for (k, rigid) in [by_pref, by_shape].iter().enumerate() {
+        let count = rigid.iter().filter(|&&r| r).count();
+        assert!(count > 10 && count < n - 10, "{count} rigid of {n}");
+        for i in 0..n {
+            assert_eq!(labels[k][i] >= 0, rigid[i], "cell {i}");
+        }
+        let largest = labels[k].iter().filter(|&&l| l == 0).count();
+        let (f_r, phi) = if k == 0 {
+            (last.f_r_pref, last.phi_pref)
+        } else {
+            (last.f_r_shape, last.phi_shape)
+        };
+        assert_eq!(f_r, count as f64 / n as f64);
+        assert_eq!(phi, largest as f64 / count as f64);
+    }
+    let h = &b.observed.tension;
+    assert_eq!(
+        h.counts.iter().sum::<u64>() + h.below + h.above,
+        4 * n as u64
+    );
 }
 
 #[test]

@@ -80,7 +80,8 @@ fn resuming_a_finished_run_changes_nothing() {
 #[test]
 fn a_run_killed_at_the_end_resumes_to_the_same_outputs() {
     let (whole, cut) = (dir("whole"), dir("cut"));
-    let sc = scene(&[]);
+    // With the rigidity observers, whose final labels are observed again.
+    let sc = scene(&["observe.rigidity=true", "disorder.kind=cell"]);
     run(sc.clone(), &opts(&whole, false, false)).unwrap();
     std::fs::create_dir_all(&cut).unwrap();
     for f in ["scene.toml", "checkpoint.json", "positions.npy"] {
@@ -98,6 +99,9 @@ fn a_run_killed_at_the_end_resumes_to_the_same_outputs() {
         "area.npy",
         "perimeter.npy",
         "theta.npy",
+        "observables.csv",
+        "cluster_pref.npy",
+        "cluster_shape.npy",
     ] {
         assert_eq!(
             std::fs::read(whole.join(f)).unwrap(),

@@ -81,7 +81,7 @@ impl Host {
             ),
         };
         let (mut c, mut m) = (self.cells.view_mut(), self.motion.view_mut());
-        stepper.step(&mut self.mesh, &mut c, &mut m, &mut ws, rng, |c, _| {
+        stepper.step(&mut self.mesh, &mut c, &mut m, &mut ws, rng, |c, _, _| {
             c.fx[0] += push
         })
     }

@@ -72,7 +72,7 @@
 //! let mut energy = Vec::new();
 //! for _ in 0..100 {
 //!     let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
-//!     stepper.step(&mut mesh, &mut c, &mut m, &mut ws, &mut rng, |_, _| {})?;
+//!     stepper.step(&mut mesh, &mut c, &mut m, &mut ws, &mut rng, |_, _, _| {})?;
 //!     energy.push(stepper.energy(&cells.view()));
 //! }
 //! // Overdamped relaxation without activity: the energy never rises.

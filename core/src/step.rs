@@ -199,7 +199,7 @@ impl core::error::Error for StepError {
 ///     let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
 ///     // The host's own force on cell 0, added to the SPV forces before the move.
 ///     stepper
-///         .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _| c.fx[0] += 5.0)
+///         .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _| c.fx[0] += 5.0)
 ///         .unwrap();
 /// }
 /// // Pushed by 5 for 10 steps of 0.01, against the other cells.
@@ -304,8 +304,8 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
     }
 
     /// One whole step: [`Stepper::evaluate`], then `hook` (which may add forces to
-    /// `fx`, `fy` or change `p0`; it sees the measured geometry and the motion),
-    /// then [`Stepper::advance`].
+    /// `fx`, `fy` or change `p0`; it sees the measured geometry, the motion and the
+    /// mesh the geometry was measured on), then [`Stepper::advance`].
     pub fn step<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &self,
         mesh: &mut Mesh<T, C>,
@@ -313,10 +313,10 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         motion: &mut MotionMut<'_>,
         ws: &mut Workspace<'_>,
         rng: &mut Stream,
-        hook: impl FnOnce(&mut CellsMut<'_>, &MotionMut<'_>),
+        hook: impl FnOnce(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>),
     ) -> Result<StepReport, StepError> {
         let mut report = self.evaluate(mesh, cells, ws)?;
-        hook(cells, motion);
+        hook(cells, motion, mesh);
         report.longest_move = self.advance(cells, motion, rng)?;
         Ok(report)
     }

@@ -513,6 +513,12 @@ impl Scene {
         )?;
         let o = &self.observe;
         c.check(
+            !o.rigidity || self.has_mechanics(),
+            c.blame(&["observe.rigidity", "tissue.area_modulus", "tissue.perimeter_modulus"]),
+            "the rigidity observers need the tessellation, which an active gas (tissue.area_modulus = tissue.perimeter_modulus = 0) does not keep",
+            o.rigidity,
+        )?;
+        c.check(
             finite(o.threshold) && o.threshold > 0.0 && o.threshold <= 100.0,
             "observe.threshold",
             "finite, > 0 and <= 100 (a shape index)",
@@ -832,6 +838,21 @@ mod tests {
         assert!(err("", &["tissue.perimeter_modulus=-1"]).contains("tissue.perimeter_modulus"));
         assert!(err("", &["tissue.preferred_area=0"]).contains("tissue.preferred_area"));
         assert!(err("", &["motility.v0=-0.1"]).contains("motility.v0"));
+        assert!(err("", &["observe.threshold=-1"]).contains("`observe.threshold` = -1"));
+        assert!(err("", &["observe.every=0"]).contains("`observe.every` = 0"));
+        assert!(err("", &["observe.tension_bins=0"]).contains("observe.tension_bins"));
+        assert!(
+            err("", &["observe.tension_max=-2"]).contains("`observe.tension_max` = -2"),
+            "{}",
+            err("", &["observe.tension_max=-2"])
+        );
+        let gas = [
+            "observe.rigidity=true",
+            "tissue.area_modulus=0",
+            "tissue.perimeter_modulus=0",
+        ];
+        assert!(err("", &gas).contains("`observe.rigidity` = true"));
+        assert!(err("[observe]\nrigid = true\n", &[]).contains("rigid"));
         assert!(
             err("", &["motility.rotational_diffusion=-1"])
                 .contains("motility.rotational_diffusion")

@@ -69,6 +69,20 @@ pub fn npy_f64(shape: &[usize], data: &[f64]) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// A one-dimensional `.npy` file of `i32` (little-endian `<i4`).
+pub fn npy_i32(data: &[i32]) -> Result<Vec<u8>> {
+    use npyz::WriterBuilder;
+    let mut out = Vec::with_capacity(128 + 4 * data.len());
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[data.len() as u64])
+        .writer(&mut out)
+        .begin_nd()?;
+    w.extend(data.iter().copied())?;
+    w.finish()?;
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

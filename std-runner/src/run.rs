@@ -1,7 +1,7 @@
 //! `confluent run`: relax, produce, record.
 
 use crate::config::Scene;
-use crate::output::{is_temporary_of, npy_f64, write_atomic};
+use crate::output::{is_temporary_of, npy_f64, npy_i32, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
@@ -43,6 +43,10 @@ pub struct Summary {
     /// Mean and standard deviation of the substrate values the cells sit on, and the
     /// tiles in the averaging disk (substrate scenes).
     pub substrate: Option<SubstrateSummary>,
+    /// The rigidity observers' time averages and tension histogram
+    /// (`observe.rigidity` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub observables: Option<crate::simulation::Averages>,
     /// The scene, resolved.
     pub scene: Scene,
     /// What produced the numbers: bits are reproducible for the same scene, version
@@ -114,7 +118,7 @@ const FAILED: &str = "failed.json";
 const LOCK: &str = ".lock";
 
 /// Every file a run writes; a folder holding anything else is not a run of ours.
-const RUN_FILES: [&str; 10] = [
+const RUN_FILES: [&str; 13] = [
     SCENE,
     SUMMARY,
     CHECKPOINT,
@@ -125,6 +129,9 @@ const RUN_FILES: [&str; 10] = [
     "area.npy",
     "perimeter.npy",
     "theta.npy",
+    "observables.csv",
+    "cluster_pref.npy",
+    "cluster_shape.npy",
 ];
 
 /// What an output folder holds.
@@ -511,6 +518,7 @@ fn summarize(sim: &Simulation, wall: f64) -> Summary {
                 disk_tiles: sim.substrate_disk,
             }
         }),
+        observables: sim.observers.is_some().then(|| sim.observed.averages()),
         scene: sim.scene.clone(),
         build: Build::current(),
     }
@@ -540,7 +548,19 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
         write_atomic(&out.join("area.npy"), &npy_f64(&[n], &c.area)?)?;
         write_atomic(&out.join("perimeter.npy"), &npy_f64(&[n], &c.perimeter)?)?;
     }
-    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta)?)
+    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta)?)?;
+    if let Some(obs) = &sim.observers {
+        let mut csv = String::from(crate::simulation::Row::HEADER);
+        csv.push('\n');
+        for r in &sim.observed.rows {
+            csv.push_str(&r.csv());
+            csv.push('\n');
+        }
+        write_atomic(&out.join("observables.csv"), csv.as_bytes())?;
+        write_atomic(&out.join("cluster_pref.npy"), &npy_i32(&obs.labels[0])?)?;
+        write_atomic(&out.join("cluster_shape.npy"), &npy_i32(&obs.labels[1])?)?;
+    }
+    Ok(())
 }
 
 /// A progress bar on a terminal, a line per 10% otherwise; counts steps as the

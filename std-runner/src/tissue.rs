@@ -213,7 +213,7 @@ impl Tissue {
         stepper: &Stepper<S, A>,
         motion: &mut MotionMut<'_>,
         rng: &mut Stream,
-        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>),
+        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &OwnedMesh),
     ) -> Result<StepReport, StepError> {
         let report = self
             .with_room(|mesh, cells, ws| stepper.step(mesh, cells, motion, ws, rng, &mut hook))?;

@@ -65,7 +65,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     for _ in 0..10 {
         let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
         if stepper
-            .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _| {
+            .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _| {
                 c.fx[0] += 0.5
             })
             .is_err()

@@ -1,6 +1,6 @@
 //! A fresh run: the initial state drawn from the scene's seeds.
 
-use super::{MeshCounters, Report, Simulation, moduli, substrate_of};
+use super::{MeshCounters, Observers, Report, Simulation, moduli, substrate_of};
 use crate::config::{DisorderKind, Scene};
 use crate::tissue::{Tissue, hilbert_sorted};
 use anyhow::{Context, Result};
@@ -72,6 +72,11 @@ impl Simulation {
             step: 0,
             samples: Vec::new(),
             counters: MeshCounters::default(),
+            observers: scene
+                .observe
+                .rigidity
+                .then(|| Observers::new(&scene.observe, n)),
+            observed: Observers::empty(&scene.observe),
             scene,
         })
     }

@@ -7,8 +7,11 @@
 mod diagnosis;
 mod fit;
 mod init;
+mod observe;
 mod sample;
 mod state;
+
+pub use observe::{Averages, Histogram, Observed, Observers, Row};
 
 pub use fit::fit_diffusion;
 pub use sample::Sample;
@@ -69,6 +72,10 @@ pub struct Simulation {
     pub samples: Vec<Sample>,
     /// Mesh maintenance counters.
     pub counters: MeshCounters,
+    /// The rigidity observers' buffers (none unless `observe.rigidity`).
+    pub observers: Option<Observers>,
+    /// What they observed so far.
+    pub observed: Observed,
 }
 
 /// The scene's elastic moduli.
@@ -183,8 +190,9 @@ impl Simulation {
         hook: Hook<'_>,
     ) -> Result<()> {
         let (relax, total) = (self.scene.run.relax_steps, self.total_steps());
-        let every = self.scene.run.msd_every;
+        let (every, observe_every) = (self.scene.run.msd_every, self.scene.observe.every);
         let unit = self.scene.tissue.preferred_area.sqrt();
+        let dt = self.scene.run.dt;
         let relaxation = production.with_max_move(self.scene.run.relax_max_move * unit);
         // A production move this long already crosses neighbours: counted, and the
         // run warns (beyond four times this the integrator stops the run).
@@ -196,35 +204,55 @@ impl Simulation {
                 self.motion.reset_displacement();
             }
             let due = s >= relax && (s - relax).is_multiple_of(every);
+            // Observations every observe.every production steps, and of the final
+            // state (the state the outputs hold).
+            let observe = self.observers.is_some()
+                && s >= relax
+                && ((s - relax).is_multiple_of(observe_every) || s == total);
+            let t = (s.saturating_sub(relax)) as f64 * dt;
             let report = if s == total {
                 // The final state: measured and sampled, not moved.
                 let report = self
                     .tissue
                     .evaluate_with(&production)
                     .map_err(|e| self.blew_up(e.into(), s))?;
-                let t = &self.tissue;
+                let tissue = &self.tissue;
                 let k = s - relax;
                 self.samples.push(sample(
                     &self.scene,
-                    &t.moduli,
-                    &t.cells.view(),
+                    &tissue.moduli,
+                    &tissue.cells.view(),
                     &self.motion,
                     k,
                 ));
+                if let (true, Some(obs)) = (observe, self.observers.as_mut()) {
+                    let (c, bx) = (tissue.cells.view(), tissue.bx);
+                    obs.observe(t, &tissue.mesh, &bx, &c, unit, &mut self.observed)?;
+                }
                 report
             } else {
                 let stepper = if s < relax { &relaxation } else { &production };
                 let (scene, samples, moduli) = (&self.scene, &mut self.samples, self.tissue.moduli);
+                let (observers, observed) = (&mut self.observers, &mut self.observed);
+                let bx = self.tissue.bx;
+                let mut failed = None;
                 let mut motion = self.motion.view_mut();
-                let result = self
-                    .tissue
-                    .step(stepper, &mut motion, &mut self.noise, |c, m| {
-                        if due {
-                            samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
-                        }
-                        hook(c);
-                    });
-                result.map_err(|e| self.blew_up(e, s))?
+                let result =
+                    self.tissue
+                        .step(stepper, &mut motion, &mut self.noise, |c, m, mesh| {
+                            if due {
+                                samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
+                            }
+                            if let (true, Some(obs)) = (observe, observers.as_mut()) {
+                                failed = obs.observe(t, mesh, &bx, &c.view(), unit, observed).err();
+                            }
+                            hook(c);
+                        });
+                let report = result.map_err(|e| self.blew_up(e, s))?;
+                if let Some(e) = failed {
+                    return Err(e.context(format!("observing the tissue at step {s}")));
+                }
+                report
             };
             self.step += 1;
             let c = &mut self.counters;

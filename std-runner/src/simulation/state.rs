@@ -1,7 +1,7 @@
 //! Checkpoints: the state that determines a run's future, saved and resumed.
 
 use super::sample::Sample;
-use super::{MeshCounters, Report, Simulation, moduli, substrate_of};
+use super::{MeshCounters, Observed, Observers, Report, Simulation, moduli, substrate_of};
 use crate::config::Scene;
 use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
@@ -41,6 +41,9 @@ pub struct State {
     pub samples: Vec<Sample>,
     /// Counters so far.
     pub counters: MeshCounters,
+    /// The rigidity observers' record so far (empty without them).
+    #[serde(default)]
+    pub observed: Observed,
 }
 
 // 2: p0 is the shape index (P0 = p0 sqrt(A0)), substrate lengths are in units of
@@ -111,6 +114,20 @@ impl Simulation {
         }
         tissue.mesh.restore().context("checkpoint mesh")?;
         let (substrate, substrate_disk) = substrate_of(&scene, report);
+        let mut observers = scene
+            .observe
+            .rigidity
+            .then(|| Observers::new(&scene.observe, n));
+        let observed = if scene.observe.rigidity && state.observed.tension.counts.is_empty() {
+            Observers::empty(&scene.observe)
+        } else {
+            state.observed
+        };
+        if observed.tension.counts.len() != scene.observe.tension_bins as usize
+            && scene.observe.rigidity
+        {
+            bail!("checkpoint tension histogram does not have observe.tension_bins bins");
+        }
         if scene.has_mechanics() && state.step > scene.run.relax_steps + scene.run.steps {
             // A finished run's areas and perimeters, which its outputs are written
             // from: measured without repair (the last step measured these positions,
@@ -118,6 +135,13 @@ impl Simulation {
             tissue
                 .energy()
                 .context("measuring the checkpoint's tissue")?;
+            // And its cluster labels, observed again into a record thrown away.
+            if let Some(obs) = observers.as_mut() {
+                let unit = scene.tissue.preferred_area.sqrt();
+                let mut scratch = Observers::empty(&scene.observe);
+                let t = &tissue;
+                obs.observe(0.0, &t.mesh, &t.bx, &t.cells.view(), unit, &mut scratch)?;
+            }
         }
         Ok(Self {
             tissue,
@@ -132,6 +156,8 @@ impl Simulation {
             step: state.step,
             samples: state.samples,
             counters: state.counters,
+            observers,
+            observed,
             scene,
         })
     }
@@ -157,6 +183,7 @@ impl Simulation {
             ),
             samples: self.samples.clone(),
             counters: self.counters,
+            observed: self.observed.clone(),
         }
     }
 }
