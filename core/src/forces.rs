@@ -21,8 +21,8 @@
 
 use crate::cells::Cells;
 use crate::error::MeshError;
-use crate::geometry::{Lanes, check, load_shape};
-use crate::lanes::V2;
+use crate::geometry::{check, load_shape};
+use crate::lanes::{Lanes, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::periodic::PeriodicBox;
 use wide::f64x4;

@@ -22,7 +22,7 @@
 
 use crate::cells::Cells;
 use crate::error::MeshError;
-use crate::lanes::{Real, V2};
+use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::periodic::PeriodicBox;
 use wide::f64x4;
@@ -138,37 +138,6 @@ pub(crate) fn contribution<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> Contribut
             s.sigma[1] + s.sigma[2],
         ],
         da: [w[0] + w[2], w[0] + w[1], w[1] + w[2]],
-    }
-}
-
-/// A number type that can be loaded from and stored to `N` scalar lanes.
-pub(crate) trait Lanes: Real {
-    const N: usize;
-    fn gather(f: impl Fn(usize) -> f64) -> Self;
-    fn lane(self, i: usize) -> f64;
-}
-
-impl Lanes for f64 {
-    const N: usize = 1;
-    #[inline(always)]
-    fn gather(f: impl Fn(usize) -> f64) -> Self {
-        f(0)
-    }
-    #[inline(always)]
-    fn lane(self, _: usize) -> f64 {
-        self
-    }
-}
-
-impl Lanes for f64x4 {
-    const N: usize = 4;
-    #[inline(always)]
-    fn gather(f: impl Fn(usize) -> f64) -> Self {
-        f64x4::new([f(0), f(1), f(2), f(3)])
-    }
-    #[inline(always)]
-    fn lane(self, i: usize) -> f64 {
-        self.as_array()[i]
     }
 }
 

@@ -100,6 +100,37 @@ impl Real for f64x4 {
     }
 }
 
+/// A number type that can be loaded from and stored to `N` scalar lanes.
+pub(crate) trait Lanes: Real {
+    const N: usize;
+    fn gather(f: impl Fn(usize) -> f64) -> Self;
+    fn lane(self, i: usize) -> f64;
+}
+
+impl Lanes for f64 {
+    const N: usize = 1;
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        f(0)
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> f64 {
+        self
+    }
+}
+
+impl Lanes for f64x4 {
+    const N: usize = 4;
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        f64x4::new([f(0), f(1), f(2), f(3)])
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.as_array()[i]
+    }
+}
+
 /// A 2-vector of lanes.
 #[derive(Clone, Copy)]
 pub(crate) struct V2<R> {

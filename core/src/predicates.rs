@@ -9,7 +9,7 @@
 //! points, the *base*, chosen from the cell indices alone (the lowest index). The
 //! relative coordinates are each cell's right periodic copy (the minimum image for a
 //! cell sharing an edge with the base, the copy nearest two edges away for a
-//! quadrilateral's far apex: see `mesh::quad_frame`), a function of the two cells
+//! quadrilateral's far apex: see the mesh's `delaunay` module), a function of the two cells
 //! only, so any two callers that ask about the same cells get bit-identical inputs and
 //! the same answer: the two triangles beside an edge always agree on whether to flip
 //! it, and every periodic copy of a configuration in the planar build is decided the
@@ -38,12 +38,20 @@ pub fn orient(a: Point, b: Point, c: Point) -> f64 {
     robust::orient2d(coord(a), coord(b), coord(c))
 }
 
+/// Exact in-circle determinant of `p = [a, b, c, d]`: positive when `d` lies strictly
+/// inside the circle through the counter-clockwise `(a, b, c)`, zero when the four
+/// are co-circular (no tie rule). The sign is exact.
+#[inline]
+pub fn in_circle_det(p: [Point; 4]) -> f64 {
+    robust::incircle(coord(p[0]), coord(p[1]), coord(p[2]), coord(p[3]))
+}
+
 /// Whether `d` lies strictly inside the circle through the counter-clockwise triangle
 /// `(a, b, c)`, with co-circular ties broken by the perturbation keyed by `key`
 /// (lower key: larger perturbation). Keys of the four points must be distinct.
 #[inline]
 pub fn in_circle(p: [Point; 4], key: [u64; 4]) -> bool {
-    let det = robust::incircle(coord(p[0]), coord(p[1]), coord(p[2]), coord(p[3]));
+    let det = in_circle_det(p);
     if det != 0.0 {
         return det > 0.0;
     }

@@ -12,7 +12,7 @@
 use crate::cells::Cells;
 use crate::error::MeshError;
 use crate::geometry::{self, contribution, load_shape};
-use crate::mesh::{Buffer, Flipper, Mesh, RepairReport, check_triangles, he};
+use crate::mesh::{Buffer, Mesh, RepairReport};
 use crate::periodic::PeriodicBox;
 
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
@@ -40,7 +40,6 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 ) -> Result<RepairReport, MeshError> {
     mesh.check_positions(bx, cells.x.as_ref(), cells.y.as_ref())?;
     geometry::measure(mesh, bx, cells, sigma)?;
-    let n = mesh.cells();
     let Cells {
         x,
         y,
@@ -49,20 +48,20 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         ..
     } = cells;
     let (x, y) = (x.as_ref(), y.as_ref());
-    let (tri, adj, cell_tri) = mesh.parts_mut();
     let mut report = RepairReport {
         passes: 1,
         ..RepairReport::default()
     };
     // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
     // Checking these exactly makes every triangle's minimum images consistent before
-    // any flip, which `Flipper` relies on to place a quadrilateral's far apex.
-    report.exact_tests += check_triangles(bx, x, y, tri, |t| !sigma[t][3].is_finite())?;
+    // any flip, which the Lawson driver relies on to place a quadrilateral's far apex.
+    report.exact_tests += mesh.check_triangles(bx, x, y, |t| !sigma[t][3].is_finite())?;
     // Candidates: edges where this side's σ is within its slack. An edge whose two σ
     // both exceed their triangles' slacks is certain (the sum exceeds the sum), so
     // every uncertain edge has a candidate side, and this pass reads each triangle's
     // own record only, sequentially; twins are gathered for candidates alone.
     let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
+    let adj = mesh.adjacency();
     let mut count = 0;
     let mut complete = true;
     for (t, rt) in sigma.iter().enumerate() {
@@ -78,24 +77,24 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
                 break;
             }
             // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
-            candidates[count] = he(t as u32, m).min(adj[t][m]);
+            candidates[count] = (3 * t as u32 + m as u32).min(adj[t][m]);
             count += 1;
         }
     }
     let candidates = &mut candidates[..count];
     candidates.sort_unstable();
-    let mut f = Flipper::new(bx, x, y, tri, adj, cell_tri, stack, n);
     // Certain: the Voronoi length exceeds both slacks. NaN slack marks a triangle
     // rewritten by a flip, never certain.
     let certain = |sigma: &[[f64; 4]], t: u32, m: usize, h: u32| {
         let (rt, ru) = (sigma[t as usize], sigma[(h / 3) as usize]);
         rt[m] + ru[(h % 3) as usize] > rt[3] + ru[3]
     };
-    let all = (0..3 * f.tri.len() as u32).filter(|_| !complete);
+    let all = (0..3 * mesh.triangles().len() as u32).filter(|_| !complete);
+    let mut lawson = mesh.lawson(bx, x, y, stack);
     let mut last = u32::MAX;
     for h in candidates.iter().copied().filter(|_| complete).chain(all) {
         let (t, m) = (h / 3, (h % 3) as usize);
-        let twin = f.adj[t as usize][m];
+        let twin = lawson.twin(h);
         // A slot rewritten by a flip since detection had its edges tested by that
         // flip's cascade; so had an edge whose lower side moved.
         if h == last || h > twin || sigma[t as usize][3].is_nan() || certain(sigma, t, m, twin) {
@@ -103,18 +102,13 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         }
         last = h;
         report.exact_tests += 1;
-        let flipped = f.legalize(h, |t, u| {
+        lawson.legalize(h, |t, u| {
             sigma[t as usize][3] = f64::NAN;
             sigma[u as usize][3] = f64::NAN;
-        });
-        if let Err(e) = flipped {
-            // Flips have begun: the triangulation is valid but not Delaunay.
-            mesh.set_ready(false);
-            return Err(e);
-        }
+        })?;
     }
-    report.flips = f.flips;
-    let overflow = f.overflow;
+    report.flips = lawson.flips();
+    let overflow = lawson.overflowed();
     if overflow {
         // Some suspect edges were not re-tested: finish with full exact sweeps.
         let more = mesh.repair(bx, x, y, stack)?;
@@ -125,20 +119,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
         return Ok(report);
     }
     let few = report.flips as usize <= mesh.triangles().len() / REFRESH_TRIANGLES_PER_FLIP;
-    let refreshed = !overflow && few && {
-        let (tri, adj, cell_tri) = (mesh.triangles(), mesh.adjacency(), mesh.cell_triangles());
-        refresh(
-            tri,
-            adj,
-            cell_tri,
-            bx,
-            x,
-            y,
-            sigma,
-            area.as_mut(),
-            perimeter.as_mut(),
-        )
-    };
+    let refreshed =
+        !overflow && few && refresh(mesh, bx, x, y, sigma, area.as_mut(), perimeter.as_mut());
     if !refreshed {
         geometry::measure(mesh, bx, cells, sigma)?;
     }
@@ -148,11 +130,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
 /// Re-measures the triangles marked by a NaN slack and every cell they touch, summing
 /// each cell's contributions in ascending triangle order exactly as `measure` does,
 /// so the bits equal a full measure. Returns false if a fan was too large.
-#[allow(clippy::too_many_arguments)]
-fn refresh(
-    tri: &[[u32; 3]],
-    adj: &[[u32; 3]],
-    cell_tri: &[u32],
+fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     x: &[f64],
     y: &[f64],
@@ -160,6 +139,7 @@ fn refresh(
     area: &mut [f64],
     perimeter: &mut [f64],
 ) -> bool {
+    let tri = mesh.triangles();
     for t in 0..tri.len() {
         if !sigma[t][3].is_nan() {
             continue;
@@ -168,19 +148,12 @@ fn refresh(
         for &v in &tri[t] {
             let mut fan = [0u32; MAX_FAN];
             let mut len = 0;
-            let start = cell_tri[v as usize];
-            let mut s = start;
-            loop {
+            for (s, _) in mesh.fan(v) {
                 if len == MAX_FAN {
                     return false;
                 }
                 fan[len] = s;
                 len += 1;
-                let k = tri[s as usize].iter().position(|&c| c == v).unwrap_or(0);
-                s = adj[s as usize][(k + 2) % 3] / 3;
-                if s == start {
-                    break;
-                }
             }
             let fan = &mut fan[..len];
             fan.sort_unstable();

@@ -1,6 +1,7 @@
 //! The invariant checker, for tests, debug builds and users who want certainty.
 
-use super::{Buffer, Mesh, NONE, edge_flips, rel, triangle_orient};
+use super::delaunay::{edge_flips, rel, triangle_orient};
+use super::{Buffer, Mesh, NONE};
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
 
@@ -18,10 +19,10 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// the saved storage, rather than rebuilding, keeps the triangle order and so
     /// every later sum bit for bit.
     pub fn restore(&mut self) -> Result<(), MeshError> {
-        self.set_ready(true);
+        self.ready = true;
         let result = self.validate_topology();
         if result.is_err() {
-            self.set_ready(false);
+            self.ready = false;
         }
         result
     }

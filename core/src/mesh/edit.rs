@@ -1,14 +1,18 @@
-//! Topology-only edits shared by the planar build and the torus repair.
+//! Topology-only edits of triangle and adjacency arrays, shared by the planar build
+//! and the torus: no coordinates, no predicates.
 
 use super::NONE;
 
+/// Half-edge `m` of triangle `t`, as stored in the adjacency.
 #[inline]
-pub(crate) fn he(t: u32, m: usize) -> u32 {
+pub(super) fn he(t: u32, m: usize) -> u32 {
     3 * t + m as u32
 }
 
+/// Points half-edge `h` at its new twin `target`; a missing neighbour (the planar
+/// build's outer boundary) has nothing to update.
 #[inline]
-fn link(adj: &mut [[u32; 3]], h: u32, target: u32) {
+pub(super) fn link(adj: &mut [[u32; 3]], h: u32, target: u32) {
     if h != NONE {
         adj[(h / 3) as usize][(h % 3) as usize] = target;
     }
@@ -19,7 +23,7 @@ fn link(adj: &mut [[u32; 3]], h: u32, target: u32) {
 /// Reading `t` from edge `m` as `(a, b, c)` (edge `a -> b`, apex `c`) and its neighbour
 /// as `u = (b, a, d)`, the result is `t = (a, d, c)` and `u = (d, b, c)`: the apex `c`
 /// stays last in both, which the insertion loop of the build relies on. Returns `u`.
-pub(crate) fn flip(tri: &mut [[u32; 3]], adj: &mut [[u32; 3]], t: u32, m: usize) -> u32 {
+pub(super) fn flip(tri: &mut [[u32; 3]], adj: &mut [[u32; 3]], t: u32, m: usize) -> u32 {
     let ti = t as usize;
     let (a, b, c) = (tri[ti][m], tri[ti][(m + 1) % 3], tri[ti][(m + 2) % 3]);
     let h = adj[ti][m];
