@@ -20,6 +20,12 @@
 //! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
 //! for the rare edges within rounding of co-circular.
 
+// Crate-level API: `load_shape` (one triangle's `Shape`, or four's), `contribution`
+// (what a triangle adds to its cells, and its record) and `check` (the buffers fit
+// the mesh) are shared with the force kernel and the update's local refresh, so
+// that all of them measure a triangle from one expression tree and agree in every
+// bit.
+
 use crate::cells::Cells;
 use crate::error::MeshError;
 use crate::lanes::{Lanes, Real, V2};
@@ -45,7 +51,7 @@ pub(crate) struct Shape<R> {
 }
 
 #[inline(always)]
-pub(crate) fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
+fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
     let aa = a.dot(a);
     let bb = b.dot(b);
     let ab = a.dot(b);
@@ -216,6 +222,8 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     Ok(())
 }
 
+/// Refuses an unbuilt mesh, and cell or `sigma` buffers of another length than the
+/// mesh's.
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>, B: Buffer<f64>>(
     mesh: &Mesh<T, C>,
     cells: &Cells<B>,

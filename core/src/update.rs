@@ -146,21 +146,23 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         }
         sigma[t] = contribution(&load_shape::<f64>(tri, bx, x, y, t), bx).record;
         for &v in &tri[t] {
+            // Triangle and corner packed as `4 t + k` (triangles number under 2^30),
+            // so that sorting orders by triangle and the corner needs no search.
             let mut fan = [0u32; MAX_FAN];
             let mut len = 0;
-            for (s, _) in mesh.fan(v) {
+            for (s, k) in mesh.fan(v) {
                 if len == MAX_FAN {
                     return false;
                 }
-                fan[len] = s;
+                fan[len] = 4 * s + k as u32;
                 len += 1;
             }
             let fan = &mut fan[..len];
             fan.sort_unstable();
             let (mut a, mut p) = (0.0, 0.0);
-            for &s in fan.iter() {
-                let c = contribution(&load_shape::<f64>(tri, bx, x, y, s as usize), bx);
-                let k = tri[s as usize].iter().position(|&c| c == v).unwrap_or(0);
+            for &e in fan.iter() {
+                let (s, k) = ((e / 4) as usize, (e % 4) as usize);
+                let c = contribution(&load_shape::<f64>(tri, bx, x, y, s), bx);
                 p += c.dp[k];
                 a += c.da[k];
             }

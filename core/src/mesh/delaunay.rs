@@ -1,13 +1,6 @@
-//! Delaunay on the torus: the frames every predicate is evaluated in, and the one
+//! Delaunay on the torus: the frames every predicate is evaluated in (per-edge
+//! minimum image from one base cell, see the module notes of `mesh`), and the one
 //! Lawson flip driver, shared by [`Mesh::repair`] and [`crate::update::update`].
-//!
-//! Geometry is per-edge minimum image: every Delaunay edge spans less than
-//! [`EDGE_LIMIT`] (half the box, less a rounding margin) in x and in y, so the
-//! minimum image of its two ends is its own vector. Every predicate measures its
-//! points from one base point: a triangle from its lowest vertex, an in-circle test
-//! from the lowest of the quadrilateral's four. Cells sharing an edge with the base
-//! take their minimum image; the one apex two edges from it (when the base is the
-//! other apex) takes the periodic copy nearest the sum of the two edges.
 
 use super::edit::{flip, he};
 use super::{Buffer, EDGE_LIMIT, Mesh};
@@ -188,13 +181,16 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         y: &[f64],
         mut select: impl FnMut(usize) -> bool,
     ) -> Result<u32, MeshError> {
+        let tri = self.triangles();
         let mut tested = 0;
-        for (t, &v) in self.triangles().iter().enumerate() {
+        // By reference, so that a triangle is loaded only once selected (the update
+        // selects a few of every 2N per step): a copy was loaded before the test.
+        for (t, v) in tri.iter().enumerate() {
             if !select(t) {
                 continue;
             }
             tested += 1;
-            let (o, ok) = triangle_orient(bx, x, y, v);
+            let (o, ok) = triangle_orient(bx, x, y, *v);
             if !ok || o <= 0.0 {
                 return Err(MeshError::Inverted { triangle: t as u32 });
             }

@@ -22,7 +22,7 @@
 //! `build` and `validate` refuse configurations beyond the limit; `repair` and
 //! [`crate::update::update`] ask for a rebuild ([`MeshError::Inverted`]) when a move
 //! or a flip would cross it, and the build decides from explicit images.
-
+//!
 //! The module is split by responsibility:
 //!
 //! - this file: the storage, its queries, and the one walk around a cell (`Fan`);
@@ -197,6 +197,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
 
     /// The triangles around `cell` with its corner in each, counter-clockwise: the
     /// one walk around a cell that every caller uses. Empty as [`Mesh::neighbors`].
+    #[inline]
     pub(crate) fn fan(&self, cell: u32) -> Fan<'_> {
         let ok = self.ready && (cell as usize) < self.cells;
         let start = if ok {
@@ -316,18 +317,26 @@ pub(crate) struct Fan<'a> {
 
 impl Iterator for Fan<'_> {
     type Item = (u32, usize);
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<(u32, usize)> {
-        // The step bound ends walks on storage that `validate_topology` is judging.
-        if self.current == NONE || self.steps > self.tri.len() {
+        let t = self.current;
+        if t == NONE {
             return None;
         }
-        let t = self.current;
-        let k = self.tri[t as usize].iter().position(|&v| v == self.cell)?;
+        // A triangle without the cell (storage `validate_topology` is judging) reads
+        // as corner 0; the step bound still ends the walk.
+        let k = self.tri[t as usize]
+            .iter()
+            .position(|&v| v == self.cell)
+            .unwrap_or(0);
         // The next triangle counter-clockwise shares edge (v[k+2], v[k]).
         let next = self.adj[t as usize][(k + 2) % 3] / 3;
-        self.current = if next == self.start { NONE } else { next };
         self.steps += 1;
+        self.current = if next == self.start || self.steps > self.tri.len() {
+            NONE
+        } else {
+            next
+        };
         Some((t, k))
     }
 }

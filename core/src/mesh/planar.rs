@@ -372,6 +372,16 @@ impl Planar<'_> {
 
     /// Lawson flips around the point just inserted. The stack holds triangles whose
     /// last vertex is that point and whose edge 0 is to be tested.
+    ///
+    /// Not the torus's driver (`delaunay::Lawson`), whose cascade suits a mesh where
+    /// any edge may have gone bad: that one re-tests all four edges of each flipped
+    /// quadrilateral, keeps `cell_triangle` and a flip budget, and survives a full
+    /// stack by sweeping again. Here only the link of the new point can be illegal
+    /// (the edges at it are Delaunay by construction), so two edges per flip suffice;
+    /// there is an outer boundary (`NONE`); the super triangle's predicates use
+    /// absolute coordinates; and no sweep could recover a skipped test, so a full
+    /// stack is an error. Testing the two extra edges would cost time and, under
+    /// frame rounding, could change which flips are made.
     fn legalize(&mut self, stack: &mut [u32], mut depth: usize) -> Result<(), MeshError> {
         let cap = stack.len();
         while depth > 0 {
