@@ -9,6 +9,11 @@
 //! around a flip are measured again. The result is the same mesh and the same bits
 //! as [`Mesh::repair`] followed by [`geometry::measure`], at a fraction of the cost.
 
+// Above `mesh` and `geometry`, not inside the mesh: `geometry::measure` takes a
+// `Mesh`, so a mesh that called the geometry would make the two depend on each other.
+// The mesh lends what the update needs through its own crate API instead:
+// `check_triangles`, its Lawson driver (`Mesh::lawson`) and the walk around a cell.
+
 use crate::cells::Cells;
 use crate::error::MeshError;
 use crate::geometry::{self, contribution, load_shape};

@@ -183,8 +183,9 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     ) -> Result<u32, MeshError> {
         let tri = self.triangles();
         let mut tested = 0;
-        // By reference, so that a triangle is loaded only once selected (the update
-        // selects a few of every 2N per step): a copy was loaded before the test.
+        // Borrowed in the loop head, not copied: a copy was loaded and spilled for
+        // every triangle before the test (some 4 instructions per cell-step), and
+        // the update selects only a few of the 2N.
         for (t, v) in tri.iter().enumerate() {
             if !select(t) {
                 continue;
