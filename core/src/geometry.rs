@@ -20,9 +20,15 @@
 //! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
 //! for the rare edges within rounding of co-circular.
 
+// Crate-level API: `load_shape` (one triangle's `Shape`, or four's), `contribution`
+// (what a triangle adds to its cells, and its record) and `check` (the buffers fit
+// the mesh) are shared with the force kernel and the update's local refresh, so
+// that all of them measure a triangle from one expression tree and agree in every
+// bit.
+
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
-use crate::lanes::{Real, V2};
+use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::periodic::PeriodicBox;
 use wide::f64x4;
@@ -45,7 +51,7 @@ pub(crate) struct Shape<R> {
 }
 
 #[inline(always)]
-pub(crate) fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
+fn shape<R: Real>(a: V2<R>, b: V2<R>) -> Shape<R> {
     let aa = a.dot(a);
     let bb = b.dot(b);
     let ab = a.dot(b);
@@ -141,37 +147,6 @@ pub(crate) fn contribution<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> Contribut
     }
 }
 
-/// A number type that can be loaded from and stored to `N` scalar lanes.
-pub(crate) trait Lanes: Real {
-    const N: usize;
-    fn gather(f: impl Fn(usize) -> f64) -> Self;
-    fn lane(self, i: usize) -> f64;
-}
-
-impl Lanes for f64 {
-    const N: usize = 1;
-    #[inline(always)]
-    fn gather(f: impl Fn(usize) -> f64) -> Self {
-        f(0)
-    }
-    #[inline(always)]
-    fn lane(self, _: usize) -> f64 {
-        self
-    }
-}
-
-impl Lanes for f64x4 {
-    const N: usize = 4;
-    #[inline(always)]
-    fn gather(f: impl Fn(usize) -> f64) -> Self {
-        f64x4::new([f(0), f(1), f(2), f(3)])
-    }
-    #[inline(always)]
-    fn lane(self, i: usize) -> f64 {
-        self.as_array()[i]
-    }
-}
-
 /// Loads triangles `t0 .. t0 + R::N` and returns their shapes.
 #[inline(always)]
 pub(crate) fn load_shape<R: Lanes>(
@@ -251,6 +226,8 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     Ok(())
 }
 
+/// Refuses an unbuilt mesh, and cell or `sigma` buffers of another length than the
+/// mesh's.
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     cells: &CellsMut<'_>,
