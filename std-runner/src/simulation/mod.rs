@@ -227,7 +227,7 @@ impl Simulation {
                 ));
                 if let (true, Some(obs)) = (observe, self.observers.as_mut()) {
                     let (c, bx) = (tissue.cells.view(), tissue.bx);
-                    obs.observe(t, &tissue.mesh, &bx, &c, unit, &mut self.observed)?;
+                    obs.observe(true, t, &tissue.mesh, &bx, &c, unit, &mut self.observed)?;
                 }
                 report
             } else {
@@ -244,7 +244,9 @@ impl Simulation {
                                 samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
                             }
                             if let (true, Some(obs)) = (observe, observers.as_mut()) {
-                                failed = obs.observe(t, mesh, &bx, &c.view(), unit, observed).err();
+                                failed = obs
+                                    .observe(false, t, mesh, &bx, &c.view(), unit, observed)
+                                    .err();
                             }
                             hook(c);
                         });

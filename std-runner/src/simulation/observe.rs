@@ -127,7 +127,7 @@ pub struct Observed {
 pub struct Observers {
     cfg: ObserveConfig,
     nodes: Vec<ClusterNode>,
-    /// Cluster labels of the last observation by preference and by shape (-1: not
+    /// Cluster labels of the final state by preference and by shape (-1: not
     /// rigid, 0: the largest cluster).
     pub labels: [Vec<i32>; 2],
 }
@@ -150,10 +150,13 @@ impl Observers {
         }
     }
 
-    /// Observes the measured tissue at production time `t` into `into`.
+    /// Observes the measured tissue at production time `t` into `into`; with
+    /// `labels`, also labels every cell's cluster (the final state's, for the
+    /// outputs: a third of an observation's cost, so not at every one).
     #[allow(clippy::too_many_arguments)]
     pub fn observe<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &mut self,
+        labels: bool,
         t: f64,
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
@@ -162,6 +165,11 @@ impl Observers {
         into: &mut Observed,
     ) -> Result<()> {
         let [lp, ls] = &mut self.labels;
+        let wanted = if labels {
+            [Some(&mut lp[..]), Some(&mut ls[..])]
+        } else {
+            [None, None]
+        };
         let o = observe(
             mesh,
             bx,
@@ -169,7 +177,7 @@ impl Observers {
             perimeter_unit,
             self.cfg.threshold,
             &mut self.nodes,
-            [Some(lp), Some(ls)],
+            wanted,
         )?;
         for (&p, &p0) in cells.perimeter.iter().zip(cells.p0) {
             into.tension.add(p / perimeter_unit - p0);

@@ -140,7 +140,15 @@ impl Simulation {
                 let unit = scene.tissue.preferred_area.sqrt();
                 let mut scratch = Observers::empty(&scene.observe);
                 let t = &tissue;
-                obs.observe(0.0, &t.mesh, &t.bx, &t.cells.view(), unit, &mut scratch)?;
+                obs.observe(
+                    true,
+                    0.0,
+                    &t.mesh,
+                    &t.bx,
+                    &t.cells.view(),
+                    unit,
+                    &mut scratch,
+                )?;
             }
         }
         Ok(Self {
