@@ -442,6 +442,42 @@ fn observers_observe_without_changing_the_run() {
     );
 }
 
+/// The averaged substrate under both readings: as the text states (sd sigma /
+/// sqrt(n)), and normalised (the same field rescaled about its mean to sd sigma).
+#[test]
+fn normalized_substrate_has_sd_sigma() {
+    let sc = |normalize: &str| small(&["disorder.kind=substrate", "disorder.xi=1.0", normalize]);
+    let plain = Simulation::new(sc("disorder.normalize=false")).unwrap();
+    let norm = Simulation::new(sc("disorder.normalize=true")).unwrap();
+    let (a, b) = (plain.substrate.unwrap(), norm.substrate.unwrap());
+    let ((ma, sa), (mb, sb)) = (a.stats(), b.stats());
+    let sigma = 0.184;
+    let n = plain.substrate_disk as f64;
+    assert!(n > 100.0, "{n} tiles in the disk");
+    // The text's reading: about sigma / sqrt(n) (the disks overlap, so not exactly).
+    assert!(
+        sa < 3.0 * sigma / n.sqrt() && sa > 0.3 * sigma / n.sqrt(),
+        "{sa}"
+    );
+    // Within the rounding of sums over 2^18 tiles.
+    assert!(
+        (sb - sigma).abs() < 1e-12 && (ma - mb).abs() < 1e-10,
+        "{sb} {ma} {mb}"
+    );
+    // The same landscape, stretched.
+    let k = sigma / sa;
+    for (va, vb) in a.values.iter().zip(&b.values).step_by(97) {
+        assert!((vb - mb - k * (va - ma)).abs() < 1e-10);
+    }
+    // The cells read the normalised field.
+    let c = &norm.tissue.cells;
+    let p0_sd = {
+        let m = c.p0.iter().sum::<f64>() / c.p0.len() as f64;
+        (c.p0.iter().map(|p| (p - m) * (p - m)).sum::<f64>() / c.p0.len() as f64).sqrt()
+    };
+    assert!(p0_sd > 0.5 * sigma, "{p0_sd}");
+}
+
 #[test]
 fn shipped_scenes_are_valid() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/scenes");

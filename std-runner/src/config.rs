@@ -103,6 +103,10 @@ pub struct Disorder {
     /// Averaging diameter xi of the substrate, in units of sqrt(A_0) (xi <= tile:
     /// no averaging).
     pub xi: f64,
+    /// Rescale the averaged substrate about its mean to standard deviation sigma
+    /// (a correlated Gaussian field of correlation length about xi) instead of
+    /// keeping the average's sigma / sqrt(n). No effect without averaging.
+    pub normalize: bool,
 }
 
 /// `[run]`
@@ -160,6 +164,7 @@ impl Default for Disorder {
             sigma: 0.184,
             tile: 0.03125,
             xi: 0.0,
+            normalize: false,
         }
     }
 }

@@ -35,6 +35,20 @@ impl Field {
         (mean, var.sqrt())
     }
 
+    /// The field rescaled about its mean to standard deviation `sd` (unchanged if
+    /// it has no spread).
+    pub fn rescaled(&self, sd: f64) -> Field {
+        let (mean, now) = self.stats();
+        let mut f = self.clone();
+        if now > 0.0 {
+            let k = sd / now;
+            for v in f.values.iter_mut() {
+                *v = mean + (*v - mean) * k;
+            }
+        }
+        f
+    }
+
     /// Each tile replaced by the mean of the original tiles whose centres lie at
     /// periodic distance `< xi / 2` from its centre. Returns the averaged field and
     /// the number of tiles in each disk.

@@ -513,7 +513,10 @@ pub fn prepare_folder(out: &Path, sweep: &Sweep) -> Result<()> {
 /// Refuses a folder that holds another sweep, or anything that is not a sweep.
 fn check_folder(out: &Path, sweep: &Sweep) -> Result<()> {
     if out.exists() && !out.is_dir() {
-        bail!("{} is a file, not a folder: choose another --out", out.display());
+        bail!(
+            "{} is a file, not a folder: choose another --out",
+            out.display()
+        );
     }
     let path = out.join(SWEEP_FILE);
     match std::fs::read_to_string(&path) {

@@ -112,6 +112,12 @@ fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
     let rows = raw.n;
     let (field, n) =
         raw.disk_average_reporting(d.xi, &|k| report("averaging the substrate", k, rows));
+    // The second reading of the averaged substrate: a correlated field of sd sigma.
+    let field = if d.normalize && n > 1 {
+        field.rescaled(d.sigma)
+    } else {
+        field
+    };
     (Some(field), n)
 }
 
