@@ -205,7 +205,7 @@ fn run(cli: Cli) -> Result<()> {
             if slurm {
                 let line = crate::cluster::write_slurm(
                     &expanded,
-                    &sweep,
+                    &text,
                     &set,
                     &out,
                     shards,

@@ -99,7 +99,7 @@ fn sh(s: &str) -> String {
 /// half-done sweep). Submits nothing; returns what it wrote, in words.
 pub fn write_slurm(
     sweep: &Sweep,
-    file: &Path,
+    text: &str,
     sets: &[String],
     out: &Path,
     shards: Option<usize>,
@@ -139,8 +139,15 @@ pub fn write_slurm(
     };
     crate::sweep::prepare_folder(out, sweep)?;
     let out = std::fs::canonicalize(out).with_context(|| format!("resolving {}", out.display()))?;
-    let text =
-        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let shown = out.to_string_lossy();
+    if shown.contains(['"', '\n']) {
+        bail!(
+            "--out {}: a SLURM #SBATCH line cannot hold a path with a double quote or a newline",
+            out.display()
+        );
+    }
+    // sbatch reads `%` in --output as a pattern: `%%` is a literal one.
+    let log_dir = shown.replace('%', "%%");
     write_atomic(&out.join("sweep.toml"), text.as_bytes())?;
     let exe = std::env::current_exe().context("finding the confluent binary")?;
     let exe = sh(&exe.to_string_lossy());
@@ -156,12 +163,11 @@ pub fn write_slurm(
          #SBATCH --ntasks=1\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --time={limit}\n\
-         #SBATCH --output={outdir}/slurm-%A_%a.out\n\
+         #SBATCH --output=\"{log_dir}/slurm-%A_%a.out\"\n\
          exec {exe} sweep {dir}/sweep.toml{set} --out {dir} --shard \"$SLURM_ARRAY_TASK_ID/{shards}\" --jobs 1 --quiet\n",
         id = sweep.id,
         runs = sweep.runs.len(),
         last = shards - 1,
-        outdir = out.display(),
     );
     let merge = format!(
         "#!/bin/bash\n\
@@ -169,17 +175,17 @@ pub fn write_slurm(
          #SBATCH --job-name=confluent-merge\n\
          #SBATCH --ntasks=1\n\
          #SBATCH --time=0-00:30:00\n\
-         #SBATCH --output={outdir}/slurm-merge-%j.out\n\
+         #SBATCH --output=\"{log_dir}/slurm-merge-%j.out\"\n\
          exec {exe} merge {dir} --out {dir}/table.csv\n",
         id = sweep.id,
-        outdir = out.display(),
     );
     let submit = format!(
         "#!/bin/bash\n\
          # Submits the sweep's job array, and the merge to run after all its tasks.\n\
+         # Arguments go to both sbatch calls: submit.sh --partition=P --account=A.\n\
          set -euo pipefail\n\
-         array=$(sbatch --parsable {dir}/sweep.sbatch)\n\
-         merge=$(sbatch --parsable --dependency=afterany:\"${{array%%;*}}\" {dir}/merge.sbatch)\n\
+         array=$(sbatch --parsable \"$@\" {dir}/sweep.sbatch)\n\
+         merge=$(sbatch --parsable \"$@\" --dependency=afterany:\"${{array%%;*}}\" {dir}/merge.sbatch)\n\
          echo \"submitted array $array and merge $merge\"\n"
     );
     write_atomic(&out.join("sweep.sbatch"), array.as_bytes())?;

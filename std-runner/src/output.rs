@@ -16,6 +16,17 @@ pub fn is_temporary_of(name: &str, file: &str) -> bool {
 
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_into_place(path, bytes, true).map(|_| ())
+}
+
+/// Writes `bytes` to `path` atomically unless `path` exists (checked and created in
+/// one step, so of several processes creating it at once exactly one does). Returns
+/// whether it wrote.
+pub fn write_new(path: &Path, bytes: &[u8]) -> Result<bool> {
+    write_into_place(path, bytes, false)
+}
+
+fn write_into_place(path: &Path, bytes: &[u8], clobber: bool) -> Result<bool> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
@@ -37,16 +48,26 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     tmp.write_all(bytes)
         .and_then(|()| tmp.as_file().sync_all())
         .with_context(|| format!("writing {}", tmp.path().display()))?;
-    tmp.persist(path)
-        .map_err(|e| e.error)
-        .with_context(|| format!("renaming into {}", path.display()))?;
+    if clobber {
+        tmp.persist(path)
+            .map_err(|e| e.error)
+            .with_context(|| format!("renaming into {}", path.display()))?;
+    } else {
+        match tmp.persist_noclobber(path) {
+            Ok(_) => {}
+            Err(e) if e.error.kind() == std::io::ErrorKind::AlreadyExists => return Ok(false),
+            Err(e) => {
+                return Err(e.error).with_context(|| format!("renaming into {}", path.display()));
+            }
+        }
+    }
     // The rename is durable only once the directory itself is on disk (a unix
     // notion: elsewhere a directory cannot be opened to flush it).
     #[cfg(unix)]
     std::fs::File::open(dir)
         .and_then(|d| d.sync_all())
         .with_context(|| format!("flushing {}", dir.display()))?;
-    Ok(())
+    Ok(true)
 }
 
 /// A NumPy `.npy` file of little-endian f64 with the given shape (C order).

@@ -14,7 +14,7 @@
 //! the samples of one point remain independent of each other.
 
 use crate::config::Scene;
-use crate::output::write_atomic;
+use crate::output::{is_temporary_of, write_new};
 use crate::run::{Folder, Outcome, RunOptions, inspect};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
@@ -499,48 +499,70 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
 }
 
 /// Makes `out` the folder of `sweep`: refuses one that holds another sweep or
-/// anything but a sweep, then records the expansion (`sweep.json`).
+/// anything but a sweep, and records the expansion (`sweep.json`) in a new or empty
+/// one. Shards started at once on a new folder agree: one writes `sweep.json`, the
+/// others find it.
 pub fn prepare_folder(out: &Path, sweep: &Sweep) -> Result<()> {
-    check_folder(out, sweep)?;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    write_atomic(
-        &out.join(SWEEP_FILE),
-        serde_json::to_string_pretty(&sweep.record())?.as_bytes(),
-    )
+    let record = serde_json::to_string_pretty(&sweep.record())?;
+    loop {
+        if check_folder(out, sweep)? {
+            return Ok(());
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        if write_new(&out.join(SWEEP_FILE), record.as_bytes())? {
+            return Ok(());
+        }
+        // Another shard wrote it first: check it is of this sweep.
+    }
 }
 
-/// Refuses a folder that holds another sweep, or anything that is not a sweep.
-fn check_folder(out: &Path, sweep: &Sweep) -> Result<()> {
+/// Whether `out` holds this sweep (`false`: it is new or empty). Refuses a folder
+/// that holds another sweep, or anything that is not a sweep.
+fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
     let path = out.join(SWEEP_FILE);
-    match std::fs::read_to_string(&path) {
-        Ok(text) => {
-            let rec: Record = serde_json::from_str(&text)
-                .with_context(|| format!("parsing {}", path.display()))?;
-            if rec.id != sweep.id {
-                bail!(
-                    "{} holds another sweep (id {}, this one is {}): a changed sweep file needs a new --out",
-                    out.display(),
-                    rec.id,
-                    sweep.id
-                );
+    loop {
+        match std::fs::read_to_string(&path) {
+            Ok(text) => {
+                let rec: Record = serde_json::from_str(&text)
+                    .with_context(|| format!("parsing {}", path.display()))?;
+                if rec.id != sweep.id {
+                    bail!(
+                        "{} holds another sweep (id {}, this one is {}): a changed sweep file needs a new --out",
+                        out.display(),
+                        rec.id,
+                        sweep.id
+                    );
+                }
+                return Ok(true);
             }
-            Ok(())
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let mut entries = match std::fs::read_dir(out) {
-                Ok(e) => e,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-                Err(e) => return Err(e).with_context(|| format!("reading {}", out.display())),
-            };
-            if entries.next().is_some() {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                let entries = match std::fs::read_dir(out) {
+                    Ok(e) => e,
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+                    Err(e) => return Err(e).with_context(|| format!("reading {}", out.display())),
+                };
+                let mut foreign = false;
+                for entry in entries {
+                    let name = entry
+                        .with_context(|| format!("reading {}", out.display()))?
+                        .file_name();
+                    // Another shard's sweep.json on its way in does not count.
+                    foreign |= !is_temporary_of(&name.to_string_lossy(), SWEEP_FILE);
+                }
+                if !foreign {
+                    return Ok(false);
+                }
+                // Another shard starting at once may have written it since.
+                if path.exists() {
+                    continue;
+                }
                 bail!(
                     "{} is not empty and holds no sweep ({SWEEP_FILE} is missing): choose a new or empty --out",
                     out.display()
                 );
             }
-            Ok(())
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
         }
-        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
     }
 }
 
@@ -848,6 +870,41 @@ mod tests {
         assert_eq!(v[10], "3.85");
         assert_eq!(v[20], "3.95");
         assert_eq!(s.runs[10].scene.tissue.shape_index, 3.85);
+    }
+
+    #[test]
+    fn shards_starting_at_once_on_a_new_folder_agree() {
+        let s = Sweep::parse(
+            "[run]\nsteps = 100\nrelax_steps = 0\n[sweep]\nsamples = 2\n",
+            &[],
+            false,
+        )
+        .unwrap();
+        let base = std::env::temp_dir().join(format!("confluent-prepare-{}", std::process::id()));
+        for round in 0..20 {
+            let out = base.join(round.to_string());
+            let results: Vec<Result<()>> = std::thread::scope(|scope| {
+                let handles: Vec<_> = (0..8)
+                    .map(|k| {
+                        let (out, s) = (&out, &s);
+                        scope.spawn(move || {
+                            prepare_folder(out, s)?;
+                            // A shard's first run folder, as `execute` makes it.
+                            std::fs::create_dir_all(out.join(format!("run{k}")))?;
+                            Ok(())
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            for r in results {
+                r.unwrap();
+            }
+        }
+        let other = Sweep::parse("[sweep]\nsamples = 3\n", &[], false).unwrap();
+        let e = prepare_folder(&base.join("0"), &other).unwrap_err();
+        assert!(e.to_string().contains("holds another sweep"), "{e}");
+        std::fs::remove_dir_all(&base).unwrap();
     }
 
     #[test]

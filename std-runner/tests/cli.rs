@@ -186,3 +186,103 @@ fn errors_blame_what_the_user_wrote() {
         "{e}"
     );
 }
+
+#[test]
+#[cfg(unix)]
+fn slurm_scripts_from_stdin_quote_the_folder_and_pass_submit_args_on() {
+    // A space and a `%` in the folder: the scripts must quote the one and escape
+    // the other (sbatch reads `%` in --output as a pattern).
+    let base = dir("slurm");
+    let out = base.join("my sweep %x");
+    let sweep = "[tissue]\ncells = 64\n[run]\nrelax_steps = 10\nsteps = 100\nfit_from_step = 0\nmsd_every = 10\ncheckpoint_every = 50\n[sweep]\nsamples = 3\n";
+    let mut child = bin()
+        .args(["sweep", "-", "--out"])
+        .arg(&out)
+        .args(["--slurm", "--shards", "2", "--time-per-shard", "0-00:05:00"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(sweep.as_bytes())
+        .unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = out.canonicalize().unwrap();
+    assert_eq!(
+        std::fs::read_to_string(out.join("sweep.toml")).unwrap(),
+        sweep
+    );
+    let array = std::fs::read_to_string(out.join("sweep.sbatch")).unwrap();
+    let shown = out.display().to_string();
+    for line in [
+        "#SBATCH --array=0-1\n".to_string(),
+        "#SBATCH --time=0-00:05:00\n".to_string(),
+        format!(
+            "#SBATCH --output=\"{}/slurm-%A_%a.out\"\n",
+            shown.replace('%', "%%")
+        ),
+        format!("--out '{shown}' --shard \"$SLURM_ARRAY_TASK_ID/2\" --jobs 1"),
+    ] {
+        assert!(array.contains(&line), "sweep.sbatch lacks {line}:\n{array}");
+    }
+    // submit.sh against a stand-in sbatch that logs its arguments, one per line.
+    let fake = base.join("bin");
+    std::fs::create_dir_all(&fake).unwrap();
+    let log = base.join("sbatch.log");
+    std::fs::write(
+        fake.join("sbatch"),
+        format!(
+            "#!/bin/bash\nprintf '%s\\n' \"$@\" -- >> '{}'\necho \"$((RANDOM % 100 + 100));cluster\"\n",
+            log.display()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(fake.join("sbatch"), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap());
+    let o = Command::new(out.join("submit.sh"))
+        .args(["--partition=short", "--account=lab x"])
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let said = String::from_utf8(o.stdout).unwrap();
+    let calls = std::fs::read_to_string(&log).unwrap();
+    let calls: Vec<Vec<&str>> = calls
+        .split("--\n")
+        .filter(|c| !c.is_empty())
+        .map(|c| c.lines().collect())
+        .collect();
+    assert_eq!(calls.len(), 2, "{calls:?}");
+    let sbatch = |name: &str| out.join(name).display().to_string();
+    assert_eq!(
+        calls[0],
+        [
+            "--parsable",
+            "--partition=short",
+            "--account=lab x",
+            &sbatch("sweep.sbatch")
+        ]
+    );
+    let id = said
+        .strip_prefix("submitted array ")
+        .and_then(|s| s.split(';').next())
+        .unwrap();
+    let dep = format!("--dependency=afterany:{id}");
+    assert_eq!(
+        calls[1],
+        [
+            "--parsable",
+            "--partition=short",
+            "--account=lab x",
+            &dep,
+            &sbatch("merge.sbatch")
+        ]
+    );
+    std::fs::remove_dir_all(&base).unwrap();
+}
