@@ -752,7 +752,8 @@ const FIXED: [&str; 6] = [
 
 /// Merges the runs of one sweep, kept in one or several folders (one per shard,
 /// say), into one table: every swept key, `run.index`, `run.seed`, the status, the
-/// folder, then every scalar of the runs' summaries (nested ones as `mesh.flips`).
+/// folder, a failed run's error, then every scalar of the runs' summaries (nested
+/// ones as `mesh.flips`).
 /// A run finished in several folders is taken from the first.
 pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     if dirs.is_empty() {
@@ -789,6 +790,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     let mut problems = Vec::new();
     for run in &record.runs {
         let mut status = "missing".to_string();
+        let mut error = String::new();
         let mut scalars = Vec::new();
         for d in dirs {
             let folder = d.join(&run.folder);
@@ -803,7 +805,10 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
                     status = "finished".into();
                     break;
                 }
-                Folder::Failed { .. } => status = "failed".into(),
+                Folder::Failed { error: e, .. } => {
+                    status = "failed".into();
+                    error = e;
+                }
                 Folder::Unfinished(_) if status != "failed" => status = "unfinished".into(),
                 _ => {}
             }
@@ -823,6 +828,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         head.push(run.seed.to_string());
         head.push(status);
         head.push(csv_field(&run.folder));
+        head.push(csv_field(&error));
         rows.push((head, scalars));
     }
     let mut header: Vec<String> = record.keys.clone();
@@ -832,6 +838,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     header.push("run.seed".into());
     header.push("status".into());
     header.push("folder".into());
+    header.push("error".into());
     let columns: Vec<String> = FIXED.iter().map(|s| s.to_string()).chain(extra).collect();
     header.extend(columns.iter().cloned());
     let mut csv = header

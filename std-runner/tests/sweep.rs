@@ -47,13 +47,29 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// A CSV line's fields, quotes undone.
+fn csv_fields(line: &str) -> Vec<String> {
+    let (mut fields, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => fields.push(std::mem::take(&mut cur)),
+            (c, _) => cur.push(c),
+        }
+    }
+    fields.push(cur);
+    fields
+}
+
 /// The table without the columns that time the runs.
 fn table(path: &Path) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(path).unwrap();
-    let rows: Vec<Vec<String>> = text
-        .lines()
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let rows: Vec<Vec<String>> = text.lines().map(csv_fields).collect();
     let timing: Vec<usize> = rows[0]
         .iter()
         .enumerate()
@@ -374,4 +390,59 @@ fn shipped_sweep_files_expand() {
         }
     }
     assert!(seen >= 10, "{seen} sweep files");
+}
+
+/// A run that fails (here a blow-up) records its error in its folder and in the
+/// table; the sweep finishes the other runs and exits non-zero naming it. Run
+/// again, the failure is reported, not repeated.
+#[test]
+fn a_failed_run_is_recorded_and_the_sweep_goes_on() {
+    let d = tmp("failed");
+    let f = write(
+        &d,
+        "s.toml",
+        r#"
+[tissue]
+cells = 256
+[disorder]
+kind = "substrate"
+sigma = 0.5
+[run]
+dt = 0.005
+relax_steps = 300
+steps = 2000
+[sweep]
+"tissue.shape_index" = [3.85, 5.5]
+"#,
+    );
+    let out = d.join("out");
+    let o = bin()
+        .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("failed: shape_index=5.5") && e.contains("1 of 2 runs failed"),
+        "{e}"
+    );
+    assert!(out.join("shape_index=5.5/failed.json").exists());
+    let rows = table(&out.join("table.csv"));
+    let col = |name: &str| rows[0].iter().position(|h| h == name).unwrap();
+    assert_eq!(rows[1][col("status")], "finished");
+    assert_eq!(rows[2][col("status")], "failed");
+    assert!(rows[2][col("error")].contains("blew up"), "{:?}", rows[2]);
+    let again = bin()
+        .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&again.stdout);
+    assert!(!again.status.success());
+    assert!(
+        text.contains("0 run, 0 resumed, 1 already finished, 1 failed"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
 }
