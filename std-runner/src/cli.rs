@@ -29,7 +29,8 @@ enum Command {
     /// With no SCENE it runs the built-in default scene (substrate disorder,
     /// N = 1024, about half a minute). Writes scene.toml, summary.json, msd.csv,
     /// positions.npy, p0.npy, area.npy, perimeter.npy, theta.npy and
-    /// checkpoint.json to --out (failed.json if the run fails).
+    /// checkpoint.json to --out (with observe.rigidity also observables.csv,
+    /// cluster_pref.npy and cluster_shape.npy; failed.json if the run fails).
     Run {
         /// Scene file (TOML), or `-` for standard input; keys not given take their
         /// defaults.
@@ -200,6 +201,8 @@ fn run(cli: Cli) -> Result<()> {
                 None => (0, 1),
             };
             if dry_run {
+                // Read only: the folder a real run would refuse is refused here too.
+                crate::sweep::check_folder(&out, &expanded)?;
                 return dry_run_report(&expanded, jobs, shard);
             }
             if slurm {
@@ -281,7 +284,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             if resume && (scene.is_some() || !set.is_empty()) {
                 bail!(
-                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set (to change the scene, start again with --force)"
+                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set (to change the scene, start a new run in another --out)"
                 );
             }
             let scene = if resume {
@@ -453,6 +456,9 @@ fn dry_run_report(sweep: &Sweep, jobs: usize, (k, m): (usize, usize)) -> Result<
     }
     let cost: u64 = mine.iter().map(|&i| sweep.runs[i].cost()).sum();
     let seconds = crate::cluster::estimate_seconds(sweep, &mine)?;
+    // Runs at once: no more than the runs, nor than this machine's cores.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let parallel = jobs.min(mine.len().max(1)).min(cores);
     let part = if m > 1 {
         format!(" (shard {k} of {m})")
     } else {
@@ -463,7 +469,7 @@ fn dry_run_report(sweep: &Sweep, jobs: usize, (k, m): (usize, usize)) -> Result<
         mine.len(),
         cost as f64,
         crate::cluster::duration(seconds),
-        crate::cluster::duration(seconds / jobs.min(mine.len().max(1)) as f64),
+        crate::cluster::duration(seconds / parallel as f64),
     ));
     let mut out = std::io::stdout().lock();
     out.write_all(o.as_bytes())

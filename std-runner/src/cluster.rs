@@ -24,7 +24,9 @@ fn calibrate(scene: &Scene) -> Result<f64> {
     s.tissue.cells = s.tissue.cells.min(4096);
     s.run.relax_steps = WARM_UP_STEPS;
     s.run.steps = CALIBRATION_STEPS;
-    s.run.msd_every = CALIBRATION_STEPS / 10;
+    // Sampled and observed as often as the scene asks, within the short run.
+    s.run.msd_every = s.run.msd_every.min(CALIBRATION_STEPS / 10);
+    s.observe.every = s.observe.every.min(CALIBRATION_STEPS);
     s.run.fit_from_step = 0;
     s.run.checkpoint_every = 0;
     let mut sim = Simulation::new(s.clone()).context("calibrating the time estimate")?;

@@ -350,7 +350,10 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             record_failure(out, sim.step, &e);
             let kept = match checkpoint_step(out) {
                 Some(k) => format!("its last checkpoint, at step {k}, is kept"),
-                None => "no checkpoint was written (run.checkpoint_every = 0)".into(),
+                None if sim.scene.run.checkpoint_every == 0 => {
+                    "no checkpoint was written (run.checkpoint_every = 0)".into()
+                }
+                None => "it failed before its first checkpoint".into(),
             };
             return Err(e.context(format!(
                 "the run in {} failed ({kept}; failed.json records the error)",

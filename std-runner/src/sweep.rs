@@ -133,7 +133,14 @@ impl Sweep {
                     k.0.trim()
                 );
             }
-            axes.push(axis(key, value, default)?);
+            let a = axis(key, value, default)?;
+            let mut seen = std::collections::HashSet::new();
+            if let Some(v) = a.values.iter().find(|v| !seen.insert(*v)) {
+                bail!(
+                    "[sweep] `{key}` has the value {v} twice: each point once (repeat runs with `samples`)"
+                );
+            }
+            axes.push(a);
         }
         if axes.is_empty() && samples.is_none() {
             bail!(
@@ -162,9 +169,11 @@ impl Sweep {
             );
         }
         let names = folder_names(&axes);
-        let width = axes.iter().find(|a| a.key == "run.index").map_or(3, |a| {
-            a.values.len().saturating_sub(1).to_string().len().max(3)
-        });
+        let width = axes
+            .iter()
+            .find(|a| a.key == "run.index")
+            .and_then(|a| a.values.iter().filter_map(|v| v.parse::<u64>().ok()).max())
+            .map_or(3, |m| m.to_string().len().max(3));
         let mut runs = Vec::with_capacity(total);
         let mut pick = vec![0usize; axes.len()];
         for _ in 0..total {
@@ -175,7 +184,10 @@ impl Sweep {
                 overrides.push(format!("{}={}", a.key, a.values[k]));
                 params.push((a.key.clone(), a.shown[k].clone()));
                 let shown = if a.key == "run.index" {
-                    format!("{:0width$}", k)
+                    match a.values[k].parse::<u64>() {
+                        Ok(i) => format!("{i:0width$}"),
+                        Err(_) => sanitize(&a.shown[k]),
+                    }
                 } else {
                     sanitize(&a.shown[k])
                 };
@@ -187,7 +199,20 @@ impl Sweep {
                 .collect::<Vec<_>>()
                 .join(", ");
             let scene = Scene::with_overrides(&base, &overrides)
-                .map_err(|e| anyhow!("{e:#}"))
+                .map_err(|e| {
+                    // The axis values reach the scene as overrides; the user wrote
+                    // them in [sweep], not on the command line.
+                    let mut text = format!("{e:#}");
+                    for a in &axes {
+                        let set = format!("--set `{}=", a.key);
+                        text = text.replace(&set, &format!("[sweep] `{}` value `", a.key));
+                        let tagged = format!("`{}` = ", a.key);
+                        if text.contains(&tagged) {
+                            text = text.replace("(from --set)", "(from [sweep])");
+                        }
+                    }
+                    anyhow!("{text}")
+                })
                 .with_context(|| format!("in the sweep's run at {point}"))?;
             runs.push(RunSpec {
                 folder,
@@ -519,7 +544,7 @@ pub fn prepare_folder(out: &Path, sweep: &Sweep) -> Result<()> {
 
 /// Whether `out` holds this sweep (`false`: it is new or empty). Refuses a folder
 /// that holds another sweep, or anything that is not a sweep.
-fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
+pub fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
     if out.exists() && !out.is_dir() {
         bail!(
             "{} is a file, not a folder: choose another --out",
@@ -534,7 +559,7 @@ fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
                     .with_context(|| format!("parsing {}", path.display()))?;
                 if rec.id != sweep.id {
                     bail!(
-                        "{} holds another sweep (id {}, this one is {}): a changed sweep file needs a new --out",
+                        "{} holds another sweep (id {}, this one is {}): the sweep file or its --set options differ from those it was started with; a changed sweep needs a new --out",
                         out.display(),
                         rec.id,
                         sweep.id

@@ -115,6 +115,22 @@ fn expansion_is_stable() {
     );
     assert!(text.contains("# 8 runs, 2.048e5 cell-steps"), "{text}");
     assert!(!d.join("out").exists(), "a dry run writes nothing");
+    // Explicit run indices name their folders by value.
+    let g = write(
+        &d,
+        "idx.toml",
+        "[tissue]\ncells = 64\n[sweep]\n\"run.index\" = [5, 1070]\n",
+    );
+    let text = ok(bin()
+        .args(["sweep", g.to_str().unwrap(), "--out"])
+        .arg(d.join("idx"))
+        .arg("--dry-run")
+        .output()
+        .unwrap());
+    assert!(
+        text.starts_with("index=0005\trun.index=5\nindex=1070\t"),
+        "{text}"
+    );
     // Seeds come from run.seed and run.index only.
     let out = d.join("run");
     ok(bin()
@@ -324,6 +340,18 @@ fn bad_sweep_files_are_refused_before_any_run() {
             "tissue.shape_index = 300",
         ),
         ("[sweep]\nsamples = 0\n", "samples = 0"),
+        (
+            "[sweep]\n\"tissue.shape_index\" = [3.8, 3.80]\n",
+            "has the value 3.8 twice",
+        ),
+        (
+            "[sweep]\n\"tissue.cells\" = [64, 64.5]\n",
+            "[sweep] `tissue.cells` value `64.5`",
+        ),
+        (
+            "[sweep]\n\"tissue.shape_index\" = [3.8, 300]\n",
+            "(from [sweep])",
+        ),
         ("[sweep]\n", "has no axes"),
         (
             "[tisue]\ncells = 64\n[sweep]\nsamples = 2\n",
