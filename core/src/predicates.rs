@@ -24,11 +24,15 @@
 //! the same on every machine and every step.
 
 /// A point in a predicate frame: coordinates relative to the frame's base.
-pub type Point = (f64, f64);
+///
+/// glam's `DVec2` does plain scalar IEEE arithmetic lane by lane (never a fused
+/// multiply-add), so frames built from it have the bits that the tuple expressions it
+/// replaced had; the exact predicates depend on nothing else.
+pub type Point = glam::DVec2;
 
 #[inline]
 fn coord(p: Point) -> robust::Coord<f64> {
-    robust::Coord { x: p.0, y: p.1 }
+    robust::Coord { x: p.x, y: p.y }
 }
 
 /// Exact orientation of `(a, b, c)`: positive when counter-clockwise, zero when
@@ -89,25 +93,37 @@ fn in_circle_tie(p: [Point; 4], key: [u64; 4]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::dvec2;
 
     #[test]
     fn orientation_signs() {
-        assert!(orient((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)) > 0.0);
-        assert!(orient((0.0, 0.0), (0.0, 1.0), (1.0, 0.0)) < 0.0);
-        assert_eq!(orient((0.0, 0.0), (1.0, 1.0), (2.0, 2.0)), 0.0);
+        assert!(orient(dvec2(0.0, 0.0), dvec2(1.0, 0.0), dvec2(0.0, 1.0)) > 0.0);
+        assert!(orient(dvec2(0.0, 0.0), dvec2(0.0, 1.0), dvec2(1.0, 0.0)) < 0.0);
+        assert_eq!(
+            orient(dvec2(0.0, 0.0), dvec2(1.0, 1.0), dvec2(2.0, 2.0)),
+            0.0
+        );
     }
 
     #[test]
     fn strict_in_circle() {
-        let t = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)];
-        assert!(in_circle([t[0], t[1], t[2], (0.5, 0.5)], [0, 1, 2, 3]));
-        assert!(!in_circle([t[0], t[1], t[2], (2.0, 2.0)], [0, 1, 2, 3]));
+        let t = [dvec2(0.0, 0.0), dvec2(1.0, 0.0), dvec2(0.0, 1.0)];
+        assert!(in_circle([t[0], t[1], t[2], dvec2(0.5, 0.5)], [0, 1, 2, 3]));
+        assert!(!in_circle(
+            [t[0], t[1], t[2], dvec2(2.0, 2.0)],
+            [0, 1, 2, 3]
+        ));
     }
 
     /// For a co-circular square exactly one diagonal must win, whichever triangle asks.
     #[test]
     fn square_tie_is_consistent() {
-        let sq = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)];
+        let sq = [
+            dvec2(0.0, 0.0),
+            dvec2(1.0, 0.0),
+            dvec2(1.0, 1.0),
+            dvec2(0.0, 1.0),
+        ];
         let keys = [[0u64, 1, 2, 3], [3, 2, 1, 0], [2, 0, 3, 1], [1, 3, 0, 2]];
         for k in keys {
             // Diagonal 0-2: triangles (0,1,2) and (0,2,3); flip iff 3 in circle(0,1,2).

@@ -156,16 +156,12 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         for &v in &tri[t] {
             // Triangle and corner packed as `4 t + k` (triangles number under 2^30),
             // so that sorting orders by triangle and the corner needs no search.
-            let mut fan = [0u32; MAX_FAN];
-            let mut len = 0;
+            let mut fan = heapless::Vec::<u32, MAX_FAN>::new();
             for (s, k) in mesh.fan(v) {
-                if len == MAX_FAN {
+                if fan.push(4 * s + k as u32).is_err() {
                     return false;
                 }
-                fan[len] = 4 * s + k as u32;
-                len += 1;
             }
-            let fan = &mut fan[..len];
             fan.sort_unstable();
             let (mut a, mut p) = (0.0, 0.0);
             for &e in fan.iter() {

@@ -16,6 +16,7 @@ use super::planar::{Planar, PlanarPoint, count_images, fill_points};
 use super::{Buffer, Mesh, NONE};
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
+use crate::predicates::Point;
 
 /// Buffer lengths for a [`BuildWorkspace`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -232,12 +233,12 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                 planar.frame(base, v[1] as usize),
                 planar.frame(base, v[2] as usize),
             ];
-            let (cx, cy, r) = circumcircle(q);
-            let (ox, oy) = (pts[base].x, pts[base].y);
-            let inside = ox + cx - r > -margin + tol
-                && ox + cx + r < bx.lx() + margin - tol
-                && oy + cy - r > -margin + tol
-                && oy + cy + r < bx.ly() + margin - tol;
+            let (c, r) = circumcircle(q);
+            let centre = Point::new(pts[base].x, pts[base].y) + c;
+            let inside = centre.x - r > -margin + tol
+                && centre.x + r < bx.lx() + margin - tol
+                && centre.y - r > -margin + tol
+                && centre.y + r < bx.ly() + margin - tol;
             if !inside {
                 return Err(Attempt::WidenMargin);
             }
@@ -253,7 +254,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             ];
             for m in 0..3 {
                 let (p, r) = (q[m], q[(m + 1) % 3]);
-                if long_edge.is_none() && !short(bx, (r.0 - p.0, r.1 - p.1)) {
+                if long_edge.is_none() && !short(bx, r - p) {
                     long_edge = Some((cells[m], cells[(m + 1) % 3]));
                 }
             }
@@ -305,14 +306,13 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     }
 }
 
-/// Circumcentre relative to `q[0]`, and radius.
-fn circumcircle(q: [(f64, f64); 3]) -> (f64, f64, f64) {
-    let a = (q[1].0 - q[0].0, q[1].1 - q[0].1);
-    let b = (q[2].0 - q[0].0, q[2].1 - q[0].1);
-    let d = 2.0 * (a.0 * b.1 - a.1 * b.0);
-    let aa = a.0 * a.0 + a.1 * a.1;
-    let bb = b.0 * b.0 + b.1 * b.1;
-    let cx = (b.1 * aa - a.1 * bb) / d;
-    let cy = (a.0 * bb - b.0 * aa) / d;
-    (q[0].0 + cx, q[0].1 + cy, libm::sqrt(cx * cx + cy * cy))
+/// Circumcentre (in the frame of `q`) and radius.
+fn circumcircle(q: [Point; 3]) -> (Point, f64) {
+    let (a, b) = (q[1] - q[0], q[2] - q[0]);
+    // glam's `perp_dot` and `length_squared` are the terms written out before, in the
+    // same order (`a.x b.y - a.y b.x`, `x x + y y`), so the build keeps its bits.
+    let d = 2.0 * a.perp_dot(b);
+    let (aa, bb) = (a.length_squared(), b.length_squared());
+    let c = Point::new(b.y * aa - a.y * bb, a.x * bb - b.x * aa) / d;
+    (q[0] + c, c.length())
 }

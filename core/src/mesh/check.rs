@@ -106,7 +106,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             }
             let a = rel(bx, x, y, v[0], v[1]);
             let b = rel(bx, x, y, v[0], v[2]);
-            area += 0.5 * (a.0 * b.1 - a.1 * b.0);
+            area += 0.5 * a.perp_dot(b);
             for m in 0..3 {
                 let h = adj[t][m];
                 let (u, j) = ((h / 3) as usize, (h % 3) as usize);

@@ -6,25 +6,20 @@ use super::edit::{flip, he};
 use super::{Buffer, EDGE_LIMIT, Mesh};
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
-use crate::predicates::{self, orient};
+use crate::predicates::{self, Point, orient};
 
 /// Minimum-image coordinates of cells `v` relative to cell `base`: the right image
 /// when `v` and `base` share a Delaunay edge (it spans less than half the box).
 #[inline]
-pub(super) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> (f64, f64) {
+pub(super) fn rel(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, v: u32) -> Point {
     let (b, v) = (base as usize, v as usize);
-    bx.min_image(x[v] - x[b], y[v] - y[b])
+    bx.min_image(x[v] - x[b], y[v] - y[b]).into()
 }
 
 /// Whether a relative displacement satisfies the edge condition.
 #[inline]
-pub(super) fn short(bx: &PeriodicBox, d: (f64, f64)) -> bool {
-    d.0.abs() < EDGE_LIMIT * bx.lx() && d.1.abs() < EDGE_LIMIT * bx.ly()
-}
-
-#[inline]
-fn diff(p: (f64, f64), q: (f64, f64)) -> (f64, f64) {
-    (q.0 - p.0, q.1 - p.1)
+pub(super) fn short(bx: &PeriodicBox, d: Point) -> bool {
+    d.x.abs() < EDGE_LIMIT * bx.lx() && d.y.abs() < EDGE_LIMIT * bx.ly()
 }
 
 /// Exact orientation of triangle `[a, b, c]` in its canonical frame (lowest index as
@@ -42,8 +37,7 @@ pub(super) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3
         rel(bx, x, y, base, t[1]),
         rel(bx, x, y, base, t[2]),
     ];
-    let ok =
-        short(bx, diff(p[0], p[1])) && short(bx, diff(p[1], p[2])) && short(bx, diff(p[2], p[0]));
+    let ok = short(bx, p[1] - p[0]) && short(bx, p[2] - p[1]) && short(bx, p[0] - p[2]);
     (orient(p[0], p[1], p[2]), ok)
 }
 
@@ -58,17 +52,9 @@ pub(super) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3
 /// `raw ± L` as one rounded addition, the same bits [`PeriodicBox::min_image`] gives
 /// whenever that is the right copy, and the bits the planar build computes.
 #[inline]
-fn far(
-    bx: &PeriodicBox,
-    x: &[f64],
-    y: &[f64],
-    base: u32,
-    via: u32,
-    v: u32,
-    p_via: (f64, f64),
-) -> (f64, f64) {
-    let (b, w, v) = (base as usize, via as usize, v as usize);
-    let step = bx.min_image(x[v] - x[w], y[v] - y[w]);
+fn far(bx: &PeriodicBox, x: &[f64], y: &[f64], base: u32, via: u32, v: u32, p_via: Point) -> Point {
+    let estimate = p_via + rel(bx, x, y, via, v);
+    let (b, v) = (base as usize, v as usize);
     let nearest = |raw: f64, estimate: f64, l: f64| {
         if estimate - raw > 0.5 * l {
             raw + l
@@ -78,9 +64,9 @@ fn far(
             raw
         }
     };
-    (
-        nearest(x[v] - x[b], p_via.0 + step.0, bx.lx()),
-        nearest(y[v] - y[b], p_via.1 + step.1, bx.ly()),
+    Point::new(
+        nearest(x[v] - x[b], estimate.x, bx.lx()),
+        nearest(y[v] - y[b], estimate.y, bx.ly()),
     )
 }
 
@@ -94,16 +80,16 @@ fn far(
 /// and repair oscillate). When the base is an apex the other apex is two edges away
 /// and is placed by [`far`]; every other cell shares an edge with the base.
 #[inline]
-fn quad_frame(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) -> [(f64, f64); 4] {
+fn quad_frame(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) -> [Point; 4] {
     let base = q[0].min(q[1]).min(q[2]).min(q[3]);
     let p0 = rel(bx, x, y, base, q[0]);
     let p1 = rel(bx, x, y, base, q[1]);
     // Through the lower end of the edge, so both sides of it compute the same bits.
     let (via, p_via) = if q[0] < q[1] { (q[0], p0) } else { (q[1], p1) };
     let (p2, p3) = if base == q[2] {
-        ((0.0, 0.0), far(bx, x, y, base, via, q[3], p_via))
+        (Point::ZERO, far(bx, x, y, base, via, q[3], p_via))
     } else if base == q[3] {
-        (far(bx, x, y, base, via, q[2], p_via), (0.0, 0.0))
+        (far(bx, x, y, base, via, q[2], p_via), Point::ZERO)
     } else {
         (rel(bx, x, y, base, q[2]), rel(bx, x, y, base, q[3]))
     };
@@ -119,7 +105,7 @@ pub(crate) fn edge_flips(bx: &PeriodicBox, x: &[f64], y: &[f64], q: [u32; 4]) ->
 }
 
 #[inline]
-fn in_circle(p: [(f64, f64); 4], q: [u32; 4]) -> bool {
+fn in_circle(p: [Point; 4], q: [u32; 4]) -> bool {
     predicates::in_circle(p, [q[0] as u64, q[1] as u64, q[2] as u64, q[3] as u64])
 }
 
@@ -297,7 +283,7 @@ impl Lawson<'_> {
         if !in_circle(p, q) {
             return Ok(None);
         }
-        if !short(self.bx, (p[3].0 - p[2].0, p[3].1 - p[2].1)) {
+        if !short(self.bx, p[3] - p[2]) {
             return Err(MeshError::Inverted { triangle: t });
         }
         let u = flip(self.tri, self.adj, t, m);
@@ -348,7 +334,7 @@ mod tests {
                 for (k, &c) in q.iter().enumerate() {
                     let want = (pts[c as usize].0 - pts[0].0, pts[c as usize].1 - pts[0].1);
                     assert!(
-                        (p[k].0 - want.0).abs() < 1e-12 && (p[k].1 - want.1).abs() < 1e-12,
+                        (p[k].x - want.0).abs() < 1e-12 && (p[k].y - want.1).abs() < 1e-12,
                         "offset {o:?}: cell {c} at {:?}, want {want:?}",
                         p[k]
                     );

@@ -12,7 +12,7 @@ use super::NONE;
 use super::edit::{flip, he, link};
 use crate::error::MeshError;
 use crate::periodic::PeriodicBox;
-use crate::predicates::{in_circle, in_circle_det, orient};
+use crate::predicates::{Point, in_circle, in_circle_det, orient};
 
 /// One point of the planar build: a cell shifted by whole boxes.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -165,24 +165,24 @@ impl Planar<'_> {
 
     /// Coordinates of point `v` relative to point `base`, computed from the wrapped
     /// positions exactly as the torus computes a minimum image.
-    pub fn frame(&self, base: usize, v: usize) -> (f64, f64) {
+    pub fn frame(&self, base: usize, v: usize) -> Point {
         let (b, p) = (&self.pts[base], &self.pts[v]);
         let dkx = (p.kx - b.kx) as f64;
         let dky = (p.ky - b.ky) as f64;
         let dx = p.x - b.x;
         let dy = p.y - b.y;
-        (
+        Point::new(
             if dkx == 0.0 { dx } else { dx + dkx * self.lx },
             if dky == 0.0 { dy } else { dy + dky * self.ly },
         )
     }
 
-    fn absolute(&self, i: usize) -> (f64, f64) {
+    fn absolute(&self, i: usize) -> Point {
         let p = &self.pts[i];
         if i < 3 {
-            (p.x, p.y)
+            Point::new(p.x, p.y)
         } else {
-            (p.x + p.kx as f64 * self.lx, p.y + p.ky as f64 * self.ly)
+            Point::new(p.x + p.kx as f64 * self.lx, p.y + p.ky as f64 * self.ly)
         }
     }
 
