@@ -203,7 +203,7 @@ impl Observers {
 }
 
 /// Time averages of the observation rows, and the means of phi^2 (for the
-/// susceptibility chi = <phi^2> - <phi>^2 over samples and runs).
+/// susceptibility `chi = <phi^2> - <phi>^2` over samples and runs).
 #[derive(Clone, Debug, Serialize)]
 pub struct Averages {
     /// Observations averaged.
