@@ -109,6 +109,17 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Reduces merged sweep tables to one row per parameter point: D with its
+    /// standard error over samples, q, and with the rigidity observers f_r, phi
+    /// and chi = <phi^2> - <phi>^2 (bootstrap error), tension. Writes DIR/points.csv.
+    Analyze {
+        /// Tables written by `confluent merge` (or a sweep's table.csv).
+        #[arg(required = true)]
+        tables: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -249,6 +260,19 @@ fn run(cli: Cli) -> Result<()> {
                     report.runs
                 );
             }
+            Ok(())
+        }
+        Command::Analyze { tables, out } => {
+            let paths: Vec<&Path> = tables.iter().map(PathBuf::as_path).collect();
+            let a = crate::analyze::analyze(&paths)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            write_atomic(&out.join("points.csv"), a.csv().as_bytes())?;
+            let _ = writeln!(
+                std::io::stdout(),
+                "{} points -> {}",
+                a.points.len(),
+                out.join("points.csv").display()
+            );
             Ok(())
         }
         Command::Merge { dirs, out } => {

@@ -1,5 +1,6 @@
 //! confluent: the std side of the simulator: buffers, input and output, the CLI.
 
+pub mod analyze;
 pub mod cli;
 pub mod cluster;
 pub mod config;

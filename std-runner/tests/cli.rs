@@ -143,10 +143,10 @@ fn a_scene_reads_from_stdin() {
 fn help_says_what_exists() {
     let o = bin().arg("--help").output().unwrap();
     let text = String::from_utf8(o.stdout).unwrap().to_lowercase();
-    for present in ["run", "forces", "sweep", "merge"] {
+    for present in ["run", "forces", "sweep", "merge", "analyze"] {
         assert!(text.contains(present), "help lacks {present}: {text}");
     }
-    for absent in ["analy", "reproduce"] {
+    for absent in ["reproduce"] {
         assert!(!text.contains(absent), "help mentions {absent}: {text}");
     }
     let o = bin().args(["run", "--help"]).output().unwrap();

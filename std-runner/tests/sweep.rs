@@ -474,3 +474,93 @@ steps = 2000
     );
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `confluent analyze` on a merged table: one row per point, D's mean over the
+/// samples with its standard error, the observers' chi; and the errors a table
+/// without a column or with a single sample per point gets.
+#[test]
+fn analyze_reduces_a_table_per_point() {
+    let d = tmp("analyze");
+    let f = write(
+        &d,
+        "s.toml",
+        &SMALL.replace("[sweep]", "[observe]\nrigidity = true\n[sweep]"),
+    );
+    let out = d.join("out");
+    ok(bin()
+        .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap());
+    let text = ok(bin()
+        .arg("analyze")
+        .arg(out.join("table.csv"))
+        .arg("--out")
+        .arg(d.join("a"))
+        .output()
+        .unwrap());
+    assert!(text.contains("4 points"), "{text}");
+    let points = table(&d.join("a/points.csv"));
+    let rows = table(&out.join("table.csv"));
+    let pc = |name: &str| points[0].iter().position(|h| h == name).unwrap();
+    let rc = |name: &str| rows[0].iter().position(|h| h == name).unwrap();
+    assert_eq!(points.len(), 5);
+    for h in [
+        "samples",
+        "D",
+        "D_se",
+        "chi_pref",
+        "chi_pref_se",
+        "phi_shape",
+        "tau_var_se",
+    ] {
+        pc(h);
+    }
+    // The first point's D: the mean of its two samples, and the error of that mean.
+    let ds: Vec<f64> = rows[1..3]
+        .iter()
+        .map(|r| r[rc("D")].parse().unwrap())
+        .collect();
+    let mean = (ds[0] + ds[1]) / 2.0;
+    let se = (ds[0] - ds[1]).abs() / 2.0;
+    let got: f64 = points[1][pc("D")].parse().unwrap();
+    let got_se: f64 = points[1][pc("D_se")].parse().unwrap();
+    assert!((got - mean).abs() < 1e-15 && (got_se - se).abs() < 1e-15);
+    assert_eq!(points[1][pc("samples")], "2");
+    // A table without D, and a point with one sample.
+    let bad = write(
+        &d,
+        "bad.csv",
+        "tissue.shape_index,run.index,status,q_mean\n3.8,0,finished,3.9\n",
+    );
+    let o = bin()
+        .arg("analyze")
+        .arg(&bad)
+        .arg("--out")
+        .arg(d.join("b"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no `D` column"));
+    let single = d.join("single.csv");
+    let mut lines: Vec<String> = std::fs::read_to_string(out.join("table.csv"))
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    lines.remove(2);
+    std::fs::write(&single, lines.join("\n")).unwrap();
+    let o = bin()
+        .arg("analyze")
+        .arg(&single)
+        .arg("--out")
+        .arg(d.join("c"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success()
+            && e.contains("has 1 finished runs: an error over samples needs at least 2"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
