@@ -146,9 +146,10 @@ fn help_says_what_exists() {
     for present in ["run", "forces", "sweep", "merge", "analyze"] {
         assert!(text.contains(present), "help lacks {present}: {text}");
     }
-    for absent in ["reproduce"] {
-        assert!(!text.contains(absent), "help mentions {absent}: {text}");
-    }
+    assert!(
+        !text.contains("reproduce"),
+        "help mentions reproduce: {text}"
+    );
     let o = bin().args(["run", "--help"]).output().unwrap();
     let text = String::from_utf8(o.stdout).unwrap();
     for key in [
