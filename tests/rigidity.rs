@@ -237,6 +237,8 @@ fn percolation_threshold_is_one_half() {
             above.push(w_hi);
         }
         let what = if lattice { "lattice" } else { "voronoi" };
+        // The figures docs/accuracy.md quotes (`-- --nocapture` shows them).
+        eprintln!("{what}: wrapping at f = 0.4 {below:?}, 0.5 {at_half:?}, 0.6 {above:?}");
         // Sharper with size on both sides.
         assert!(
             below[2] < below[0] && below[2] < 0.05,
