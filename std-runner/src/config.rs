@@ -208,7 +208,8 @@ pub const MIN_SCENE_CELLS: usize = 32;
 #[derive(Clone, Debug, Default)]
 pub struct Provenance {
     file: Vec<String>,
-    set: Vec<String>,
+    /// Keys given as overrides, with where the user wrote them (`--set`, `[sweep]`).
+    set: Vec<(String, &'static str)>,
 }
 
 impl Provenance {
@@ -221,13 +222,17 @@ impl Provenance {
     }
 
     fn written(&self, key: &str) -> bool {
-        self.set.iter().any(|k| k == key) || self.file.iter().any(|k| k == key || k == "*")
+        self.set.iter().any(|(k, _)| k == key) || self.file.iter().any(|k| k == key || k == "*")
     }
 
     /// How an error names the origin of `key`'s value.
     fn origin(&self, key: &str) -> &'static str {
-        if self.set.iter().any(|k| k == key) {
-            " (from --set)"
+        if let Some((_, from)) = self.set.iter().find(|(k, _)| k == key) {
+            if *from == "[sweep]" {
+                " (from [sweep])"
+            } else {
+                " (from --set)"
+            }
         } else if self.written(key) {
             ""
         } else {
@@ -618,6 +623,13 @@ impl Scene {
     /// (see `resolve_defaults`), then parses and validates. Errors blame only
     /// keys the file or an override wrote, and say which.
     pub fn with_overrides(text: &str, overrides: &[String]) -> Result<Self> {
+        Self::with_overrides_from(text, &[("--set", overrides)])
+    }
+
+    /// [`Scene::with_overrides`] with overrides from several places, each named as
+    /// the user wrote them (`--set`, or `[sweep]` for a sweep's axis values), so that
+    /// an error blames the place the value came from.
+    pub fn with_overrides_from(text: &str, groups: &[(&'static str, &[String])]) -> Result<Self> {
         let mut table: toml::Table =
             toml::from_str(text).map_err(|e| anyhow!("scene file: {e}"))?;
         let known = toml::Table::try_from(Scene::default())?;
@@ -640,10 +652,13 @@ impl Scene {
                 prov.file.push(format!("{section}.{k}"));
             }
         }
-        for o in overrides {
+        for (from, o) in groups
+            .iter()
+            .flat_map(|&(from, list)| list.iter().map(move |o| (from, o)))
+        {
             let (key, raw) = o
                 .split_once('=')
-                .ok_or_else(|| anyhow!("--set `{o}`: expected KEY=VALUE"))?;
+                .ok_or_else(|| anyhow!("{from} `{o}`: expected KEY=VALUE"))?;
             let key = key.trim();
             let parts: Vec<&str> = key.split('.').collect();
             let Some(default) = (parts.len() == 2)
@@ -651,14 +666,16 @@ impl Scene {
                 .flatten()
             else {
                 bail!(
-                    "--set `{key}`: unknown key (keys are section.name, e.g. tissue.cells, disorder.kind; `confluent run --print-scene` lists them all)"
+                    "{from} `{key}`: unknown key (keys are section.name, e.g. tissue.cells, disorder.kind; `confluent run --print-scene` lists them all)"
                 );
             };
-            if prov.set.iter().any(|k| k == key) {
-                bail!("--set `{key}` is given twice: give each key once");
+            if prov.set.iter().any(|(k, _)| k == key) {
+                bail!("{from} `{key}` is given twice: give each key once");
             }
-            let value = parse_value(raw.trim(), default)
-                .map_err(|e| anyhow!("--set `{key}={}`: {e}", raw.trim()))?;
+            let value = parse_value(raw.trim(), default).map_err(|e| match from {
+                "[sweep]" => anyhow!("[sweep] `{key}` value `{}`: {e}", raw.trim()),
+                _ => anyhow!("{from} `{key}={}`: {e}", raw.trim()),
+            })?;
             let section = table
                 .entry(parts[0])
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -666,7 +683,7 @@ impl Scene {
                 bail!("scene file: `{}` must be a table", parts[0]);
             };
             section.insert(parts[1].to_string(), value);
-            prov.set.push(key.to_string());
+            prov.set.push((key.to_string(), from));
         }
         coerce_integers(&mut table, &known);
         resolve_defaults(&mut table, &prov);

@@ -177,7 +177,7 @@ impl Sweep {
         let mut runs = Vec::with_capacity(total);
         let mut pick = vec![0usize; axes.len()];
         for _ in 0..total {
-            let mut overrides = sets.to_vec();
+            let mut overrides = Vec::new();
             let mut params = Vec::new();
             let mut folder = PathBuf::new();
             for (a, (&k, name)) in axes.iter().zip(pick.iter().zip(&names)) {
@@ -198,22 +198,9 @@ impl Sweep {
                 .map(|(k, v)| format!("{k} = {v}"))
                 .collect::<Vec<_>>()
                 .join(", ");
-            let scene = Scene::with_overrides(&base, &overrides)
-                .map_err(|e| {
-                    // The axis values reach the scene as overrides; the user wrote
-                    // them in [sweep], not on the command line.
-                    let mut text = format!("{e:#}");
-                    for a in &axes {
-                        let set = format!("--set `{}=", a.key);
-                        text = text.replace(&set, &format!("[sweep] `{}` value `", a.key));
-                        let tagged = format!("`{}` = ", a.key);
-                        if text.contains(&tagged) {
-                            text = text.replace("(from --set)", "(from [sweep])");
-                        }
-                    }
-                    anyhow!("{text}")
-                })
-                .with_context(|| format!("in the sweep's run at {point}"))?;
+            let scene =
+                Scene::with_overrides_from(&base, &[("--set", sets), ("[sweep]", &overrides)])
+                    .with_context(|| format!("in the sweep's run at {point}"))?;
             runs.push(RunSpec {
                 folder,
                 params,
