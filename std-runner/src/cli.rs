@@ -119,6 +119,13 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// The range of the collapse's p0* search: LOW,HIGH.
+        #[arg(long, value_delimiter = ',', default_values_t = [3.70, 3.90], allow_negative_numbers = true)]
+        p0_range: Vec<f64>,
+        /// The percolation threshold f_r* for the onset lines (default: the peak of
+        /// chi in the tables, which needs `observe.rigidity`).
+        #[arg(long)]
+        fr_star: Option<f64>,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
@@ -262,16 +269,34 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Analyze { tables, out } => {
+        Command::Analyze {
+            tables,
+            out,
+            p0_range,
+            fr_star,
+        } => {
             let paths: Vec<&Path> = tables.iter().map(PathBuf::as_path).collect();
-            let a = crate::analyze::analyze(&paths)?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            write_atomic(&out.join("points.csv"), a.csv().as_bytes())?;
+            let [lo, hi] = p0_range[..] else {
+                bail!(
+                    "--p0-range: give two numbers LOW,HIGH (got {})",
+                    p0_range.len()
+                );
+            };
+            let opts = crate::analyze::Options {
+                p0_range: (lo, hi),
+                fr_star,
+                ..Default::default()
+            };
+            let a = crate::analyze::analyze(&paths, &opts)?;
+            a.write(&out)?;
+            for n in &a.notes {
+                say(&format!("confluent: {n}"));
+            }
             let _ = writeln!(
                 std::io::stdout(),
                 "{} points -> {}",
                 a.points.len(),
-                out.join("points.csv").display()
+                out.display()
             );
             Ok(())
         }

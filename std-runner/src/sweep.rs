@@ -762,10 +762,23 @@ const FIXED: [&str; 6] = [
     "cell_steps_per_second",
 ];
 
+/// Scene keys every merged table carries as `scene.KEY`, swept or not, so that a
+/// table says what each run simulated (the analysis needs p0bar, sigma, xi and N
+/// whether or not the sweep varied them).
+pub const SCENE_COLUMNS: [&str; 7] = [
+    "tissue.cells",
+    "tissue.shape_index",
+    "disorder.kind",
+    "disorder.sigma",
+    "disorder.xi",
+    "disorder.normalize",
+    "observe.threshold",
+];
+
 /// Merges the runs of one sweep, kept in one or several folders (one per shard,
 /// say), into one table: every swept key, `run.index`, `run.seed`, the status, the
-/// folder, a failed run's error, then every scalar of the runs' summaries (nested
-/// ones as `mesh.flips`).
+/// folder, a failed run's error, the [`SCENE_COLUMNS`] as `scene.KEY`, then every
+/// scalar of the runs' summaries (nested ones as `mesh.flips`).
 /// A run finished in several folders is taken from the first.
 pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     if dirs.is_empty() {
@@ -804,8 +817,18 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         let mut status = "missing".to_string();
         let mut error = String::new();
         let mut scalars = Vec::new();
+        let mut scene: Option<Scene> = None;
         for d in dirs {
             let folder = d.join(&run.folder);
+            let scene_file = folder.join("scene.toml");
+            if scene.is_none() && scene_file.is_file() {
+                let text = std::fs::read_to_string(&scene_file)
+                    .with_context(|| format!("reading {}", scene_file.display()))?;
+                scene = Some(
+                    Scene::from_toml(&text)
+                        .with_context(|| format!("parsing {}", scene_file.display()))?,
+                );
+            }
             match inspect(&folder)? {
                 Folder::Finished => {
                     let path = folder.join("summary.json");
@@ -841,6 +864,18 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         head.push(status);
         head.push(csv_field(&run.folder));
         head.push(csv_field(&error));
+        let scene = scene.map(toml::Table::try_from).transpose()?;
+        for key in SCENE_COLUMNS {
+            let value = scene.as_ref().and_then(|t| {
+                let (table, name) = key.split_once('.').expect("a dotted key");
+                t.get(table)?.get(name).cloned()
+            });
+            head.push(match value {
+                Some(toml::Value::String(s)) => csv_field(&s),
+                Some(v) => v.to_string(),
+                None => String::new(),
+            });
+        }
         rows.push((head, scalars));
     }
     let mut header: Vec<String> = record.keys.clone();
@@ -851,6 +886,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     header.push("status".into());
     header.push("folder".into());
     header.push("error".into());
+    header.extend(SCENE_COLUMNS.iter().map(|k| format!("scene.{k}")));
     let columns: Vec<String> = FIXED.iter().map(|s| s.to_string()).chain(extra).collect();
     header.extend(columns.iter().cloned());
     let mut csv = header

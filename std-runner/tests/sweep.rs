@@ -562,5 +562,44 @@ fn analyze_reduces_a_table_per_point() {
             && e.contains("has 1 finished runs: an error over samples needs at least 2"),
         "{e}"
     );
+    // The derived results: every file, and the scene's values in each point.
+    for f in [
+        "collapse.csv",
+        "percolation.csv",
+        "onset.csv",
+        "analysis.json",
+    ] {
+        assert!(d.join("a").join(f).is_file(), "{f}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("a/analysis.json")).unwrap()).unwrap();
+    assert_eq!(json["points"], 4);
+    assert!(json["notes"].as_array().unwrap().iter().any(|n| {
+        n.as_str()
+            .unwrap()
+            .contains("no homogeneous point at p0 = 3.8")
+    }));
+    assert_eq!(points[1][pc("kind")], rows[1][rc("scene.disorder.kind")]);
+    for (flag, value, says) in [
+        (
+            "--fr-star",
+            "1.5",
+            "--fr-star 1.5: a rigid fraction between 0 and 1",
+        ),
+        (
+            "--p0-range",
+            "3.9,3.7",
+            "--p0-range 3.9,3.7: give two numbers, the first below",
+        ),
+    ] {
+        let o = bin()
+            .arg("analyze")
+            .arg(out.join("table.csv"))
+            .args(["--out", d.join("e").to_str().unwrap(), flag, value])
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(says), "{e}");
+    }
     let _ = std::fs::remove_dir_all(&d);
 }
