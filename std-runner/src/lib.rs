@@ -6,6 +6,7 @@ pub mod cluster;
 pub mod config;
 pub mod io;
 pub mod output;
+pub mod plot;
 pub mod run;
 pub mod simulation;
 pub mod substrate;

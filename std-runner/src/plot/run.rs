@@ -1,0 +1,1 @@
+//! confluent plot RUN_DIR.
