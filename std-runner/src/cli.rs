@@ -3,6 +3,7 @@
 use crate::config::Scene;
 use crate::io::{fmt_f64, parse_point_file};
 use crate::output::write_atomic;
+use crate::reproduce::{ReproduceOptions, Scale};
 use crate::run::{Outcome, RunOptions};
 use crate::sweep::{Sweep, SweepOptions};
 use crate::tissue::Tissue;
@@ -109,9 +110,11 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Reduces merged sweep tables to one row per parameter point: D with its
-    /// standard error over samples, q, and with the rigidity observers f_r, phi
-    /// and chi = <phi^2> - <phi>^2 (bootstrap error), tension. Writes DIR/points.csv.
+    /// Analyses merged sweep tables: per parameter point D with its standard error
+    /// over samples, D/D*, q, f_r predicted and measured, phi and chi (bootstrap
+    /// error), tension; per family the collapse's p0*, the chi peak f_r* and its
+    /// extrapolation in N, beta and the onset line. Writes DIR/points.csv,
+    /// collapse.csv, percolation.csv, onset.csv and analysis.json.
     Analyze {
         /// Tables written by `confluent merge` (or a sweep's table.csv).
         #[arg(required = true)]
@@ -126,6 +129,37 @@ enum Command {
         /// chi in the tables, which needs `observe.rigidity`).
         #[arg(long)]
         fr_star: Option<f64>,
+    },
+    /// Regenerates a figure of the study: runs or resumes its sweeps, merges,
+    /// analyses and draws, into OUT/FIGURE/SCALE/ (sweeps/, analysis/, figures/,
+    /// caption.md saying what the scale cut).
+    Reproduce {
+        /// The figure (`--list` names them).
+        #[arg(required_unless_present = "list")]
+        figure: Option<String>,
+        /// List the figures, one name per line.
+        #[arg(long, conflicts_with = "figure")]
+        list: bool,
+        /// smoke: under a minute, tiny; quick: about half an hour on 2 cores; full:
+        /// the paper's protocol (prints its cost; --slurm writes the cluster jobs,
+        /// --yes runs it here).
+        #[arg(long, value_enum, default_value_t = Scale::Quick)]
+        scale: Scale,
+        /// The folder under which FIGURE/SCALE/ goes.
+        #[arg(long, default_value = "reproduce")]
+        out: PathBuf,
+        /// Run a full-scale figure on this machine.
+        #[arg(long)]
+        yes: bool,
+        /// Write the SLURM jobs of a full-scale figure's sweeps.
+        #[arg(long, conflicts_with = "yes")]
+        slurm: bool,
+        /// Runs at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress output.
+        #[arg(short, long)]
+        quiet: bool,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
@@ -298,6 +332,56 @@ fn run(cli: Cli) -> Result<()> {
                 a.points.len(),
                 out.display()
             );
+            Ok(())
+        }
+        Command::Reproduce {
+            figure,
+            list,
+            scale,
+            out,
+            yes,
+            slurm,
+            jobs,
+            quiet,
+        } => {
+            if list {
+                let mut o = std::io::stdout().lock();
+                for f in crate::reproduce::figures() {
+                    let _ = writeln!(o, "{}", f.name);
+                }
+                return Ok(());
+            }
+            let fig = crate::reproduce::figure(figure.as_deref().expect("clap requires it"))?;
+            let opts = ReproduceOptions {
+                scale,
+                out,
+                yes,
+                slurm,
+                jobs: jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                progress: !quiet,
+            };
+            crate::reproduce::check(&opts)?;
+            let Some(done) = crate::reproduce::reproduce(&fig, &opts, &say)? else {
+                return Ok(());
+            };
+            for f in &done.failed {
+                say(&format!("confluent: a run failed: {f}"));
+            }
+            for n in &done.notes {
+                say(&format!("confluent: {n}"));
+            }
+            let mut o = std::io::stdout().lock();
+            for i in &done.images {
+                let _ = writeln!(o, "{}", i.display());
+            }
+            let _ = writeln!(o, "{} -> {}", fig.name, done.folder.display());
+            if !done.failed.is_empty() {
+                bail!(
+                    "{} runs failed (listed above); the figure is drawn from the others",
+                    done.failed.len()
+                );
+            }
             Ok(())
         }
         Command::Merge { dirs, out } => {

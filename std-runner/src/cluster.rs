@@ -37,13 +37,13 @@ fn calibrate(scene: &Scene) -> Result<f64> {
     Ok(start.elapsed().as_secs_f64() / (CALIBRATION_STEPS as f64 * s.tissue.cells as f64))
 }
 
-/// Estimated seconds on one core for the runs `which` of `sweep`: each run's
-/// cell-steps at the calibrated rate of its kind (one calibration per kind).
-pub fn estimate_seconds(sweep: &Sweep, which: &[usize]) -> Result<f64> {
-    let mut rates: Vec<(String, f64)> = Vec::new();
-    let mut total = 0.0;
-    for &i in which {
-        let scene = &sweep.runs[i].scene;
+/// Seconds per cell-step of every run of `sweep`, from one calibration per kind
+/// of scene (its disorder, mechanics and activity).
+fn rates(sweep: &Sweep) -> Result<Vec<f64>> {
+    let mut kinds: Vec<(String, f64)> = Vec::new();
+    let mut rates = Vec::with_capacity(sweep.runs.len());
+    for run in &sweep.runs {
+        let scene = &run.scene;
         let kind = format!(
             "{:?} {} {} {}",
             scene.disorder.kind,
@@ -51,17 +51,27 @@ pub fn estimate_seconds(sweep: &Sweep, which: &[usize]) -> Result<f64> {
             scene.motility.v0 == 0.0,
             scene.motility.rotational_diffusion == 0.0
         );
-        let rate = match rates.iter().find(|(k, _)| *k == kind) {
+        let rate = match kinds.iter().find(|(k, _)| *k == kind) {
             Some(&(_, r)) => r,
             None => {
                 let r = calibrate(scene)?;
-                rates.push((kind, r));
+                kinds.push((kind, r));
                 r
             }
         };
-        total += rate * sweep.runs[i].cost() as f64;
+        rates.push(rate);
     }
-    Ok(total)
+    Ok(rates)
+}
+
+/// Estimated seconds on one core for the runs `which` of `sweep`: each run's
+/// cell-steps at the calibrated rate of its kind.
+pub fn estimate_seconds(sweep: &Sweep, which: &[usize]) -> Result<f64> {
+    let rates = rates(sweep)?;
+    Ok(which
+        .iter()
+        .map(|&i| rates[i] * sweep.runs[i].cost() as f64)
+        .sum())
 }
 
 /// Seconds as `1h 23m`, `4m 05s` or `12.3 s`.
@@ -112,14 +122,28 @@ pub fn write_slurm(
     shards: Option<usize>,
     time_per_shard: Option<&str>,
 ) -> Result<String> {
-    let all: Vec<usize> = (0..sweep.runs.len()).collect();
+    // Calibrated once: a sweep of 10^4 runs has about 10^3 shards to size.
+    let mut rates_once: Option<Vec<f64>> = None;
+    let mut rates = || -> Result<Vec<f64>> {
+        if rates_once.is_none() {
+            rates_once = Some(rates(sweep)?);
+        }
+        Ok(rates_once.clone().expect("just set"))
+    };
+    let seconds = |rates: &[f64], which: &[usize]| -> f64 {
+        which
+            .iter()
+            .map(|&i| rates[i] * sweep.runs[i].cost() as f64)
+            .sum()
+    };
     let shards = match shards {
         Some(0) => bail!("--shards 0: give at least 1"),
         Some(m) => m,
         None => {
             // About an hour of one core per shard.
-            let seconds = estimate_seconds(sweep, &all)?;
-            ((seconds / 3600.0).ceil() as usize).clamp(1, sweep.runs.len().max(1))
+            let all: Vec<usize> = (0..sweep.runs.len()).collect();
+            let total = seconds(&rates()?, &all);
+            ((total / 3600.0).ceil() as usize).clamp(1, sweep.runs.len().max(1))
         }
     };
     let limit = match time_per_shard {
@@ -136,10 +160,11 @@ pub fn write_slurm(
             t.to_string()
         }
         None => {
-            let longest = (0..shards)
-                .map(|k| estimate_seconds(sweep, &sweep.shard(k, shards)))
-                .collect::<Result<Vec<f64>>>()?
-                .into_iter()
+            let rates = rates()?;
+            let longest = sweep
+                .shards(shards)
+                .iter()
+                .map(|which| seconds(&rates, which))
                 .fold(0.0, f64::max);
             time_limit(longest)
         }

@@ -104,6 +104,18 @@ pub fn npy_i32(data: &[i32]) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// Reads an f64 `.npy` file: its shape and values. Errors name the file.
+pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let f =
+        npyz::NpyFile::new(&bytes[..]).with_context(|| format!("parsing {}", path.display()))?;
+    let shape = f.shape().iter().map(|&d| d as usize).collect();
+    let data = f
+        .into_vec::<f64>()
+        .with_context(|| format!("{}: expected f64 values", path.display()))?;
+    Ok((shape, data))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

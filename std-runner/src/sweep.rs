@@ -237,23 +237,26 @@ impl Sweep {
     /// cost so far (ties to the lowest shard). Every run is in exactly one shard; with
     /// more shards than runs some are empty.
     pub fn shard(&self, k: usize, m: usize) -> Vec<usize> {
+        self.shards(m).swap_remove(k)
+    }
+
+    /// Every shard of `m`, as [`Sweep::shard`] gives each, in one pass.
+    pub fn shards(&self, m: usize) -> Vec<Vec<usize>> {
         let mut order: Vec<usize> = (0..self.runs.len()).collect();
         order.sort_by_key(|&i| (std::cmp::Reverse(self.runs[i].cost()), i));
-        let mut load = vec![0u64; m];
-        let mut mine = Vec::new();
+        // The least loaded shard, lowest first on ties: a min-heap of (load, shard).
+        let mut load: std::collections::BinaryHeap<std::cmp::Reverse<(u64, usize)>> =
+            (0..m).map(|s| std::cmp::Reverse((0, s))).collect();
+        let mut shards = vec![Vec::new(); m];
         for i in order {
-            let (s, _) = load
-                .iter()
-                .enumerate()
-                .min_by_key(|&(s, &l)| (l, s))
-                .expect("at least one shard");
-            load[s] += self.runs[i].cost();
-            if s == k {
-                mine.push(i);
-            }
+            let std::cmp::Reverse((l, s)) = load.pop().expect("at least one shard");
+            shards[s].push(i);
+            load.push(std::cmp::Reverse((l + self.runs[i].cost(), s)));
         }
-        mine.sort_unstable();
-        mine
+        for s in &mut shards {
+            s.sort_unstable();
+        }
+        shards
     }
 
     fn record(&self) -> Record {

@@ -95,8 +95,8 @@ pub type Hook<'a> = &'a mut dyn FnMut(&mut CellsMut<'_>);
 
 /// The scene's substrate, averaged, and the tiles in its averaging disk (none for
 /// other scenes). Drawn from the scene's own stream, so a resumed run redraws it
-/// instead of saving it.
-fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
+/// instead of saving it (and a figure redraws it from the run's scene).
+pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
     if scene.disorder.kind != DisorderKind::Substrate {
         return (None, 0);
     }
