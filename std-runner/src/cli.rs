@@ -130,9 +130,9 @@ enum Command {
         #[arg(long)]
         fr_star: Option<f64>,
     },
-    /// Regenerates a figure of the study: runs or resumes its sweeps, merges,
-    /// analyses and draws, into OUT/FIGURE/SCALE/ (sweeps/, analysis/, figures/,
-    /// caption.md saying what the scale cut).
+    /// Regenerates a figure of the study: runs or resumes its sweeps (into
+    /// OUT/sweeps/SCALE/), merges, analyses and draws (into OUT/FIGURE/SCALE/:
+    /// analysis/, figures/, caption.md saying what the scale cut).
     Reproduce {
         /// The figure (`--list` names them).
         #[arg(required_unless_present = "list")]

@@ -4,8 +4,9 @@
 //! A figure's sweeps are the paper-scale files of `examples/sweeps/` (compiled in,
 //! so the binary alone reproduces). The smaller scales derive from them by fixed
 //! rules ([`Scale::cut`]), and each figure's caption lists what they cut. A figure
-//! runs (or resumes) its sweeps into `OUT/FIGURE/SCALE/sweeps/`, merges each to its
-//! `table.csv`, analyses them together into `analysis/` and draws `figures/`.
+//! runs (or resumes) its sweeps into `OUT/sweeps/SCALE/NAME/` (shared between
+//! figures), merges each to its `table.csv`, analyses them together into
+//! `OUT/FIGURE/SCALE/analysis/` and draws `OUT/FIGURE/SCALE/figures/`.
 
 use crate::analyze::{self, Options, Report};
 use crate::cluster;
@@ -276,6 +277,12 @@ pub struct Reproduced {
     pub notes: Vec<String>,
 }
 
+/// A sweep's folder, `OUT/sweeps/SCALE/NAME`: shared by the figures that use the
+/// same sweep (tension and substrate-pictures), so it runs once.
+fn sweep_dir(opts: &ReproduceOptions, name: &str) -> PathBuf {
+    opts.out.join("sweeps").join(opts.scale.name()).join(name)
+}
+
 /// Runs or resumes a figure's sweeps, then merges, analyses and plots. A full
 /// scale figure only prints its cost (or writes SLURM jobs) unless `yes`.
 pub fn reproduce(
@@ -304,7 +311,7 @@ pub fn reproduce(
             let all: Vec<usize> = (0..expanded.runs.len()).collect();
             seconds += cluster::estimate_seconds(expanded, &all)?;
             if opts.slurm {
-                let dir = folder.join("sweeps").join(s.name);
+                let dir = sweep_dir(opts, s.name);
                 let line = cluster::write_slurm(expanded, text, &[], &dir, None, None)?;
                 say(&line);
             }
@@ -327,7 +334,7 @@ pub fn reproduce(
     let mut tables = Vec::new();
     let mut failed = Vec::new();
     for (s, _, expanded) in &sweeps {
-        let dir = folder.join("sweeps").join(s.name);
+        let dir = sweep_dir(opts, s.name);
         say(&format!(
             "{}: sweep {} ({} runs) -> {}",
             fig.name,
