@@ -283,15 +283,57 @@ fn percolation(r: &Report, def: &str) -> Result<Box<dyn Saved>> {
             above = above.series(Series::markers(&label, dots).color(k));
         }
     }
+    let mut above = above;
+    if let Some(b) = r.betas.iter().find(|b| b.definition == def) {
+        let dx: Vec<f64> = obs
+            .iter()
+            .filter(|p| p.scene.cells == b.cells)
+            .map(|p| p.get(&format!("f_r_{def}")).0 - b.fr_star)
+            .filter(|d| *d > 0.0)
+            .collect();
+        let lo = dx.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = dx.iter().copied().fold(0.0, f64::max);
+        let line = (0..=20)
+            .map(|k| {
+                let x = lo * (hi / lo).powf(k as f64 / 20.0);
+                Dot::new(x, (b.ln_amplitude + b.beta.value * x.ln()).exp())
+            })
+            .collect();
+        above = above.series(Series::line(
+            &format!(
+                "β = {:.3} ± {:.3} (N = {})",
+                b.beta.value, b.beta.se, b.cells
+            ),
+            line,
+        ));
+    }
     let above = above
         .legend(Some(Corner::LowerRight))
         .inset(chi, Corner::UpperLeft);
-    let shift_chart = Chart::new(
+    let mut shift_chart = Chart::new(
         "Peak of χ against N^(−3/8)",
         Axis::linear("N^(−3/8)"),
         Axis::linear("f_r*"),
     )
     .series(Series::markers("f_r*(N)", shift));
+    if let Some(e) = r.extrapolations.iter().find(|e| e.definition == def) {
+        let xmax = e
+            .cells
+            .iter()
+            .map(|&n| (n as f64).powf(-3.0 / 8.0))
+            .fold(0.0, f64::max);
+        let line = [0.0, xmax]
+            .iter()
+            .map(|&x| Dot::new(x, e.fr_star_infinite.value + e.a.value * x))
+            .collect();
+        shift_chart = shift_chart.series(Series::line(
+            &format!(
+                "f_r*(∞) = {:.3} ± {:.3}",
+                e.fr_star_infinite.value, e.fr_star_infinite.se
+            ),
+            line,
+        ));
+    }
     Ok(Box::new(Grid {
         panels: vec![above, phi, shift_chart],
         columns: 3,

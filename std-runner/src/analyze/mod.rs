@@ -59,6 +59,40 @@ pub struct Peak {
     pub fr_star_se: f64,
 }
 
+/// A family's thresholds extrapolated over N: `f_r*(N) = f_r* + a N^(-1/(2 nu))`.
+#[derive(Clone, Debug)]
+pub struct Extrapolation {
+    /// The family without its N.
+    pub family: String,
+    /// `pref` or `shape`.
+    pub definition: String,
+    /// The N fitted.
+    pub cells: Vec<u64>,
+    /// f_r* at infinite N.
+    pub fr_star_infinite: Estimate,
+    /// The amplitude a.
+    pub a: Estimate,
+}
+
+/// The fit `phi = A (f_r - f_r*)^beta` at a family's largest N.
+#[derive(Clone, Debug)]
+pub struct Beta {
+    /// The family.
+    pub family: String,
+    /// `pref` or `shape`.
+    pub definition: String,
+    /// Its N.
+    pub cells: u64,
+    /// The exponent.
+    pub beta: Estimate,
+    /// ln A.
+    pub ln_amplitude: f64,
+    /// The threshold used (the chi peak at this N).
+    pub fr_star: f64,
+    /// Points in the fit.
+    pub points: usize,
+}
+
 /// Everything `analyze` derives.
 pub struct Report {
     /// The points.
@@ -71,6 +105,10 @@ pub struct Report {
     pub collapses: Vec<Option<collapse::Collapse>>,
     /// The chi peaks.
     pub peaks: Vec<Peak>,
+    /// The thresholds extrapolated to infinite N.
+    pub extrapolations: Vec<Extrapolation>,
+    /// The exponents beta.
+    pub betas: Vec<Beta>,
     /// The onsets per family (same order), with the f_r* used and where it came from.
     pub onsets: Vec<Option<(onset::Onset, f64, String)>>,
     /// Notes on what could not be derived and why.
@@ -220,12 +258,13 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             .name()
             .replace(" N=0", "");
             if let Some((inf, a)) = percolation::extrapolate(&t) {
-                extrapolations.push(json!({
-                    "family": base, "definition": def,
-                    "form": format!("f_r*(N) = f_r* + a N^(-1/(2 nu)), nu = 4/3, weighted least squares over N = {:?}", t.iter().map(|x| x.0).collect::<Vec<_>>()),
-                    "fr_star_infinite": inf.value, "fr_star_infinite_se": inf.se,
-                    "a": a.value, "a_se": a.se,
-                }));
+                extrapolations.push(Extrapolation {
+                    family: base,
+                    definition: def.into(),
+                    cells: t.iter().map(|x| x.0).collect(),
+                    fr_star_infinite: inf,
+                    a,
+                });
             }
             // Beta at the largest N, above its own threshold.
             let (n, thr) = *t.iter().max_by_key(|x| x.0).expect("not empty");
@@ -233,12 +272,15 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             let m: Vec<&Point> = members(g).into_iter().filter(observed).collect();
             let pts = sampled(&m, &format!("f_r_{def}"), &format!("phi_{def}"));
             match percolation::beta(&pts, thr, opts.beta_width) {
-                Some((b, used)) => betas.push(json!({
-                    "family": g.name(), "definition": def, "beta": b.value, "beta_se": b.se,
-                    "points": used, "fr_star": thr.value,
-                    "method": format!("weighted least squares of ln phi on ln(f_r - f_r*) for 0 < f_r - f_r* <= {}; error: parametric bootstrap of phi and f_r*", opts.beta_width),
-                    "random_percolation": 5.0 / 36.0,
-                })),
+                Some((b, ln_a, used)) => betas.push(Beta {
+                    family: g.name(),
+                    definition: def.into(),
+                    cells: n,
+                    beta: b,
+                    ln_amplitude: ln_a,
+                    fr_star: thr.value,
+                    points: used,
+                }),
                 None => notes.push(format!(
                     "{}: fewer than three points above f_r* = {:.4}, so no beta ({def})",
                     g.name(),
@@ -294,8 +336,18 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             "method": format!("mean squared residual of ln(D/sigma) about a local linear smoother (Gaussian kernel, width {} in f_r) through the other sigma curves; p0* scanned over {lo}..{hi} and refined by a parabola; error: bootstrap over each point's samples", collapse::BANDWIDTH),
         }))).collect::<Vec<_>>(),
         "percolation": peaks,
-        "extrapolation": extrapolations,
-        "beta": betas,
+        "extrapolation": extrapolations.iter().map(|e| json!({
+            "family": e.family, "definition": e.definition,
+            "form": format!("f_r*(N) = f_r* + a N^(-1/(2 nu)), nu = 4/3, weighted least squares over N = {:?}", e.cells),
+            "fr_star_infinite": e.fr_star_infinite.value, "fr_star_infinite_se": e.fr_star_infinite.se,
+            "a": e.a.value, "a_se": e.a.se,
+        })).collect::<Vec<_>>(),
+        "beta": betas.iter().map(|b| json!({
+            "family": b.family, "definition": b.definition, "beta": b.beta.value, "beta_se": b.beta.se,
+            "points": b.points, "fr_star": b.fr_star,
+            "method": format!("weighted least squares of ln phi on ln(f_r - f_r*) for 0 < f_r - f_r* <= {}; error: parametric bootstrap of phi and f_r*", opts.beta_width),
+            "random_percolation": 5.0 / 36.0,
+        })).collect::<Vec<_>>(),
         "onset": families.iter().zip(&onsets).filter_map(|(f, o)| o.as_ref().map(|(o, fr, source)| json!({
             "family": f.name(), "fr_star": fr, "fr_star_from": source,
             "line": "p0bar_c = c0 + c1 sigma", "c0": o.c0.value, "c0_se": o.c0.se,
@@ -310,6 +362,8 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
         families,
         collapses,
         peaks,
+        extrapolations,
+        betas,
         onsets,
         notes,
         json,

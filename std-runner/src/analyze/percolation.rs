@@ -131,9 +131,10 @@ pub fn extrapolate(thresholds: &[(u64, Estimate)]) -> Option<(Estimate, Estimate
 
 /// The exponent of `phi = A (f_r - f_r*)^beta` above the threshold, fitted on log
 /// axes to the points with `0 < f_r - f_r* <= width`; with a bootstrap error that
-/// redraws the points and f_r*. Needs three points above the threshold.
-pub fn beta(points: &[Sampled], threshold: Estimate, width: f64) -> Option<(Estimate, usize)> {
-    let fit = |pts: &[Sampled], t: f64| -> Option<(f64, usize)> {
+/// redraws the points and f_r*: `(beta, ln A, points used)`. Needs three points
+/// above the threshold.
+pub fn beta(points: &[Sampled], threshold: Estimate, width: f64) -> Option<(Estimate, f64, usize)> {
+    let fit = |pts: &[Sampled], t: f64| -> Option<(f64, f64, usize)> {
         let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
         for p in pts {
             let dx = p.x - t;
@@ -147,9 +148,9 @@ pub fn beta(points: &[Sampled], threshold: Estimate, width: f64) -> Option<(Esti
         if xs.len() < 3 {
             return None;
         }
-        least_squares(&xs, &ys, &ws, |x| [1.0, x]).map(|(c, _)| (c[1], xs.len()))
+        least_squares(&xs, &ys, &ws, |x| [1.0, x]).map(|(c, _)| (c[1], c[0], xs.len()))
     };
-    let (value, used) = fit(points, threshold.value)?;
+    let (value, ln_a, used) = fit(points, threshold.value)?;
     let mut rng = bootstrap_stream(3);
     let mut draw = points.to_vec();
     let boots: Vec<f64> = (0..REPLICATES)
@@ -167,6 +168,7 @@ pub fn beta(points: &[Sampled], threshold: Estimate, width: f64) -> Option<(Esti
             value,
             se: spread(&boots),
         },
+        ln_a,
         used,
     ))
 }
@@ -263,7 +265,7 @@ mod tests {
                 value: fr_star + t_se * rng.normal(),
                 se: t_se,
             };
-            let (b, used) = beta(&pts, t, 1.0).unwrap();
+            let (b, _, used) = beta(&pts, t, 1.0).unwrap();
             assert!(used >= 9, "{used}");
             within2 += usize::from((b.value - beta_true).abs() < 2.0 * b.se);
         }
