@@ -283,7 +283,6 @@ fn percolation(r: &Report, def: &str) -> Result<Box<dyn Saved>> {
             above = above.series(Series::markers(&label, dots).color(k));
         }
     }
-    let mut above = above;
     if let Some(b) = r.betas.iter().find(|b| b.definition == def) {
         let dx: Vec<f64> = obs
             .iter()
