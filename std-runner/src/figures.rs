@@ -10,11 +10,33 @@ use crate::plot::{
     Axis, Chart, ColorScale, Corner, FieldView, Figure, Grid, Heatmap, Line, Point as Dot, Series,
     TissueView, save, voronoi_polygons,
 };
-use crate::reproduce::{Inputs, Scale};
 use crate::simulation::substrate_of;
 use anyhow::{Context as _, Result, bail};
 use confluent_core::PeriodicBox;
 use std::path::{Path, PathBuf};
+
+/// What a figure's drawing gets.
+pub struct Inputs<'a> {
+    /// N of the box the substrate's statistics are measured on.
+    pub substrate_cells: usize,
+    /// The analysis of the figure's tables.
+    pub report: Option<&'a Report>,
+    /// The sweeps' folders by name.
+    pub sweeps: Vec<(&'static str, PathBuf)>,
+    /// Where the images go.
+    pub out: PathBuf,
+}
+
+impl Inputs<'_> {
+    /// The folder of the sweep named `name`.
+    pub fn sweep(&self, name: &str) -> Result<&Path> {
+        self.sweeps
+            .iter()
+            .find(|s| s.0 == name)
+            .map(|s| s.1.as_path())
+            .with_context(|| format!("the figure has no sweep `{name}`"))
+    }
+}
 
 /// Draws the figure `name` into `ctx.out`; the images written (PNG and SVG each).
 pub fn draw(name: &str, ctx: &Inputs) -> Result<Vec<PathBuf>> {
@@ -620,9 +642,9 @@ fn tension(ctx: &Inputs, sweep: &str) -> Result<Box<dyn Saved>> {
 
 /// The averaged substrate's sd against xi, next to sigma/sqrt(n), and its
 /// correlation length (where the autocorrelation along a row falls to 1/e), for
-/// sigma = 0.184 on the box of N cells (64 at smoke scale, else 1024).
+/// sigma = 0.184 on the box of `ctx.substrate_cells` cells.
 fn substrate_stats(ctx: &Inputs) -> Result<Box<dyn Saved>> {
-    let cells = if ctx.scale == Scale::Smoke { 64 } else { 1024 };
+    let cells = ctx.substrate_cells;
     let sigma = 0.184;
     let mut csv = String::from("xi,disk_tiles,sd,sigma_over_sqrt_n,correlation_length\n");
     let (mut sd, mut predicted, mut length) = (Vec::new(), Vec::new(), Vec::new());

@@ -8,8 +8,9 @@
 //! figures), merges each to its `table.csv`, analyses them together into
 //! `OUT/FIGURE/SCALE/analysis/` and draws `OUT/FIGURE/SCALE/figures/`.
 
-use crate::analyze::{self, Options, Report};
+use crate::analyze::{self, Options};
 use crate::cluster;
+use crate::figures::Inputs;
 use crate::sweep::{self, Sweep, SweepOptions};
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -372,7 +373,7 @@ pub fn reproduce(
     std::fs::create_dir_all(&figures_dir)
         .with_context(|| format!("creating {}", figures_dir.display()))?;
     let ctx = Inputs {
-        scale: opts.scale,
+        substrate_cells: if opts.scale == Scale::Smoke { 64 } else { 1024 },
         report: report.as_ref(),
         sweeps: tables.iter().map(|t| (t.0, t.2.clone())).collect(),
         out: figures_dir,
@@ -391,29 +392,6 @@ pub fn reproduce(
         failed,
         notes,
     }))
-}
-
-/// What a figure's drawing gets.
-pub struct Inputs<'a> {
-    /// The scale (captions and sizes).
-    pub scale: Scale,
-    /// The analysis of the figure's tables.
-    pub report: Option<&'a Report>,
-    /// The sweeps' folders by name.
-    pub sweeps: Vec<(&'static str, PathBuf)>,
-    /// Where the images go.
-    pub out: PathBuf,
-}
-
-impl Inputs<'_> {
-    /// The folder of the sweep named `name`.
-    pub fn sweep(&self, name: &str) -> Result<&Path> {
-        self.sweeps
-            .iter()
-            .find(|s| s.0 == name)
-            .map(|s| s.1.as_path())
-            .with_context(|| format!("the figure has no sweep `{name}`"))
-    }
 }
 
 /// Refuses what cannot be reproduced at all (used before any work).
