@@ -60,6 +60,7 @@ pub fn draw(name: &str, ctx: &Inputs) -> Result<Vec<PathBuf>> {
                 "collapse",
             )?;
             put(&|| snapshots(ctx, "fig2_collapse"), "snapshots")?;
+            put(&|| rigid_fraction_check(report(ctx)?), "f_r_check")?;
         }
         "percolation" => {
             for def in ["pref", "shape"] {
@@ -233,6 +234,43 @@ fn collapse_chart(r: &Report, points: &[&Point], name: &str, inset: bool) -> Res
             .inset(inner, Corner::UpperRight);
     }
     Ok(chart)
+}
+
+/// The measured rigid fraction (both definitions) against the Gaussian's
+/// prediction, with the line of equality.
+fn rigid_fraction_check(r: &Report) -> Result<Box<dyn Saved>> {
+    let mut chart = Chart::new(
+        "Rigid fraction: measured against predicted",
+        Axis::linear("f_r predicted, ½ erfc((⟨p₀⟩ − p0*) / (√2 sd))"),
+        Axis::linear("f_r measured"),
+    )
+    .series(Series::line(
+        "equality",
+        vec![Dot::new(0.0, 0.0), Dot::new(1.0, 1.0)],
+    ));
+    for (k, def) in ["pref", "shape"].into_iter().enumerate() {
+        let dots: Vec<Dot> = r
+            .points
+            .iter()
+            .filter(|p| p.get(&format!("f_r_{def}")).0.is_finite())
+            .map(|p| {
+                let s = &p.scene;
+                let (f, e) = p.get(&format!("f_r_{def}"));
+                Dot::new(
+                    crate::analyze::stats::rigid_fraction(s.p0bar, s.sd, s.threshold),
+                    f,
+                )
+                .y_err(e)
+            })
+            .collect();
+        let label = if def == "pref" {
+            "p₀ < p0*"
+        } else {
+            "p < p0*"
+        };
+        chart = chart.series(Series::markers(label, dots).color(k + 1));
+    }
+    Ok(Box::new(chart.legend(Some(Corner::UpperLeft))))
 }
 
 /// Percolation for one definition: phi against f_r - f_r* (log axes) with chi as

@@ -348,6 +348,17 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             "method": format!("weighted least squares of ln phi on ln(f_r - f_r*) for 0 < f_r - f_r* <= {}; error: parametric bootstrap of phi and f_r*", opts.beta_width),
             "random_percolation": 5.0 / 36.0,
         })).collect::<Vec<_>>(),
+        "f_r_check": families.iter().filter_map(|f| {
+            // The measured rigid fraction (by preference) against the Gaussian's.
+            let d: Vec<f64> = points.iter().filter(|p| p.scene.family() == *f && p.get("f_r_pref").0.is_finite())
+                .map(|p| p.get("f_r_pref").0 - stats::rigid_fraction(p.scene.p0bar, p.scene.sd, p.scene.threshold)).collect();
+            (!d.is_empty()).then(|| json!({
+                "family": f.name(), "points": d.len(),
+                "mean_difference": d.iter().sum::<f64>() / d.len() as f64,
+                "largest_difference": d.iter().fold(0.0_f64, |m, x| if x.abs() > m.abs() { *x } else { m }),
+                "what": "measured f_r_pref minus the predicted (1/2) erfc((p0bar - p0*) / (sqrt 2 sd))",
+            }))
+        }).collect::<Vec<_>>(),
         "onset": families.iter().zip(&onsets).filter_map(|(f, o)| o.as_ref().map(|(o, fr, source)| json!({
             "family": f.name(), "fr_star": fr, "fr_star_from": source,
             "line": "p0bar_c = c0 + c1 sigma", "c0": o.c0.value, "c0_se": o.c0.se,
