@@ -17,6 +17,30 @@ pub struct Scene {
     pub run: RunConfig,
     /// What is measured beyond the MSD, q and the energy.
     pub observe: ObserveConfig,
+    /// What the run writes beyond its final state.
+    pub output: OutputConfig,
+}
+
+/// Per-cell fields a trajectory frame may hold beyond positions and images; the
+/// cluster labels need the rigidity observers.
+pub const TRAJECTORY_FIELDS: [&str; 6] = [
+    "p0",
+    "area",
+    "perimeter",
+    "theta",
+    "cluster_pref",
+    "cluster_shape",
+];
+
+/// `[output]`: the trajectory (off by default: nothing of it runs).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// Production steps between frames of `trajectory.gsd` (0: no trajectory).
+    pub trajectory_every: u64,
+    /// Per-cell fields in every frame beyond positions and images (of
+    /// [`TRAJECTORY_FIELDS`]).
+    pub trajectory_fields: Vec<String>,
 }
 
 /// `[observe]`: the rigidity observers (off by default: nothing of them runs).
@@ -196,6 +220,7 @@ impl Default for Scene {
             disorder: Disorder::default(),
             run: RunConfig::default(),
             observe: ObserveConfig::default(),
+            output: OutputConfig::default(),
         }
     }
 }
@@ -561,6 +586,75 @@ impl Scene {
             ),
             self.value_of(key),
         )?;
+        self.validate_output(&c)
+    }
+
+    fn validate_output(&self, c: &Checker<'_>) -> Result<()> {
+        let (o, r) = (&self.output, &self.run);
+        let every = o.trajectory_every;
+        let key = c.blame(&["output.trajectory_every", "run.steps"]);
+        c.check(
+            every <= r.steps && (every == 0 || r.steps.is_multiple_of(every)),
+            key,
+            &format!(
+                "output.trajectory_every = {every} must be 0 (no trajectory) or divide run.steps = {}, so that frames are evenly spaced and the last is the final state",
+                r.steps
+            ),
+            self.value_of(key),
+        )?;
+        let fields = &o.trajectory_fields;
+        let shown = self.value_of("output.trajectory_fields");
+        let key = "output.trajectory_fields";
+        if let Some(f) = fields
+            .iter()
+            .find(|f| !TRAJECTORY_FIELDS.contains(&f.as_str()))
+        {
+            bail!(
+                "`{key}` = {shown}{}: `{f}` is not a field; the fields are {}",
+                c.prov.origin(key),
+                TRAJECTORY_FIELDS.join(", ")
+            );
+        }
+        if let Some(f) = fields
+            .iter()
+            .enumerate()
+            .find_map(|(i, f)| fields[..i].contains(f).then_some(f))
+        {
+            bail!(
+                "`{key}` = {shown}{}: `{f}` is given twice",
+                c.prov.origin(key)
+            );
+        }
+        c.check(
+            fields.is_empty() || every > 0,
+            c.blame(&[key, "output.trajectory_every"]),
+            "the fields go into trajectory frames, and output.trajectory_every = 0 writes none: set output.trajectory_every",
+            &shown,
+        )?;
+        let clusters = fields.iter().any(|f| f.starts_with("cluster_"));
+        c.check(
+            !clusters || self.observe.rigidity,
+            c.blame(&[key, "observe.rigidity"]),
+            "the cluster labels come from the rigidity observers: set observe.rigidity = true",
+            &shown,
+        )?;
+        let key_every = c.blame(&["output.trajectory_every", "observe.every", key]);
+        c.check(
+            !clusters || every.is_multiple_of(self.observe.every),
+            key_every,
+            &format!(
+                "the cluster labels exist at observations only: output.trajectory_every = {every} must be a multiple of observe.every = {}",
+                self.observe.every
+            ),
+            self.value_of(key_every),
+        )?;
+        let geometry = fields.iter().any(|f| f == "area" || f == "perimeter");
+        c.check(
+            !geometry || self.has_mechanics(),
+            c.blame(&[key, "tissue.area_modulus", "tissue.perimeter_modulus"]),
+            "areas and perimeters are not measured in an active gas (tissue.area_modulus = tissue.perimeter_modulus = 0)",
+            &shown,
+        )?;
         Ok(())
     }
 
@@ -642,7 +736,7 @@ impl Scene {
             }
             if !known.contains_key(section) {
                 bail!(
-                    "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder], [run] and [observe])"
+                    "scene file: unknown key `{section}` (the sections are [tissue], [motility], [disorder], [run], [observe] and [output])"
                 );
             }
             let Some(keys) = v.as_table() else {
@@ -720,6 +814,16 @@ fn parse_value(raw: &str, default: &toml::Value) -> Result<toml::Value> {
         (toml::Value::Integer(_), _, Some(x)) => integral(x)
             .map(toml::Value::Integer)
             .ok_or_else(|| anyhow!("expected a whole number from 0 to 2^63 - 1, got {raw}"))?,
+        // A list of words as people write them: `p0,area`.
+        (toml::Value::Array(_), Some(v @ toml::Value::Array(_)), _) => v,
+        (toml::Value::Array(_), _, _) => toml::Value::Array(
+            raw.trim_matches('"')
+                .split(',')
+                .map(str::trim)
+                .filter(|w| !w.is_empty())
+                .map(|w| toml::Value::String(w.to_string()))
+                .collect(),
+        ),
         (_, Some(v), _) => v,
         (_, None, _) => bail!("`{raw}` is not a value (numbers as 0.01, words as cell)"),
     })

@@ -4,6 +4,7 @@ pub mod analyze;
 pub mod cli;
 pub mod cluster;
 pub mod config;
+pub mod gsd;
 pub mod io;
 pub mod output;
 pub mod run;
@@ -11,5 +12,6 @@ pub mod simulation;
 pub mod substrate;
 pub mod sweep;
 pub mod tissue;
+pub mod trajectory;
 
 pub use tissue::Tissue;

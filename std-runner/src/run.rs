@@ -3,6 +3,7 @@
 use crate::config::Scene;
 use crate::output::{is_temporary_of, npy_f64, npy_i32, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
+use crate::trajectory::Trajectory;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use std::io::{IsTerminal, Write};
@@ -118,7 +119,7 @@ const FAILED: &str = "failed.json";
 const LOCK: &str = ".lock";
 
 /// Every file a run writes; a folder holding anything else is not a run of ours.
-const RUN_FILES: [&str; 13] = [
+const RUN_FILES: [&str; 14] = [
     SCENE,
     SUMMARY,
     CHECKPOINT,
@@ -132,6 +133,7 @@ const RUN_FILES: [&str; 13] = [
     "observables.csv",
     "cluster_pref.npy",
     "cluster_shape.npy",
+    crate::trajectory::FILE,
 ];
 
 /// What an output folder holds.
@@ -333,6 +335,13 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             Simulation::new_reporting(scene, &report).inspect_err(|e| record_failure(out, 0, e))?;
         (sim, 0.0)
     };
+    // Opened once the run's state is known: a resumed run's file is cut back to the
+    // frames its checkpoint follows.
+    let mut trajectory = if opts.resume {
+        Trajectory::resume(out, &sim.scene, sim.step)?
+    } else {
+        Trajectory::create(out, &sim.scene)?
+    };
     let total = sim.total_steps() + 1;
     let every = match sim.scene.run.checkpoint_every {
         0 => u64::MAX,
@@ -344,8 +353,13 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     while !sim.is_done() {
         let chunk = (total / 200).clamp(1, 10_000);
         let next_cp = (sim.step / every + 1).saturating_mul(every);
-        let target = (sim.step + chunk).min(next_cp).min(total);
-        if let Err(e) = sim.run_until(target, &mut hook) {
+        // At most one frame is held in memory: the run stops right after taking it.
+        let next_frame = sim.next_frame_step().map_or(u64::MAX, |s| s + 1);
+        let target = (sim.step + chunk).min(next_cp).min(total).min(next_frame);
+        let ran = sim.run_until(target, &mut hook);
+        // The frames taken before a failure are kept too.
+        let written = write_frames(&mut sim, trajectory.as_mut());
+        if let Err(e) = ran.and(written) {
             progress.finish();
             record_failure(out, sim.step, &e);
             let kept = match checkpoint_step(out) {
@@ -362,6 +376,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         }
         progress.update(sim.step);
         if sim.step == next_cp && !sim.is_done() {
+            if let Some(t) = &trajectory {
+                t.sync()?;
+            }
             checkpoint(out, &sim, wall + start.elapsed().as_secs_f64())?;
         }
     }
@@ -369,6 +386,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     wall += start.elapsed().as_secs_f64();
     let summary = summarize(&sim, wall);
     write_outputs(out, &sim)?;
+    if let Some(t) = trajectory.take() {
+        t.sync()?;
+    }
     checkpoint(out, &sim, wall)?;
     // The summary is written last: its presence marks the run finished.
     write_atomic(
@@ -383,6 +403,16 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     }
     drop(lock);
     Ok(Outcome::Ran(Box::new(summary)))
+}
+
+/// Appends the frames the simulation took to the trajectory.
+fn write_frames(sim: &mut Simulation, trajectory: Option<&mut Trajectory>) -> Result<()> {
+    if let Some(t) = trajectory {
+        for f in sim.frames.drain(..) {
+            t.write(&f)?;
+        }
+    }
+    Ok(())
 }
 
 /// Takes the folder's lock for the life of the returned file, so that two

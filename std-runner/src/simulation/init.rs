@@ -77,6 +77,7 @@ impl Simulation {
                 .rigidity
                 .then(|| Observers::new(&scene.observe, n)),
             observed: Observers::empty(&scene.observe),
+            frames: Vec::new(),
             scene,
         })
     }

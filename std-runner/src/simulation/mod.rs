@@ -14,7 +14,7 @@ mod state;
 pub use observe::{Averages, Histogram, Observed, Observers, Row};
 
 pub use fit::fit_diffusion;
-pub use sample::Sample;
+pub use sample::{Sample, Snapshot};
 pub use state::State;
 
 use crate::config::{DisorderKind, Scene};
@@ -27,7 +27,7 @@ use confluent_core::dynamics::{
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::{Dynamics, Stepper};
 use confluent_core::{CellsMut, Moduli};
-use sample::sample;
+use sample::{sample, snapshot};
 use serde::{Deserialize, Serialize};
 
 /// Mesh maintenance counters.
@@ -76,6 +76,9 @@ pub struct Simulation {
     pub observers: Option<Observers>,
     /// What they observed so far.
     pub observed: Observed,
+    /// Trajectory frames taken and not yet written (`output.trajectory_every`); the
+    /// host drains them after each [`Simulation::run_until`].
+    pub frames: Vec<Snapshot>,
 }
 
 /// The scene's elastic moduli.
@@ -125,6 +128,19 @@ impl Simulation {
     /// Total steps of the run: relaxation plus production.
     pub fn total_steps(&self) -> u64 {
         self.scene.run.relax_steps + self.scene.run.steps
+    }
+
+    /// The step (counted as [`Simulation::step`]) whose state the next trajectory
+    /// frame holds, if any is left: `run_until(s + 1)` takes it.
+    pub fn next_frame_step(&self) -> Option<u64> {
+        let every = self.scene.output.trajectory_every;
+        let relax = self.scene.run.relax_steps;
+        if every == 0 {
+            return None;
+        }
+        let done = self.step.saturating_sub(relax);
+        let s = relax + done.div_ceil(every) * every;
+        (s <= self.total_steps()).then_some(s)
     }
 
     /// Whether the run has taken all its steps and its last sample.
@@ -197,6 +213,13 @@ impl Simulation {
     ) -> Result<()> {
         let (relax, total) = (self.scene.run.relax_steps, self.total_steps());
         let (every, observe_every) = (self.scene.run.msd_every, self.scene.observe.every);
+        let frame_every = self.scene.output.trajectory_every;
+        let frame_labels = self
+            .scene
+            .output
+            .trajectory_fields
+            .iter()
+            .any(|f| f.starts_with("cluster_"));
         let unit = self.scene.tissue.preferred_area.sqrt();
         let dt = self.scene.run.dt;
         let relaxation = production.with_max_move(self.scene.run.relax_max_move * unit);
@@ -215,6 +238,10 @@ impl Simulation {
             let observe = self.observers.is_some()
                 && s >= relax
                 && ((s - relax).is_multiple_of(observe_every) || s == total);
+            let frame = frame_every > 0 && s >= relax && (s - relax).is_multiple_of(frame_every);
+            // A frame's labels are observed with it (validation puts every frame
+            // on an observation).
+            let labels = frame && frame_labels;
             let t = (s.saturating_sub(relax)) as f64 * dt;
             let report = if s == total {
                 // The final state: measured and sampled, not moved.
@@ -235,11 +262,18 @@ impl Simulation {
                     let (c, bx) = (tissue.cells.view(), tissue.bx);
                     obs.observe(true, t, &tissue.mesh, &bx, &c, unit, &mut self.observed)?;
                 }
+                if frame {
+                    let labels = self.observers.as_ref().map(|o| &o.labels);
+                    let c = tissue.cells.view();
+                    let f = snapshot(&self.scene, &c, &self.motion, labels, k);
+                    self.frames.push(f);
+                }
                 report
             } else {
                 let stepper = if s < relax { &relaxation } else { &production };
                 let (scene, samples, moduli) = (&self.scene, &mut self.samples, self.tissue.moduli);
                 let (observers, observed) = (&mut self.observers, &mut self.observed);
+                let frames = &mut self.frames;
                 let bx = self.tissue.bx;
                 let mut failed = None;
                 let mut motion = self.motion.view_mut();
@@ -251,8 +285,12 @@ impl Simulation {
                             }
                             if let (true, Some(obs)) = (observe, observers.as_mut()) {
                                 failed = obs
-                                    .observe(false, t, mesh, &bx, &c.view(), unit, observed)
+                                    .observe(labels, t, mesh, &bx, &c.view(), unit, observed)
                                     .err();
+                            }
+                            if frame {
+                                let labels = observers.as_ref().map(|o| &o.labels);
+                                frames.push(snapshot(scene, &c.view(), m, labels, s - relax));
                             }
                             hook(c);
                         });

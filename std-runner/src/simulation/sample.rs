@@ -54,3 +54,59 @@ pub(super) fn sample<M: AsRef<[f64]>>(
         energy,
     }
 }
+
+/// A trajectory frame as production records it: the state `step` production steps
+/// in, at full precision (the trajectory writer rounds it for the file).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Production steps done.
+    pub step: u64,
+    /// Positions, wrapped into the box.
+    pub x: Vec<f64>,
+    /// Positions, wrapped into the box.
+    pub y: Vec<f64>,
+    /// Unwrapped displacements since the start of production.
+    pub dx: Vec<f64>,
+    /// Unwrapped displacements since the start of production.
+    pub dy: Vec<f64>,
+    /// The scene's `output.trajectory_fields`, in its order.
+    pub fields: Vec<(String, crate::gsd::Data)>,
+}
+
+/// The frame `k` production steps in, from the measured geometry, the motion and
+/// (for the cluster fields) the labels of this step's observation.
+pub(super) fn snapshot<M: AsRef<[f64]>>(
+    scene: &Scene,
+    cells: &CellsRef<'_>,
+    motion: &Motion<M>,
+    labels: Option<&[Vec<i32>; 2]>,
+    k: u64,
+) -> Snapshot {
+    use crate::gsd::Data;
+    let fields = scene
+        .output
+        .trajectory_fields
+        .iter()
+        .map(|f| {
+            let labels = || labels.expect("validated: cluster fields need the observers");
+            let data = match f.as_str() {
+                "p0" => Data::F64(cells.p0.to_vec()),
+                "area" => Data::F64(cells.area.to_vec()),
+                "perimeter" => Data::F64(cells.perimeter.to_vec()),
+                "theta" => Data::F64(motion.theta.as_ref().to_vec()),
+                "cluster_pref" => Data::I32(labels()[0].clone()),
+                "cluster_shape" => Data::I32(labels()[1].clone()),
+                other => unreachable!("validated: {other} is not a trajectory field"),
+            };
+            (f.clone(), data)
+        })
+        .collect();
+    Snapshot {
+        step: k,
+        x: cells.x.to_vec(),
+        y: cells.y.to_vec(),
+        dx: motion.dx.as_ref().to_vec(),
+        dy: motion.dy.as_ref().to_vec(),
+        fields,
+    }
+}

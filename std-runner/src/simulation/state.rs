@@ -166,12 +166,15 @@ impl Simulation {
             counters: state.counters,
             observers,
             observed,
+            frames: Vec::new(),
             scene,
         })
     }
 
     /// The state a checkpoint needs.
     pub fn state(&self) -> State {
+        // A checkpoint counts the frames written before it.
+        debug_assert!(self.frames.is_empty(), "trajectory frames left unwritten");
         let c = &self.tissue.cells;
         State {
             version: STATE_VERSION,
