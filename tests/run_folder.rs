@@ -316,3 +316,91 @@ fn a_folder_in_use_is_refused() {
     run(scene(&[]), &opts(&d, false, false)).unwrap();
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// A run killed after writing frames past its last checkpoint (and half a frame
+/// more) resumes with its trajectory cut back to the frames the checkpoint follows:
+/// it ends with every frame of the uninterrupted run once, bit for bit.
+#[test]
+fn a_resumed_run_continues_its_trajectory_without_repeating_a_frame() {
+    use confluent::gsd::Reader;
+    let (whole, cut) = (dir("traj-whole"), dir("traj-cut"));
+    let sc = scene(&[
+        "observe.rigidity=true",
+        "observe.every=20",
+        "output.trajectory_every=20",
+        "output.trajectory_fields=theta,p0,area,perimeter,cluster_pref,cluster_shape",
+    ]);
+    run(sc.clone(), &opts(&whole, false, false)).unwrap();
+    let file = |d: &Path| d.join("trajectory.gsd");
+    // Checkpointed after 250 steps (150 of production: frames 0 to 7 are before it).
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(250, &mut |_| {}).unwrap();
+    assert_eq!(part.frames.len(), 8);
+    part.frames.clear();
+    std::fs::create_dir_all(&cut).unwrap();
+    std::fs::write(cut.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(&cut, &part, 0.0).unwrap();
+    // Missing, the file cannot be continued.
+    let e = format!(
+        "{:#}",
+        run(sc.clone(), &opts(&cut, true, false)).err().unwrap()
+    );
+    assert!(
+        e.contains("trajectory.gsd is missing") && e.contains("8 frames"),
+        "{e}"
+    );
+    // The killed run had written every frame, and the data of one more.
+    let mut bytes = std::fs::read(file(&whole)).unwrap();
+    bytes.extend([0x5a; 1000]);
+    std::fs::write(file(&cut), &bytes).unwrap();
+    assert_eq!(Reader::open(&file(&cut)).unwrap().frames(), 21);
+    run(sc.clone(), &opts(&cut, true, false)).unwrap();
+    let (mut a, mut b) = (
+        Reader::open(&file(&whole)).unwrap(),
+        Reader::open(&file(&cut)).unwrap(),
+    );
+    assert_eq!((a.frames(), b.frames()), (21, 21));
+    for k in 0..21 {
+        let f = a.frame(k).unwrap();
+        assert_eq!(f.step, 20 * k);
+        assert_eq!(f, b.frame(k).unwrap(), "frame {k}");
+    }
+    let f = b.frame(20).unwrap();
+    let logged: Vec<&str> = f.log.keys().map(String::as_str).collect();
+    assert_eq!(
+        logged,
+        [
+            "particles/area",
+            "particles/cluster_pref",
+            "particles/cluster_shape",
+            "particles/p0",
+            "particles/perimeter",
+            "particles/theta"
+        ]
+    );
+    std::fs::remove_dir_all(&whole).unwrap();
+    std::fs::remove_dir_all(&cut).unwrap();
+}
+
+/// Without `output.trajectory_every` nothing of the trajectory runs: no file, and
+/// the other outputs are those of a run with one.
+#[test]
+fn a_trajectory_changes_no_other_output() {
+    let (plain, with) = (dir("traj-off"), dir("traj-on"));
+    run(scene(&[]), &opts(&plain, false, false)).unwrap();
+    run(
+        scene(&["output.trajectory_every=50", "output.trajectory_fields=p0"]),
+        &opts(&with, false, false),
+    )
+    .unwrap();
+    assert!(!plain.join("trajectory.gsd").exists());
+    for f in ["msd.csv", "positions.npy", "theta.npy", "area.npy"] {
+        assert_eq!(
+            std::fs::read(plain.join(f)).unwrap(),
+            std::fs::read(with.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    std::fs::remove_dir_all(&plain).unwrap();
+    std::fs::remove_dir_all(&with).unwrap();
+}

@@ -1052,6 +1052,87 @@ mod tests {
         assert!(e.starts_with("`tissue.preferred_area`"), "{e}");
     }
 
+    #[test]
+    fn output_keys_are_validated() {
+        let ok = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            Scene::with_overrides("", &sets).unwrap_or_else(|e| panic!("{sets:?}: {e:#}"))
+        };
+        let s = ok(&[
+            "output.trajectory_every=1000",
+            "output.trajectory_fields=p0, area",
+        ]);
+        assert_eq!(s.output.trajectory_fields, ["p0", "area"]);
+        let s = ok(&[
+            "output.trajectory_every=200",
+            r#"output.trajectory_fields=["theta","cluster_shape"]"#,
+            "observe.rigidity=true",
+        ]);
+        assert_eq!(Scene::from_toml(&s.to_toml()).unwrap(), s);
+        let e = err("", &["output.trajectory_every=300"]);
+        assert!(
+            e.starts_with("`output.trajectory_every` = 300 (from --set)")
+                && e.contains("divide run.steps = 200000"),
+            "{e}"
+        );
+        let e = err(
+            "",
+            &[
+                "output.trajectory_every=100",
+                "output.trajectory_fields=p0,speed",
+            ],
+        );
+        assert!(
+            e.starts_with(r#"`output.trajectory_fields` = ["p0", "speed"] (from --set): `speed` is not a field"#),
+            "{e}"
+        );
+        let e = err(
+            "",
+            &[
+                "output.trajectory_every=100",
+                "output.trajectory_fields=p0,p0",
+            ],
+        );
+        assert!(e.contains("`p0` is given twice"), "{e}");
+        let e = err("[output]\ntrajectory_fields = [\"p0\"]\n", &[]);
+        assert!(
+            e.starts_with("`output.trajectory_fields` = [\"p0\"] is out of range")
+                && e.contains("set output.trajectory_every"),
+            "{e}"
+        );
+        let e = err(
+            "",
+            &[
+                "output.trajectory_every=100",
+                "output.trajectory_fields=cluster_pref",
+            ],
+        );
+        assert!(e.contains("set observe.rigidity = true"), "{e}");
+        let e = err(
+            "",
+            &[
+                "output.trajectory_every=100",
+                "output.trajectory_fields=cluster_pref",
+                "observe.rigidity=true",
+                "observe.every=30",
+            ],
+        );
+        assert!(
+            e.starts_with("`output.trajectory_every` = 100 (from --set)")
+                && e.contains("multiple of observe.every = 30"),
+            "{e}"
+        );
+        let gas = [
+            "tissue.area_modulus=0",
+            "tissue.perimeter_modulus=0",
+            "output.trajectory_every=100",
+        ];
+        let e = err("", &[&gas[..], &["output.trajectory_fields=area"]].concat());
+        assert!(e.contains("active gas"), "{e}");
+        ok(&[&gas[..], &["output.trajectory_fields=p0,theta"]].concat());
+        assert!(err("[output]\nevery = 3\n", &[]).contains("every"));
+    }
+
     /// Defaults that depend on other keys follow what the user set, so that no error
     /// names a default the user never wrote.
     #[test]
