@@ -671,6 +671,24 @@ impl Scene {
                 1.0 + 37.0 / k as f64
             ));
         }
+        let every = self.output.trajectory_every;
+        if every > 0 {
+            let frames = (self.run.steps / every + 1) as f64;
+            let per_cell: f64 = 24.0
+                + self
+                    .output
+                    .trajectory_fields
+                    .iter()
+                    .map(|f| if f.starts_with("cluster_") { 4.0 } else { 8.0 })
+                    .sum::<f64>();
+            let bytes = frames * per_cell * self.tissue.cells as f64;
+            if bytes > 1e9 {
+                w.push(format!(
+                    "output.trajectory_every = {every} writes {frames} frames: trajectory.gsd will be about {:.1} GB",
+                    bytes / 1e9
+                ));
+            }
+        }
         if self.disorder.kind == DisorderKind::Substrate {
             let n = self.tiles_per_side() as f64;
             let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
@@ -1131,6 +1149,9 @@ mod tests {
         assert!(e.contains("active gas"), "{e}");
         ok(&[&gas[..], &["output.trajectory_fields=p0,theta"]].concat());
         assert!(err("[output]\nevery = 3\n", &[]).contains("every"));
+        let w = ok(&["output.trajectory_every=1"]).warnings();
+        assert!(w.iter().any(|l| l.contains("about 4.9 GB")), "{w:?}");
+        assert!(ok(&["output.trajectory_every=100"]).warnings().is_empty());
     }
 
     /// Defaults that depend on other keys follow what the user set, so that no error

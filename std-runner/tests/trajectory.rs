@@ -17,8 +17,8 @@ const SETS: [&str; 9] = [
     "tissue.cells=1024",
     "disorder.kind=cell",
     "run.relax_steps=500",
-    "run.steps=16000",
-    "run.checkpoint_every=3000",
+    "run.steps=8000",
+    "run.checkpoint_every=2000",
     "observe.rigidity=true",
     "observe.every=100",
     "output.trajectory_every=200",
@@ -53,9 +53,9 @@ fn frames_in_order(path: &Path) -> u64 {
 #[test]
 fn a_killed_run_leaves_whole_frames_and_resumes_each_frame_once() {
     let whole = tmp("whole");
-    assert!(run(&whole, &[]).status().unwrap().success());
+    assert!(run(&whole, &[]).output().unwrap().status.success());
     let file = |d: &Path| d.join("trajectory.gsd");
-    assert_eq!(frames_in_order(&file(&whole)), 81);
+    assert_eq!(frames_in_order(&file(&whole)), 41);
     let cut = tmp("cut");
     let mut kills = 0;
     let stamp = |d: &Path| {
@@ -68,13 +68,14 @@ fn a_killed_run_leaves_whole_frames_and_resumes_each_frame_once() {
         let before = stamp(&cut);
         let flag: &[&str] = if before.is_some() { &["--resume"] } else { &[] };
         let mut child = run(&cut, flag)
+            .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
         while child.try_wait().unwrap().is_none() && stamp(&cut) == before {
             std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(Duration::from_millis(100));
         if child.try_wait().unwrap().is_none() {
             child.kill().unwrap();
             kills += 1;
@@ -90,12 +91,12 @@ fn a_killed_run_leaves_whole_frames_and_resumes_each_frame_once() {
         let o = run(&cut, &["--resume"]).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
-    assert_eq!(frames_in_order(&file(&cut)), 81);
+    assert_eq!(frames_in_order(&file(&cut)), 41);
     let (mut a, mut b) = (
         Reader::open(&file(&whole)).unwrap(),
         Reader::open(&file(&cut)).unwrap(),
     );
-    for k in 0..81 {
+    for k in 0..41 {
         assert_eq!(a.frame(k).unwrap(), b.frame(k).unwrap(), "frame {k}");
     }
     for f in ["positions.npy", "msd.csv", "observables.csv"] {

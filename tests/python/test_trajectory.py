@@ -128,7 +128,7 @@ def test_a_killed_run_reads_and_resumes_each_frame_once(tmp_path):
         p = subprocess.Popen(confluent(cut, *sets, extra=extra), stderr=subprocess.DEVNULL)
         while p.poll() is None and stamp() == before:
             time.sleep(0.01)
-        time.sleep(0.3)
+        time.sleep(0.1)
         if p.poll() is None:
             p.send_signal(signal.SIGKILL)
             killed += 1
