@@ -7,6 +7,7 @@ pub mod config;
 pub mod gsd;
 pub mod io;
 pub mod output;
+pub mod plot;
 pub mod run;
 pub mod simulation;
 pub mod substrate;
