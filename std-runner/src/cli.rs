@@ -127,6 +127,19 @@ enum Command {
         #[arg(long)]
         fr_star: Option<f64>,
     },
+    /// Draws the Voronoi cells of every frame of RUN_DIR/trajectory.gsd (a run with
+    /// output.trajectory_every), coloured as asked and with the time, as an animated GIF.
+    Movie {
+        /// The run's folder.
+        run: PathBuf,
+        /// What colours the cells: p0 and rigidity need those trajectory fields
+        /// (output.trajectory_fields: p0; cluster_shape or cluster_pref).
+        #[arg(long, value_enum, default_value_t = crate::movie::Color::P0)]
+        color: crate::movie::Color,
+        /// The GIF to write.
+        #[arg(long, default_value = "movie.gif")]
+        out: PathBuf,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -193,6 +206,11 @@ fn read_input(path: &Path) -> Result<String> {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+        Command::Movie { run, color, out } => {
+            let frames = crate::movie::movie(&run, color, &out)?;
+            let _ = writeln!(std::io::stdout(), "{frames} frames -> {}", out.display());
+            Ok(())
+        }
         Command::Sweep {
             sweep,
             set,

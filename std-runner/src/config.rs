@@ -672,8 +672,8 @@ impl Scene {
             ));
         }
         let every = self.output.trajectory_every;
-        if every > 0 {
-            let frames = (self.run.steps / every + 1) as f64;
+        if let Some(k) = self.run.steps.checked_div(every) {
+            let frames = (k + 1) as f64;
             let per_cell: f64 = 24.0
                 + self
                     .output

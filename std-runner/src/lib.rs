@@ -6,6 +6,7 @@ pub mod cluster;
 pub mod config;
 pub mod gsd;
 pub mod io;
+pub mod movie;
 pub mod output;
 pub mod plot;
 pub mod run;
