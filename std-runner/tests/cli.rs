@@ -143,13 +143,17 @@ fn a_scene_reads_from_stdin() {
 fn help_says_what_exists() {
     let o = bin().arg("--help").output().unwrap();
     let text = String::from_utf8(o.stdout).unwrap().to_lowercase();
-    for present in ["run", "forces", "sweep", "merge", "analyze"] {
+    for present in [
+        "run",
+        "forces",
+        "sweep",
+        "merge",
+        "analyze",
+        "reproduce",
+        "movie",
+    ] {
         assert!(text.contains(present), "help lacks {present}: {text}");
     }
-    assert!(
-        !text.contains("reproduce"),
-        "help mentions reproduce: {text}"
-    );
     let o = bin().args(["run", "--help"]).output().unwrap();
     let text = String::from_utf8(o.stdout).unwrap();
     for key in [
