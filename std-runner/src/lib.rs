@@ -5,7 +5,9 @@ pub mod cli;
 pub mod cluster;
 pub mod config;
 pub mod figures;
+pub mod gsd;
 pub mod io;
+pub mod movie;
 pub mod output;
 pub mod plot;
 pub mod reproduce;
@@ -14,5 +16,6 @@ pub mod simulation;
 pub mod substrate;
 pub mod sweep;
 pub mod tissue;
+pub mod trajectory;
 
 pub use tissue::Tissue;
