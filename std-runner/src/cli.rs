@@ -120,6 +120,16 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Draws the figures of a run folder (PNG and SVG): the MSD with its fit,
+    /// q(t), the final tissue coloured by p0 and, with the observers on, by
+    /// rigidity. An unfinished run is drawn from its checkpoint.
+    Plot {
+        /// The run's folder (written by `confluent run`).
+        run_dir: PathBuf,
+        /// Output folder (default: RUN_DIR/plots).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -186,6 +196,20 @@ fn read_input(path: &Path) -> Result<String> {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+        Command::Plot { run_dir, out } => {
+            let plots = crate::plot::run::plot_run(&run_dir, out.as_deref())?;
+            for s in &plots.skipped {
+                say(&format!("confluent: not drawn: {s}"));
+            }
+            let lines: String = plots
+                .written
+                .iter()
+                .map(|p| format!("{}\n", p.display()))
+                .collect();
+            // The figures are written; a closed stdout loses nothing.
+            let _ = std::io::stdout().lock().write_all(lines.as_bytes());
+            Ok(())
+        }
         Command::Sweep {
             sweep,
             set,

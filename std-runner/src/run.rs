@@ -116,6 +116,8 @@ const SCENE: &str = "scene.toml";
 const FAILED: &str = "failed.json";
 /// Held (an advisory lock) by the process running in a folder; never removed.
 const LOCK: &str = ".lock";
+/// The folder `confluent plot` writes a run's figures to; part of the run.
+pub const PLOTS: &str = "plots";
 
 /// Every file a run writes; a folder holding anything else is not a run of ours.
 const RUN_FILES: [&str; 13] = [
@@ -187,13 +189,12 @@ pub fn inspect(out: &Path) -> Result<Folder> {
     };
     let mut names = Vec::new();
     for e in entries {
-        let name = e
-            .with_context(|| format!("reading {}", out.display()))?
-            .file_name()
-            .to_string_lossy()
-            .into_owned();
-        // Temporary files of an interrupted atomic write, and the lock.
-        let ours_tmp = name == LOCK || RUN_FILES.iter().any(|f| is_temporary_of(&name, f));
+        let e = e.with_context(|| format!("reading {}", out.display()))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        // Temporary files of an interrupted atomic write, the lock, the figures.
+        let ours_tmp = name == LOCK
+            || RUN_FILES.iter().any(|f| is_temporary_of(&name, f))
+            || (name == PLOTS && e.path().is_dir());
         if !ours_tmp {
             names.push(name);
         }
@@ -230,8 +231,15 @@ pub fn inspect(out: &Path) -> Result<Folder> {
     ))
 }
 
-/// Removes the files of a failed or unfinished run (only files a run writes).
+/// Removes the files of a failed or unfinished run (only files a run writes, and
+/// the figures of them).
 fn clear_run(out: &Path) -> Result<()> {
+    let plots = out.join(PLOTS);
+    match std::fs::remove_dir_all(&plots) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("removing {}", plots.display())),
+    }
     // scene.toml last: a folder cleared halfway still reads as a run of ours.
     for f in RUN_FILES.iter().skip(1).chain(&RUN_FILES[..1]) {
         let p = out.join(f);

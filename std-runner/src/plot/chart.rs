@@ -605,6 +605,11 @@ pub(crate) fn ticks(axis: &Axis, t0: f64, t1: f64) -> (Vec<f64>, Vec<(f64, Strin
             out.push((e as f64, format!("10{}", superscript(e))));
         }
         if out.len() <= 2 {
+            // Few decades: 1, 2, 5, 10 read better as numbers alike.
+            for (t, label) in out.iter_mut() {
+                let v = 10f64.powf(*t);
+                *label = tick_label(v, v);
+            }
             for e in (first - 1)..=last {
                 for m in [2.0, 5.0] {
                     let t = e as f64 + f64::log10(m);
@@ -766,6 +771,6 @@ mod tests {
         );
         let (_, labels) = ticks(&Axis::log("x"), -0.1, 1.2);
         let names: Vec<&str> = labels.iter().map(|(_, l)| l.as_str()).collect();
-        assert_eq!(names, ["10⁰", "2", "5", "10¹"]);
+        assert_eq!(names, ["1", "2", "5", "10"]);
     }
 }
