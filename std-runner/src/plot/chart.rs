@@ -165,6 +165,27 @@ impl Series {
         Self::new(label, points, Mark::Line)
     }
 
+    /// A dashed line only.
+    pub fn dashed(label: &str, points: Vec<Point>) -> Self {
+        Self::new(label, points, Mark::Dashed)
+    }
+
+    /// A histogram as a staircase line: `values[k]` over the `k`-th of equal bins
+    /// from `min` to `max` (e.g. the summary's `tension_histogram`, normalised by
+    /// the caller).
+    pub fn histogram(label: &str, (min, max): (f64, f64), values: &[f64]) -> Self {
+        let width = (max - min) / values.len().max(1) as f64;
+        let points = values
+            .iter()
+            .enumerate()
+            .flat_map(|(k, &v)| {
+                let x = min + k as f64 * width;
+                [Point::new(x, v), Point::new(x + width, v)]
+            })
+            .collect();
+        Self::line(label, points)
+    }
+
     /// With the palette colour and marker shape `i` (to match series across charts).
     pub fn color(mut self, i: usize) -> Self {
         self.color = Some(i);
@@ -699,10 +720,9 @@ mod tests {
                 "4Dt",
                 vec![Point::new(0.5, 2e-3), Point::new(400.0, 1.6)],
             ))
-            .series(Series::new(
+            .series(Series::dashed(
                 "dashed",
                 vec![Point::new(1.0, 1e-2), Point::new(100.0, 1.0)],
-                Mark::Dashed,
             ))
             .series(Series::line_markers(
                 "with NaN, zero and x errors",
@@ -724,6 +744,14 @@ mod tests {
         let flat = Chart::new("one point", Axis::linear("x"), Axis::log("y"))
             .series(Series::markers("", vec![Point::new(1.0, 1.0)]));
         check::drawn(&flat, "chart_one_point");
+        let h = Series::histogram("τ", (-1.0, 1.0), &[0.0, 1.0, 3.0, 1.0]);
+        assert_eq!(h.points.len(), 8);
+        assert_eq!(
+            (h.points[2].x, h.points[3].x, h.points[3].y),
+            (-0.5, 0.0, 1.0)
+        );
+        let hist = Chart::new("tension", Axis::linear("τ"), Axis::linear("density")).series(h);
+        check::drawn(&hist, "chart_histogram");
     }
 
     #[test]

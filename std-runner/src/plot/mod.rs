@@ -35,7 +35,9 @@ pub mod tissue;
 
 pub use chart::{Axis, Chart, Corner, Inset, Mark, Point, Scale, Series};
 pub use heatmap::{Heatmap, Line};
-pub use tissue::{FieldView, Polygon, TissueView, mesh_polygons, voronoi_polygons};
+pub use tissue::{
+    FieldView, Polygon, TissueView, mesh_polygons, polygon_area, rigidity_colors, voronoi_polygons,
+};
 
 use crate::output::write_atomic;
 use anyhow::{Context, Result, anyhow, bail};

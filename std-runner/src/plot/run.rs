@@ -285,19 +285,16 @@ fn read_finished(dir: &Path) -> Result<RunData> {
     let p0 = read_npy_f64(&dir.join("p0.npy"))?;
     check_len(&dir.join("p0.npy"), p0.len(), n)?;
     let observed = if dir.join("observables.csv").exists() {
-        let names = ["f_r_pref", "phi_pref", "f_r_shape", "phi_shape"];
-        let mut cols = read_csv(
-            &dir.join("observables.csv"),
-            &["t", "f_r_pref", "phi_pref", "f_r_shape", "phi_shape"],
-        )?;
-        let t = cols.remove(0);
-        let shown = [
-            "f_r by preference",
-            "φ by preference",
-            "f_r by shape",
-            "φ by shape",
+        const SHOWN: [(&str, &str); 4] = [
+            ("f_r_pref", "f_r by preference"),
+            ("phi_pref", "φ by preference"),
+            ("f_r_shape", "f_r by shape"),
+            ("phi_shape", "φ by shape"),
         ];
-        debug_assert_eq!(names.len(), shown.len());
+        let mut columns = vec!["t"];
+        columns.extend(SHOWN.iter().map(|c| c.0));
+        let mut cols = read_csv(&dir.join("observables.csv"), &columns)?;
+        let t = cols.remove(0);
         let labels = |file: &str| -> Result<Vec<i32>> {
             let path = dir.join(file);
             let v = read_npy_i32(&path)?;
@@ -306,7 +303,7 @@ fn read_finished(dir: &Path) -> Result<RunData> {
         };
         Some(Observed {
             t,
-            columns: shown.into_iter().zip(cols).collect(),
+            columns: SHOWN.iter().map(|c| c.1).zip(cols).collect(),
             labels_pref: labels("cluster_pref.npy")?,
             labels_shape: labels("cluster_shape.npy")?,
         })

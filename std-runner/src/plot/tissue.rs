@@ -605,6 +605,39 @@ mod tests {
         assert!(render_png_err(&wrong).contains("1 fill colours for 0 cells"));
     }
 
+    #[test]
+    fn the_same_drawing_makes_a_gif_movie_and_a_grid() {
+        let (bx, x, y) = jittered();
+        let polygons = voronoi_polygons(&bx, &x, &y).unwrap();
+        let frames: Vec<TissueView> = [3.7, 3.8, 3.9]
+            .iter()
+            .map(|&t| {
+                let rigid: Vec<bool> = x.iter().map(|v| 3.6 + 0.5 * v / 16.0 < t).collect();
+                TissueView::rigidity(&format!("p0* = {t}"), &bx, polygons.clone(), &rigid)
+            })
+            .collect();
+        let path = std::env::temp_dir().join(format!("confluent-movie-{}.gif", std::process::id()));
+        {
+            let area = BitMapBackend::gif(&path, frames[0].size(), 200)
+                .unwrap()
+                .into_drawing_area();
+            for f in &frames {
+                f.draw(&area).unwrap();
+                area.present().unwrap();
+            }
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..6], b"GIF89a");
+        assert!(bytes.len() > 10_000);
+        std::fs::remove_file(&path).unwrap();
+        let grid = crate::plot::Grid {
+            panels: frames,
+            columns: 3,
+        };
+        assert_eq!(grid.size(), (3 * STYLE.square.1, STYLE.square.1));
+        check::drawn(&grid, "grid");
+    }
+
     fn render_png_err(f: &impl Figure) -> String {
         crate::plot::render_png(f).unwrap_err().to_string()
     }
