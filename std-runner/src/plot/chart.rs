@@ -695,7 +695,7 @@ pub(crate) fn marker(slot: usize, r: i32, at: (i32, i32)) -> Vec<(i32, i32)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plot::{check, render_png};
+    use crate::plot::{STYLE, check, render_png};
 
     fn msd_like() -> Vec<Point> {
         (1..60)
@@ -751,7 +751,12 @@ mod tests {
             (-0.5, 0.0, 1.0)
         );
         let hist = Chart::new("tension", Axis::linear("τ"), Axis::linear("density")).series(h);
-        check::drawn(&hist, "chart_histogram");
+        let captioned = crate::plot::Captioned {
+            figure: hist,
+            text: "quick scale: N = 256 (paper: 1024)\n4 samples (paper: 10)".into(),
+        };
+        assert_eq!(captioned.size().1, STYLE.size.1 + 2 * 26 + STYLE.margin);
+        check::drawn(&captioned, "chart_histogram_captioned");
     }
 
     #[test]

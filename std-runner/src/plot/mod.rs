@@ -6,7 +6,7 @@
 //! (a colour map over a grid with a colour bar, straight lines and markers),
 //! [`TissueView`] (the Voronoi cells of a tissue, filled per cell), [`FieldView`]
 //! (a substrate's tiles, optionally under the cell outlines) and [`Grid`] (several
-//! of those side by side). [`save`] writes `STEM.png` and `STEM.svg`; a movie
+//! of those side by side), each optionally [`Captioned`]. [`save`] writes `STEM.png` and `STEM.svg`; a movie
 //! draws the same values on plotters' GIF backend with [`Figure::draw`].
 //!
 //! Text comes from DejaVu Sans, embedded in the binary and registered on first
@@ -383,6 +383,51 @@ impl plotters::coord::ranged1d::Ranged for Ticked {
 
     fn range(&self) -> std::ops::Range<f64> {
         self.lo..self.hi
+    }
+}
+
+/// A figure with a caption under it (e.g. what a quick-scale run cut: N, samples,
+/// steps); the caption's lines are its `\n`-separated parts.
+pub struct Captioned<F> {
+    /// The figure.
+    pub figure: F,
+    /// The caption.
+    pub text: String,
+}
+
+impl<F: Figure> Captioned<F> {
+    fn line_height() -> u32 {
+        (STYLE.legend * 1.5).round() as u32
+    }
+
+    fn band(&self) -> u32 {
+        let lines = self.text.lines().count() as u32;
+        if lines == 0 {
+            0
+        } else {
+            lines * Self::line_height() + STYLE.margin
+        }
+    }
+}
+
+impl<F: Figure> Figure for Captioned<F> {
+    fn size(&self) -> (u32, u32) {
+        let (w, h) = self.figure.size();
+        (w, h + self.band())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<()> {
+        let (_, h) = area.dim_in_pixel();
+        let (top, bottom) = area.split_vertically(h.saturating_sub(self.band()));
+        self.figure.draw(&top)?;
+        bottom.fill(&WHITE).drawn()?;
+        for (k, line) in self.text.lines().enumerate() {
+            let y = (k as u32 * Self::line_height()) as i32;
+            bottom
+                .draw_text(line, &font(STYLE.legend), (STYLE.margin as i32, y))
+                .drawn()?;
+        }
+        Ok(())
     }
 }
 
