@@ -166,3 +166,42 @@ fn folders_that_are_not_runs_are_refused_by_name() {
     assert!(stderr(plot(&[&foreign])).contains("has no checkpoint yet: nothing to plot"));
     let _ = std::fs::remove_dir_all(&foreign);
 }
+
+#[test]
+fn positions_without_a_tessellation_leave_out_only_the_tissue_pictures() {
+    let d = dir("crowded");
+    run(&d, true);
+    // Every cell crowded into one corner: no periodic mesh.
+    let xy: Vec<f64> = (0..128)
+        .map(|k| 0.01 * (k as f64) + 0.001 * (k % 7) as f64)
+        .collect();
+    let npy = confluent::output::npy_f64(&[64, 2], &xy).unwrap();
+    std::fs::write(d.join("positions.npy"), npy).unwrap();
+    let o = plot(&[&d]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "not drawn: the tissue pictures: the final positions have no Voronoi tessellation"
+        ),
+        "{err}"
+    );
+    assert!(d.join("plots/rigidity.png").exists() && d.join("plots/msd.png").exists());
+    assert!(
+        !d.join("plots/tissue_p0.png").exists() && !d.join("plots/tissue_rigid_pref.png").exists()
+    );
+    // A positions file of the wrong size is an error naming it.
+    std::fs::write(
+        d.join("positions.npy"),
+        confluent::output::npy_f64(&[3], &[1.0; 3]).unwrap(),
+    )
+    .unwrap();
+    let o = plot(&[&d]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("positions.npy: 3 values, but 64 cells need 128"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

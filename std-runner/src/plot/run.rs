@@ -138,17 +138,29 @@ pub fn plot_run(dir: &Path, out: Option<&Path>) -> Result<RunPlots> {
 
     let side = sc.box_side();
     let bx = PeriodicBox::new(side, side).with_context(|| format!("the box of side {side}"))?;
-    let polygons = voronoi_polygons(&bx, &data.x, &data.y)
-        .with_context(|| format!("the final tissue of {}", dir.display()))?;
-    let scale = ColorScale::fit("p₀", &data.p0, false)?;
-    let tissue = TissueView::colored(
-        &format!("Preferred shape index p₀{when}"),
-        &bx,
-        polygons.clone(),
-        &data.p0,
-        scale,
-    );
-    emit(save(&tissue, &out.join("tissue_p0")).context("the tissue by p0")?);
+    // An active gas can crowd into part of the box, where no periodic mesh
+    // exists: its tissue pictures are left out, not the other figures.
+    let polygons = match voronoi_polygons(&bx, &data.x, &data.y) {
+        Ok(p) => p,
+        Err(e) => {
+            plots.skipped.push(format!(
+                "the tissue pictures: the final positions have no Voronoi tessellation: {e:#}"
+            ));
+            Vec::new()
+        }
+    };
+    let tessellated = !polygons.is_empty();
+    if tessellated {
+        let scale = ColorScale::fit("p₀", &data.p0, false)?;
+        let tissue = TissueView::colored(
+            &format!("Preferred shape index p₀{when}"),
+            &bx,
+            polygons.clone(),
+            &data.p0,
+            scale,
+        );
+        emit(save(&tissue, &out.join("tissue_p0")).context("the tissue by p0")?);
+    }
 
     match &data.observed {
         Some(obs) => {
@@ -163,10 +175,15 @@ pub fn plot_run(dir: &Path, out: Option<&Path>) -> Result<RunPlots> {
             }
             emit(save(&chart, &out.join("rigidity")).context("the rigidity figure")?);
             let p0_star = sc.observe.threshold;
-            for (labels, name, rule) in [
-                (&obs.labels_pref, "pref", format!("p₀ < {p0_star}")),
-                (&obs.labels_shape, "shape", format!("P/√A < {p0_star}")),
-            ] {
+            let pictures = if tessellated {
+                vec![
+                    (&obs.labels_pref, "pref", format!("p₀ < {p0_star}")),
+                    (&obs.labels_shape, "shape", format!("P/√A < {p0_star}")),
+                ]
+            } else {
+                Vec::new()
+            };
+            for (labels, name, rule) in pictures {
                 let rigid: Vec<bool> = labels.iter().map(|&l| l >= 0).collect();
                 let view = TissueView::rigidity(
                     &format!(
