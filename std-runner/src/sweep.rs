@@ -237,23 +237,26 @@ impl Sweep {
     /// cost so far (ties to the lowest shard). Every run is in exactly one shard; with
     /// more shards than runs some are empty.
     pub fn shard(&self, k: usize, m: usize) -> Vec<usize> {
+        self.shards(m).swap_remove(k)
+    }
+
+    /// Every shard of `m`, as [`Sweep::shard`] gives each, in one pass.
+    pub fn shards(&self, m: usize) -> Vec<Vec<usize>> {
         let mut order: Vec<usize> = (0..self.runs.len()).collect();
         order.sort_by_key(|&i| (std::cmp::Reverse(self.runs[i].cost()), i));
-        let mut load = vec![0u64; m];
-        let mut mine = Vec::new();
+        // The least loaded shard, lowest first on ties: a min-heap of (load, shard).
+        let mut load: std::collections::BinaryHeap<std::cmp::Reverse<(u64, usize)>> =
+            (0..m).map(|s| std::cmp::Reverse((0, s))).collect();
+        let mut shards = vec![Vec::new(); m];
         for i in order {
-            let (s, _) = load
-                .iter()
-                .enumerate()
-                .min_by_key(|&(s, &l)| (l, s))
-                .expect("at least one shard");
-            load[s] += self.runs[i].cost();
-            if s == k {
-                mine.push(i);
-            }
+            let std::cmp::Reverse((l, s)) = load.pop().expect("at least one shard");
+            shards[s].push(i);
+            load.push(std::cmp::Reverse((l + self.runs[i].cost(), s)));
         }
-        mine.sort_unstable();
-        mine
+        for s in &mut shards {
+            s.sort_unstable();
+        }
+        shards
     }
 
     fn record(&self) -> Record {
@@ -762,10 +765,23 @@ const FIXED: [&str; 6] = [
     "cell_steps_per_second",
 ];
 
+/// Scene keys every merged table carries as `scene.KEY`, swept or not, so that a
+/// table says what each run simulated (the analysis needs p0bar, sigma, xi and N
+/// whether or not the sweep varied them).
+pub const SCENE_COLUMNS: [&str; 7] = [
+    "tissue.cells",
+    "tissue.shape_index",
+    "disorder.kind",
+    "disorder.sigma",
+    "disorder.xi",
+    "disorder.normalize",
+    "observe.threshold",
+];
+
 /// Merges the runs of one sweep, kept in one or several folders (one per shard,
 /// say), into one table: every swept key, `run.index`, `run.seed`, the status, the
-/// folder, a failed run's error, then every scalar of the runs' summaries (nested
-/// ones as `mesh.flips`).
+/// folder, a failed run's error, the [`SCENE_COLUMNS`] as `scene.KEY`, then every
+/// scalar of the runs' summaries (nested ones as `mesh.flips`).
 /// A run finished in several folders is taken from the first.
 pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     if dirs.is_empty() {
@@ -804,8 +820,18 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         let mut status = "missing".to_string();
         let mut error = String::new();
         let mut scalars = Vec::new();
+        let mut scene: Option<Scene> = None;
         for d in dirs {
             let folder = d.join(&run.folder);
+            let scene_file = folder.join("scene.toml");
+            if scene.is_none() && scene_file.is_file() {
+                let text = std::fs::read_to_string(&scene_file)
+                    .with_context(|| format!("reading {}", scene_file.display()))?;
+                scene = Some(
+                    Scene::from_toml(&text)
+                        .with_context(|| format!("parsing {}", scene_file.display()))?,
+                );
+            }
             match inspect(&folder)? {
                 Folder::Finished => {
                     let path = folder.join("summary.json");
@@ -841,6 +867,18 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         head.push(status);
         head.push(csv_field(&run.folder));
         head.push(csv_field(&error));
+        let scene = scene.map(toml::Table::try_from).transpose()?;
+        for key in SCENE_COLUMNS {
+            let value = scene.as_ref().and_then(|t| {
+                let (table, name) = key.split_once('.').expect("a dotted key");
+                t.get(table)?.get(name).cloned()
+            });
+            head.push(match value {
+                Some(toml::Value::String(s)) => csv_field(&s),
+                Some(v) => v.to_string(),
+                None => String::new(),
+            });
+        }
         rows.push((head, scalars));
     }
     let mut header: Vec<String> = record.keys.clone();
@@ -851,6 +889,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
     header.push("status".into());
     header.push("folder".into());
     header.push("error".into());
+    header.extend(SCENE_COLUMNS.iter().map(|k| format!("scene.{k}")));
     let columns: Vec<String> = FIXED.iter().map(|s| s.to_string()).chain(extra).collect();
     header.extend(columns.iter().cloned());
     let mut csv = header
