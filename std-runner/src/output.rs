@@ -116,6 +116,18 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
     Ok((shape, data))
 }
 
+/// An `.npy` array of i32 (e.g. a run's cluster labels): its shape and values.
+pub fn read_npy_i32(path: &Path) -> Result<(Vec<usize>, Vec<i32>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let f =
+        npyz::NpyFile::new(&bytes[..]).with_context(|| format!("parsing {}", path.display()))?;
+    let shape = f.shape().iter().map(|&d| d as usize).collect();
+    let data = f
+        .into_vec::<i32>()
+        .with_context(|| format!("{}: expected i32 values", path.display()))?;
+    Ok((shape, data))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

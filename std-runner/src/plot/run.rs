@@ -9,6 +9,7 @@
 
 use super::{Axis, Chart, ColorScale, Corner, Point, Series, TissueView, save, voronoi_polygons};
 use crate::config::Scene;
+use crate::output::{read_npy_f64, read_npy_i32};
 use crate::run::{Folder, PLOTS, inspect};
 use crate::simulation::{Sample, fit_diffusion};
 use anyhow::{Context, Result, bail};
@@ -288,7 +289,7 @@ fn read_finished(dir: &Path) -> Result<RunData> {
     let msd_path = dir.join("msd.csv");
     let table = read_csv(&msd_path, &["t", "msd", "q"])?;
     let [t, msd, q] = <[Vec<f64>; 3]>::try_from(table).expect("three columns asked");
-    let positions = read_npy_f64(&dir.join("positions.npy"))?;
+    let (_, positions) = read_npy_f64(&dir.join("positions.npy"))?;
     let n = scene.tissue.cells;
     if positions.len() != 2 * n {
         bail!(
@@ -299,7 +300,7 @@ fn read_finished(dir: &Path) -> Result<RunData> {
         );
     }
     let (x, y) = positions.chunks(2).map(|p| (p[0], p[1])).unzip();
-    let p0 = read_npy_f64(&dir.join("p0.npy"))?;
+    let (_, p0) = read_npy_f64(&dir.join("p0.npy"))?;
     check_len(&dir.join("p0.npy"), p0.len(), n)?;
     let observed = if dir.join("observables.csv").exists() {
         const SHOWN: [(&str, &str); 4] = [
@@ -314,7 +315,7 @@ fn read_finished(dir: &Path) -> Result<RunData> {
         let t = cols.remove(0);
         let labels = |file: &str| -> Result<Vec<i32>> {
             let path = dir.join(file);
-            let v = read_npy_i32(&path)?;
+            let (_, v) = read_npy_i32(&path)?;
             check_len(&path, v.len(), n)?;
             Ok(v)
         };
@@ -418,20 +419,6 @@ fn read_csv(path: &Path, columns: &[&str]) -> Result<Vec<Vec<f64>>> {
         }
     }
     Ok(out)
-}
-
-fn read_npy_f64(path: &Path) -> Result<Vec<f64>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    npyz::NpyFile::new(&bytes[..])
-        .and_then(|f| f.into_vec::<f64>())
-        .with_context(|| format!("{}: not an .npy array of f64", path.display()))
-}
-
-fn read_npy_i32(path: &Path) -> Result<Vec<i32>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    npyz::NpyFile::new(&bytes[..])
-        .and_then(|f| f.into_vec::<i32>())
-        .with_context(|| format!("{}: not an .npy array of i32", path.display()))
 }
 
 #[cfg(test)]
