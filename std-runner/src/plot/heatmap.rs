@@ -275,7 +275,8 @@ impl Figure for Heatmap {
                 .draw()
                 .drawn()?;
         }
-        draw_colorbar(&right, &self.scale)
+        let (_, span) = chart.plotting_area().get_pixel_range();
+        draw_colorbar(&right, &self.scale, span)
     }
 }
 

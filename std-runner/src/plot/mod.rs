@@ -43,6 +43,7 @@ use crate::output::write_atomic;
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
 /// The one style of every figure: pixel sizes of text, lines and markers.
@@ -497,10 +498,18 @@ pub(crate) fn superscript(n: i64) -> String {
 
 /// The vertical colour bar of `scale` over `area`: the gradient with ticks and the
 /// scale's label.
+///
+/// `span` is the main plotting area's vertical pixel range (absolute), which the
+/// bar spans too; its label stands above it.
 pub(crate) fn draw_colorbar<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     scale: &ColorScale,
+    span: std::ops::Range<i32>,
 ) -> Result<()> {
+    let (_, h) = area.dim_in_pixel();
+    let base = area.get_base_pixel().1;
+    let top = (span.start - base).clamp(0, h as i32) as u32;
+    let bottom = (h as i32 - (span.end - base)).clamp(0, h as i32) as u32;
     let (t0, t1) = if scale.log {
         (scale.min.log10(), scale.max.log10())
     } else {
@@ -513,9 +522,8 @@ pub(crate) fn draw_colorbar<DB: DrawingBackend>(
     };
     let (ticks, labels) = chart::ticks(&axis, t0, t1);
     let mut chart = ChartBuilder::on(area)
-        .caption(&scale.label, font(STYLE.label))
-        .margin_top(STYLE.margin)
-        .margin_bottom(STYLE.margin + 50)
+        .margin_top(top)
+        .margin_bottom(bottom)
         .margin_left(4)
         .margin_right(STYLE.margin)
         .set_label_area_size(LabelAreaPosition::Right, 70)
@@ -559,6 +567,13 @@ pub(crate) fn draw_colorbar<DB: DrawingBackend>(
             INK.stroke_width(1),
         )))
         .drawn()?;
+    let (xs, _) = chart.plotting_area().get_pixel_range();
+    let at = (
+        (xs.start + xs.end) / 2 - area.get_base_pixel().0,
+        top as i32 - 8,
+    );
+    let style = font(STYLE.label).pos(Pos::new(HPos::Center, VPos::Bottom));
+    area.draw_text(&scale.label, &style, at).drawn()?;
     Ok(())
 }
 

@@ -486,7 +486,8 @@ fn draw_box<DB: DrawingBackend>(
             .drawn()?;
     }
     if let Some(scale) = color_bar {
-        draw_colorbar(&right, scale)?;
+        let (_, span) = chart.plotting_area().get_pixel_range();
+        draw_colorbar(&right, scale, span)?;
     }
     Ok(())
 }
