@@ -174,6 +174,16 @@ enum Command {
         #[arg(long, default_value = "movie.gif")]
         out: PathBuf,
     },
+    /// Draws the figures of a run folder (PNG and SVG): the MSD with its fit,
+    /// q(t), the final tissue coloured by p0 and, with the observers on, by
+    /// rigidity. An unfinished run is drawn from its checkpoint.
+    Plot {
+        /// The run's folder (written by `confluent run`).
+        run_dir: PathBuf,
+        /// Output folder (default: RUN_DIR/plots).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -243,6 +253,20 @@ fn run(cli: Cli) -> Result<()> {
         Command::Movie { run, color, out } => {
             let frames = crate::movie::movie(&run, color, &out)?;
             let _ = writeln!(std::io::stdout(), "{frames} frames -> {}", out.display());
+            Ok(())
+        }
+        Command::Plot { run_dir, out } => {
+            let plots = crate::plot::run::plot_run(&run_dir, out.as_deref())?;
+            for s in &plots.skipped {
+                say(&format!("confluent: not drawn: {s}"));
+            }
+            let lines: String = plots
+                .written
+                .iter()
+                .map(|p| format!("{}\n", p.display()))
+                .collect();
+            // The figures are written; a closed stdout loses nothing.
+            let _ = std::io::stdout().lock().write_all(lines.as_bytes());
             Ok(())
         }
         Command::Sweep {

@@ -165,6 +165,27 @@ impl Series {
         Self::new(label, points, Mark::Line)
     }
 
+    /// A dashed line only.
+    pub fn dashed(label: &str, points: Vec<Point>) -> Self {
+        Self::new(label, points, Mark::Dashed)
+    }
+
+    /// A histogram as a staircase line: `values[k]` over the `k`-th of equal bins
+    /// from `min` to `max` (e.g. the summary's `tension_histogram`, normalised by
+    /// the caller).
+    pub fn histogram(label: &str, (min, max): (f64, f64), values: &[f64]) -> Self {
+        let width = (max - min) / values.len().max(1) as f64;
+        let points = values
+            .iter()
+            .enumerate()
+            .flat_map(|(k, &v)| {
+                let x = min + k as f64 * width;
+                [Point::new(x, v), Point::new(x + width, v)]
+            })
+            .collect();
+        Self::line(label, points)
+    }
+
     /// With the palette colour and marker shape `i` (to match series across charts).
     pub fn color(mut self, i: usize) -> Self {
         self.color = Some(i);
@@ -605,6 +626,11 @@ pub(crate) fn ticks(axis: &Axis, t0: f64, t1: f64) -> (Vec<f64>, Vec<(f64, Strin
             out.push((e as f64, format!("10{}", superscript(e))));
         }
         if out.len() <= 2 {
+            // Few decades: 1, 2, 5, 10 read better as numbers alike.
+            for (t, label) in out.iter_mut() {
+                let v = 10f64.powf(*t);
+                *label = tick_label(v, v);
+            }
             for e in (first - 1)..=last {
                 for m in [2.0, 5.0] {
                     let t = e as f64 + f64::log10(m);
@@ -669,7 +695,7 @@ pub(crate) fn marker(slot: usize, r: i32, at: (i32, i32)) -> Vec<(i32, i32)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plot::{check, render_png};
+    use crate::plot::{STYLE, check, render_png};
 
     fn msd_like() -> Vec<Point> {
         (1..60)
@@ -694,10 +720,9 @@ mod tests {
                 "4Dt",
                 vec![Point::new(0.5, 2e-3), Point::new(400.0, 1.6)],
             ))
-            .series(Series::new(
+            .series(Series::dashed(
                 "dashed",
                 vec![Point::new(1.0, 1e-2), Point::new(100.0, 1.0)],
-                Mark::Dashed,
             ))
             .series(Series::line_markers(
                 "with NaN, zero and x errors",
@@ -719,6 +744,19 @@ mod tests {
         let flat = Chart::new("one point", Axis::linear("x"), Axis::log("y"))
             .series(Series::markers("", vec![Point::new(1.0, 1.0)]));
         check::drawn(&flat, "chart_one_point");
+        let h = Series::histogram("τ", (-1.0, 1.0), &[0.0, 1.0, 3.0, 1.0]);
+        assert_eq!(h.points.len(), 8);
+        assert_eq!(
+            (h.points[2].x, h.points[3].x, h.points[3].y),
+            (-0.5, 0.0, 1.0)
+        );
+        let hist = Chart::new("tension", Axis::linear("τ"), Axis::linear("density")).series(h);
+        let captioned = crate::plot::Captioned {
+            figure: hist,
+            text: "quick scale: N = 256 (paper: 1024)\n4 samples (paper: 10)".into(),
+        };
+        assert_eq!(captioned.size().1, STYLE.size.1 + 2 * 26 + STYLE.margin);
+        check::drawn(&captioned, "chart_histogram_captioned");
     }
 
     #[test]
@@ -766,6 +804,6 @@ mod tests {
         );
         let (_, labels) = ticks(&Axis::log("x"), -0.1, 1.2);
         let names: Vec<&str> = labels.iter().map(|(_, l)| l.as_str()).collect();
-        assert_eq!(names, ["10⁰", "2", "5", "10¹"]);
+        assert_eq!(names, ["1", "2", "5", "10"]);
     }
 }

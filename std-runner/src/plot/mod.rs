@@ -6,7 +6,7 @@
 //! (a colour map over a grid with a colour bar, straight lines and markers),
 //! [`TissueView`] (the Voronoi cells of a tissue, filled per cell), [`FieldView`]
 //! (a substrate's tiles, optionally under the cell outlines) and [`Grid`] (several
-//! of those side by side). [`save`] writes `STEM.png` and `STEM.svg`; a movie
+//! of those side by side), each optionally [`Captioned`]. [`save`] writes `STEM.png` and `STEM.svg`; a movie
 //! draws the same values on plotters' GIF backend with [`Figure::draw`].
 //!
 //! Text comes from DejaVu Sans, embedded in the binary and registered on first
@@ -35,12 +35,15 @@ pub mod tissue;
 
 pub use chart::{Axis, Chart, Corner, Inset, Mark, Point, Scale, Series};
 pub use heatmap::{Heatmap, Line};
-pub use tissue::{FieldView, Polygon, TissueView, mesh_polygons, voronoi_polygons};
+pub use tissue::{
+    FieldView, Polygon, TissueView, mesh_polygons, polygon_area, rigidity_colors, voronoi_polygons,
+};
 
 use crate::output::write_atomic;
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 
 /// The one style of every figure: pixel sizes of text, lines and markers.
@@ -384,6 +387,51 @@ impl plotters::coord::ranged1d::Ranged for Ticked {
     }
 }
 
+/// A figure with a caption under it (e.g. what a quick-scale run cut: N, samples,
+/// steps); the caption's lines are its `\n`-separated parts.
+pub struct Captioned<F> {
+    /// The figure.
+    pub figure: F,
+    /// The caption.
+    pub text: String,
+}
+
+impl<F: Figure> Captioned<F> {
+    fn line_height() -> u32 {
+        (STYLE.legend * 1.5).round() as u32
+    }
+
+    fn band(&self) -> u32 {
+        let lines = self.text.lines().count() as u32;
+        if lines == 0 {
+            0
+        } else {
+            lines * Self::line_height() + STYLE.margin
+        }
+    }
+}
+
+impl<F: Figure> Figure for Captioned<F> {
+    fn size(&self) -> (u32, u32) {
+        let (w, h) = self.figure.size();
+        (w, h + self.band())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<()> {
+        let (_, h) = area.dim_in_pixel();
+        let (top, bottom) = area.split_vertically(h.saturating_sub(self.band()));
+        self.figure.draw(&top)?;
+        bottom.fill(&WHITE).drawn()?;
+        for (k, line) in self.text.lines().enumerate() {
+            let y = (k as u32 * Self::line_height()) as i32;
+            bottom
+                .draw_text(line, &font(STYLE.legend), (STYLE.margin as i32, y))
+                .drawn()?;
+        }
+        Ok(())
+    }
+}
+
 /// Tick positions for an axis over `[lo, hi]`: about `target` "nice" values
 /// (1, 2, 5 times a power of ten) and the step between them.
 pub(crate) fn nice_ticks(lo: f64, hi: f64, target: usize) -> (Vec<f64>, f64) {
@@ -450,10 +498,18 @@ pub(crate) fn superscript(n: i64) -> String {
 
 /// The vertical colour bar of `scale` over `area`: the gradient with ticks and the
 /// scale's label.
+///
+/// `span` is the main plotting area's vertical pixel range (absolute), which the
+/// bar spans too; its label stands above it.
 pub(crate) fn draw_colorbar<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     scale: &ColorScale,
+    span: std::ops::Range<i32>,
 ) -> Result<()> {
+    let (_, h) = area.dim_in_pixel();
+    let base = area.get_base_pixel().1;
+    let top = (span.start - base).clamp(0, h as i32) as u32;
+    let bottom = (h as i32 - (span.end - base)).clamp(0, h as i32) as u32;
     let (t0, t1) = if scale.log {
         (scale.min.log10(), scale.max.log10())
     } else {
@@ -466,9 +522,8 @@ pub(crate) fn draw_colorbar<DB: DrawingBackend>(
     };
     let (ticks, labels) = chart::ticks(&axis, t0, t1);
     let mut chart = ChartBuilder::on(area)
-        .caption(&scale.label, font(STYLE.label))
-        .margin_top(STYLE.margin)
-        .margin_bottom(STYLE.margin + 50)
+        .margin_top(top)
+        .margin_bottom(bottom)
         .margin_left(4)
         .margin_right(STYLE.margin)
         .set_label_area_size(LabelAreaPosition::Right, 70)
@@ -512,6 +567,13 @@ pub(crate) fn draw_colorbar<DB: DrawingBackend>(
             INK.stroke_width(1),
         )))
         .drawn()?;
+    let (xs, _) = chart.plotting_area().get_pixel_range();
+    let at = (
+        (xs.start + xs.end) / 2 - area.get_base_pixel().0,
+        top as i32 - 8,
+    );
+    let style = font(STYLE.label).pos(Pos::new(HPos::Center, VPos::Bottom));
+    area.draw_text(&scale.label, &style, at).drawn()?;
     Ok(())
 }
 
