@@ -202,3 +202,50 @@ fn mangled_inputs_never_panic() {
         }
     }
 }
+
+/// The host path (arrays, as the bindings call it) gives the file path's bits, and
+/// names cells by index where the file path names lines.
+#[test]
+fn arrays_give_the_file_bits() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/data/hex64.txt"
+    ))
+    .unwrap();
+    let input = confluent::io::parse_point_file(&text).unwrap();
+    let (lx, ly) = (input.bx.lx(), input.bx.ly());
+    let x = input.x.clone();
+    let f = confluent::forces::compute_arrays(&x, &input.y, &input.p0, lx, Some(ly), 1.0, 1.0, 1.0)
+        .unwrap();
+    let mut report = String::new();
+    for i in 0..f.area.len() {
+        report.push_str(&format!(
+            "{} {} {} {}\n",
+            confluent::io::fmt_f64(f.area[i]),
+            confluent::io::fmt_f64(f.perimeter[i]),
+            confluent::io::fmt_f64(f.fx[i]),
+            confluent::io::fmt_f64(f.fy[i])
+        ));
+    }
+    report.push_str(&format!("# E {}\n", confluent::io::fmt_f64(f.energy)));
+    assert_eq!(
+        report,
+        forces_report(&text, "hex64", Moduli::default()).unwrap()
+    );
+    let mut dup = input.x.clone();
+    dup[5] = dup[2];
+    let mut y = input.y.clone();
+    y[5] = y[2];
+    let e = confluent::forces::compute_arrays(&dup, &y, &input.p0, lx, Some(ly), 1.0, 1.0, 1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cells 2 and 5 coincide"), "{e}");
+    let e = confluent::forces::compute_arrays(&x, &y[1..], &input.p0, lx, None, 1.0, 1.0, 1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("one length"), "{e}");
+    let e = confluent::forces::compute_arrays(&x, &y, &input.p0, lx, None, -1.0, 1.0, 1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("ka must be"), "{e}");
+}

@@ -5,10 +5,9 @@ use crate::io::{fmt_f64, parse_point_file};
 use crate::output::write_atomic;
 use crate::run::{Outcome, RunOptions};
 use crate::sweep::{Sweep, SweepOptions};
-use crate::tissue::Tissue;
 use anyhow::{Context, Result, bail};
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
-use confluent_core::{MeshError, Moduli};
+use confluent_core::Moduli;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -385,19 +384,12 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn modulus(name: &str, v: f64) -> Result<f64> {
-    if !(v.is_finite() && v >= 0.0) {
-        bail!("--{name} must be finite and non-negative, got {v}");
-    }
-    Ok(v)
-}
-
 fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {
-    let moduli = Moduli {
-        area: modulus("ka", ka)?,
-        perimeter: modulus("kp", kp)?,
-        preferred_area: modulus("a0", a0)?,
+    let names = crate::forces::Names::File {
+        name: &file.display().to_string(),
+        lines: &[],
     };
+    let moduli = crate::forces::moduli(ka, kp, a0, names)?;
     let text = read_input(file)?;
     let report = forces_report(&text, &file.display().to_string(), moduli)?;
     let mut out = std::io::stdout().lock();
@@ -409,51 +401,22 @@ fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {
 /// The `forces` output for input `text` (named `name` in error messages).
 pub fn forces_report(text: &str, name: &str, moduli: Moduli) -> Result<String> {
     let input = parse_point_file(text).with_context(|| format!("in {name}"))?;
-    let lines = input.lines.clone();
-    let line_of = |c: u32| lines.get(c as usize).copied().unwrap_or(0);
-    let mut tissue = Tissue::new(input.bx, input.x, input.y, input.p0, moduli).map_err(|e| match e {
-        MeshError::Duplicate { a, b } => anyhow::anyhow!(
-            "in {name}: the cells on lines {} and {} coincide (possibly through the periodic boundary)",
-            line_of(a),
-            line_of(b)
-        ),
-        MeshError::TooFewCells { cells } => anyhow::anyhow!(
-            "in {name}: {cells} cells are too few for a periodic tissue (at least {} needed)",
-            confluent_core::mesh::MIN_CELLS
-        ),
-        MeshError::EdgeTooLong { a, b } => anyhow::anyhow!(
-            "in {name}: the cells on lines {} and {} are Delaunay neighbours across half the box or more in x or y, where the periodic images are ambiguous: the cells leave a gap that wide (crowded into part of the box)",
-            line_of(a),
-            line_of(b)
-        ),
-        other => anyhow::anyhow!("in {name}: {other}"),
-    })?;
-    let energy = tissue.evaluate()?;
-    // Finite inputs can still overflow (K_A = 1e308, p0 = 1e300): never print that.
-    let c = &tissue.cells;
-    let bad = (0..tissue.len()).find(|&i| {
-        ![c.area[i], c.perimeter[i], c.fx[i], c.fy[i]]
-            .iter()
-            .all(|v| v.is_finite())
-    });
-    if let Some(i) = bad.or((!energy.is_finite()).then_some(0)) {
-        bail!(
-            "in {name}: the energy or the forces overflow double precision (first at the cell on line {}): the moduli (--ka, --kp, --a0) or the p0 column are too large",
-            line_of(i as u32)
-        );
-    }
-    let c = &tissue.cells;
-    let mut out = String::with_capacity(80 * tissue.len());
-    for i in 0..tissue.len() {
+    let names = crate::forces::Names::File {
+        name,
+        lines: &input.lines,
+    };
+    let f = crate::forces::compute(input.bx, input.x, input.y, input.p0, moduli, names)?;
+    let mut out = String::with_capacity(80 * f.area.len());
+    for i in 0..f.area.len() {
         out.push_str(&format!(
             "{} {} {} {}\n",
-            fmt_f64(c.area[i]),
-            fmt_f64(c.perimeter[i]),
-            fmt_f64(c.fx[i]),
-            fmt_f64(c.fy[i])
+            fmt_f64(f.area[i]),
+            fmt_f64(f.perimeter[i]),
+            fmt_f64(f.fx[i]),
+            fmt_f64(f.fy[i])
         ));
     }
-    out.push_str(&format!("# E {}\n", fmt_f64(energy)));
+    out.push_str(&format!("# E {}\n", fmt_f64(f.energy)));
     Ok(out)
 }
 

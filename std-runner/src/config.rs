@@ -225,18 +225,15 @@ impl Provenance {
         self.set.iter().any(|(k, _)| k == key) || self.file.iter().any(|k| k == key || k == "*")
     }
 
-    /// How an error names the origin of `key`'s value.
-    fn origin(&self, key: &str) -> &'static str {
+    /// How an error names the origin of `key`'s value: the place its override
+    /// group is named after (`--set`, `[sweep]`, a binding's keyword arguments).
+    fn origin(&self, key: &str) -> String {
         if let Some((_, from)) = self.set.iter().find(|(k, _)| k == key) {
-            if *from == "[sweep]" {
-                " (from [sweep])"
-            } else {
-                " (from --set)"
-            }
+            format!(" (from {from})")
         } else if self.written(key) {
-            ""
+            String::new()
         } else {
-            " (a default)"
+            " (a default)".into()
         }
     }
 }

@@ -115,8 +115,8 @@ pub fn parse_point_file(text: &str) -> Result<PointFile, ParseError> {
         let x = number(ln, "x", f[0])?;
         let y = number(ln, "y", f[1])?;
         let p0 = number(ln, "p0", f[2])?;
-        out.x.push(x.rem_euclid(lx) % lx);
-        out.y.push(y.rem_euclid(ly) % ly);
+        out.x.push(wrap(x, lx));
+        out.y.push(wrap(y, ly));
         out.p0.push(p0);
         out.lines.push(ln);
     }
@@ -127,6 +127,13 @@ pub fn parse_point_file(text: &str) -> Result<PointFile, ParseError> {
         ));
     }
     Ok(out)
+}
+
+/// `v` wrapped into `[0, l)`: how a `forces` input's coordinates (a file's or a
+/// host's arrays) enter the box. The `% l` folds the one value `rem_euclid` can
+/// round up to `l` itself (a tiny negative `v`) back to 0.
+pub fn wrap(v: f64, l: f64) -> f64 {
+    v.rem_euclid(l) % l
 }
 
 /// Shortest decimal that reads back as the same `f64`.

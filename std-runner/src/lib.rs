@@ -4,6 +4,7 @@ pub mod analyze;
 pub mod cli;
 pub mod cluster;
 pub mod config;
+pub mod forces;
 pub mod io;
 pub mod output;
 pub mod run;

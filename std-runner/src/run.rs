@@ -476,14 +476,26 @@ fn record_failure(out: &Path, step: u64, e: &anyhow::Error) {
 
 /// Writes `out/checkpoint.json` for `sim` (what `--resume` reads).
 pub fn checkpoint(out: &Path, sim: &Simulation, wall_seconds: f64) -> Result<()> {
+    write_atomic(
+        &out.join(CHECKPOINT),
+        checkpoint_json(sim, wall_seconds)?.as_bytes(),
+    )
+}
+
+/// The text of `checkpoint.json` for `sim` after `wall_seconds` of work (what a
+/// binding's checkpoint returns, so that a run and a host read each other's).
+pub fn checkpoint_json(sim: &Simulation, wall_seconds: f64) -> Result<String> {
     let cp = Checkpoint {
         state: sim.state(),
         wall_seconds,
     };
-    write_atomic(
-        &out.join(CHECKPOINT),
-        serde_json::to_string(&cp)?.as_bytes(),
-    )
+    Ok(serde_json::to_string(&cp)?)
+}
+
+/// The state and the wall seconds so far in the text of a `checkpoint.json`.
+pub fn parse_checkpoint(text: &str) -> Result<(State, f64)> {
+    let cp: Checkpoint = serde_json::from_str(text)?;
+    Ok((cp.state, cp.wall_seconds))
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -491,7 +503,9 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     (n > 0 && s.is_finite()).then(|| s / n as f64)
 }
 
-fn summarize(sim: &Simulation, wall: f64) -> Summary {
+/// The summary of `sim` as it stands after `wall` seconds of work: what
+/// `summary.json` holds at the end of a run (a binding's summary at any step).
+pub fn summarize(sim: &Simulation, wall: f64) -> Summary {
     let r = &sim.scene.run;
     let (d, d_stderr) = fit_diffusion(&sim.samples, r.fit_from_step as f64 * r.dt);
     let n = sim.scene.tissue.cells;

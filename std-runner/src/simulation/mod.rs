@@ -2,10 +2,12 @@
 //!
 //! This module holds the run and its step loop; `init` draws a fresh run, `state`
 //! checkpoints and resumes one, `sample` measures what production records, `fit`
-//! fits D to it, and `diagnosis` puts what went wrong in the scene's terms.
+//! fits D to it, `diagnosis` puts what went wrong in the scene's terms, and `host`
+//! is what an embedding host does between steps.
 
 mod diagnosis;
 mod fit;
+mod host;
 mod init;
 mod observe;
 mod sample;
