@@ -1,0 +1,511 @@
+//! The `confluent` Python package's native module: SPV forces of a configuration,
+//! simulations stepped from Python, and whole runs, each through the library calls
+//! the command line makes (`confluent::forces`, `Simulation`, `confluent::run`), so
+//! that the numbers are the CLI's to the last bit.
+
+use anyhow::Context;
+use confluent::config::Scene;
+use confluent::run::{Outcome, RunOptions};
+use numpy::ndarray::ArrayView1;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyUserWarning, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyString};
+use std::ffi::CString;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// The whole chain of an error (`outer: inner: ...`), as the CLI prints it.
+fn chain(e: &anyhow::Error) -> String {
+    format!("{e:#}")
+}
+
+fn value_error(e: anyhow::Error) -> PyErr {
+    PyValueError::new_err(chain(&e))
+}
+
+fn runtime_error(e: anyhow::Error) -> PyErr {
+    PyRuntimeError::new_err(chain(&e))
+}
+
+/// A 1-D float64 column from any array-like (a scalar is broadcast to `len` when
+/// `len` is given), copied: the simulator keeps its own buffers.
+fn column(obj: &Bound<'_, PyAny>, name: &str, len: Option<usize>) -> PyResult<Vec<f64>> {
+    let py = obj.py();
+    if let Some(n) = len
+        && (obj.is_instance_of::<PyFloat>() || obj.extract::<i64>().is_ok())
+        && !obj.is_instance_of::<PyBool>()
+    {
+        return Ok(vec![obj.extract::<f64>()?; n]);
+    }
+    let np = py.import("numpy")?;
+    let arr = np
+        .call_method1("ascontiguousarray", (obj, np.getattr("float64")?))
+        .map_err(|e| PyValueError::new_err(format!("{name}: not an array of numbers ({e})")))?;
+    let arr = arr.cast::<numpy::PyArrayDyn<f64>>()?;
+    if arr.ndim() != 1 {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be one-dimensional, got shape {:?}",
+            arr.shape()
+        )));
+    }
+    Ok(arr.readonly().as_slice()?.to_vec())
+}
+
+/// An override's value as `--set` text (`true`, `256`, `0.01`, `cell`), which the
+/// scene parser reads by the key's type.
+fn override_text(key: &str, v: &Bound<'_, PyAny>) -> PyResult<String> {
+    if let Ok(b) = v.cast::<PyBool>() {
+        return Ok(b.is_true().to_string());
+    }
+    if let Ok(s) = v.cast::<PyString>() {
+        return Ok(s.to_str()?.to_string());
+    }
+    if let Ok(f) = v.cast::<PyFloat>() {
+        // Shortest round trip: the parser reads back the same f64.
+        return Ok(format!("{:?}", f.value()));
+    }
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(i.to_string());
+    }
+    if let Ok(f) = v.extract::<f64>() {
+        return Ok(format!("{f:?}"));
+    }
+    Err(PyTypeError::new_err(format!(
+        "`{key}`: expected a number, a string or a bool, got {}",
+        v.get_type().name()?
+    )))
+}
+
+/// `KEY=VALUE` texts of a dict of dotted keys, leaving out `skip`'s keys.
+fn override_list(d: &Bound<'_, PyDict>, skip: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<String>> {
+    let mut out = Vec::new();
+    for (k, v) in d.iter() {
+        let key: String = k.extract().map_err(|_| {
+            PyTypeError::new_err("scene keys must be strings such as \"tissue.cells\"")
+        })?;
+        if let Some(s) = skip
+            && s.contains(&key)?
+        {
+            continue;
+        }
+        out.push(format!("{key}={}", override_text(&key, &v)?));
+    }
+    Ok(out)
+}
+
+/// The scene of a `scene` argument (None: the defaults; a path; TOML text; a dict
+/// of dotted keys) with `overrides` applied, validated, errors naming where each
+/// value came from.
+fn scene_of(
+    scene: Option<&Bound<'_, PyAny>>,
+    overrides: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Scene> {
+    let mut text = String::new();
+    let mut from_dict = Vec::new();
+    let mut what = "in the scene".to_string();
+    if let Some(s) = scene.filter(|s| !s.is_none()) {
+        let path = if let Ok(d) = s.cast::<PyDict>() {
+            from_dict = override_list(d, overrides)?;
+            None
+        } else if let Ok(t) = s.cast::<PyString>() {
+            let t = t.to_str()?;
+            // TOML text has a table header or a key = value; a path has neither.
+            if t.is_empty() || t.contains(['\n', '=', '[']) {
+                text = t.to_string();
+                None
+            } else {
+                Some(PathBuf::from(t))
+            }
+        } else if s.hasattr("__fspath__")? {
+            Some(s.extract::<PathBuf>()?)
+        } else {
+            return Err(PyTypeError::new_err(format!(
+                "scene: expected None, a path, TOML text or a dict of dotted keys, got {}",
+                s.get_type().name()?
+            )));
+        };
+        if let Some(p) = path {
+            text = std::fs::read_to_string(&p)
+                .with_context(|| format!("reading the scene file {}", p.display()))
+                .map_err(value_error)?;
+            what = format!("in {}", p.display());
+        }
+    }
+    let kwargs = match overrides {
+        Some(o) => override_list(o, None)?,
+        None => Vec::new(),
+    };
+    Scene::with_overrides_from(
+        &text,
+        &[("the scene dict", &from_dict), ("overrides", &kwargs)],
+    )
+    .context(what)
+    .map_err(value_error)
+}
+
+/// Issues each line as a Python `UserWarning`.
+fn warn_all(py: Python<'_>, lines: &[String]) -> PyResult<()> {
+    let category = py.get_type::<PyUserWarning>();
+    for w in lines {
+        let msg = CString::new(w.replace('\0', " ")).expect("NUL bytes replaced");
+        PyErr::warn(py, &category, &msg, 2)?;
+    }
+    Ok(())
+}
+
+/// A JSON text as Python objects (dicts, lists, floats; null as None).
+fn from_json<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// Voronoi areas, perimeters and SPV forces: the computation of `confluent forces`.
+#[pyfunction]
+#[pyo3(signature = (x, y, p0, lx, ly=None, *, ka=1.0, kp=1.0, a0=1.0))]
+#[allow(clippy::too_many_arguments)]
+fn forces<'py>(
+    py: Python<'py>,
+    x: &Bound<'py, PyAny>,
+    y: &Bound<'py, PyAny>,
+    p0: &Bound<'py, PyAny>,
+    lx: f64,
+    ly: Option<f64>,
+    ka: f64,
+    kp: f64,
+    a0: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let x = column(x, "x", None)?;
+    let y = column(y, "y", None)?;
+    let p0 = column(p0, "p0", Some(x.len()))?;
+    let f = py
+        .detach(|| confluent::forces::compute_arrays(&x, &y, &p0, lx, ly, ka, kp, a0))
+        .map_err(value_error)?;
+    let d = PyDict::new(py);
+    d.set_item("area", PyArray1::from_vec(py, f.area))?;
+    d.set_item("perimeter", PyArray1::from_vec(py, f.perimeter))?;
+    d.set_item("fx", PyArray1::from_vec(py, f.fx))?;
+    d.set_item("fy", PyArray1::from_vec(py, f.fy))?;
+    d.set_item("energy", f.energy)?;
+    Ok(d)
+}
+
+/// A running simulation of a scene, stepped from Python.
+#[pyclass(module = "confluent")]
+struct Simulation {
+    sim: confluent::simulation::Simulation,
+    /// Host forces for the next step, summed over `add_force` calls.
+    pending: Option<(Vec<f64>, Vec<f64>)>,
+    /// Seconds spent stepping, over every process that worked on the run.
+    wall: f64,
+}
+
+/// A read-only numpy view of `data`, a buffer of `owner`'s that is never
+/// reallocated; the view keeps `owner` alive.
+fn view<'py>(owner: &Bound<'py, Simulation>, data: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    // SAFETY: `data` is a column of the simulation's tissue or motion, allocated
+    // once for the cell count and only ever written in place (steps, set_p0), never
+    // reallocated or freed while `owner` lives; the array holds a reference to
+    // `owner`.
+    let arr =
+        unsafe { PyArray1::borrow_from_array(&ArrayView1::from(data), owner.clone().into_any()) };
+    let _ = arr.readwrite().make_nonwriteable();
+    arr
+}
+
+#[pymethods]
+impl Simulation {
+    #[new]
+    #[pyo3(signature = (scene=None, **overrides))]
+    fn new(
+        py: Python<'_>,
+        scene: Option<&Bound<'_, PyAny>>,
+        overrides: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let scene = scene_of(scene, overrides)?;
+        // A simulation writes no checkpoints of its own: their cost is not its.
+        let warnings: Vec<String> = scene
+            .warnings()
+            .into_iter()
+            .filter(|w| !w.starts_with("run.checkpoint_every"))
+            .collect();
+        warn_all(py, &warnings)?;
+        let sim = py
+            .detach(|| confluent::simulation::Simulation::new(scene))
+            .map_err(value_error)?;
+        Ok(Self {
+            sim,
+            pending: None,
+            wall: 0.0,
+        })
+    }
+
+    /// Takes `n` steps (without the GIL).
+    #[pyo3(signature = (n=1))]
+    fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
+        let force = self.pending.take();
+        let sim = &mut self.sim;
+        let start = Instant::now();
+        let result = py.detach(|| sim.step_by(n, force.as_ref().map(|(x, y)| (&x[..], &y[..]))));
+        self.wall += start.elapsed().as_secs_f64();
+        result.map_err(runtime_error)
+    }
+
+    /// Adds a host force to the computed forces of the next step.
+    fn add_force(&mut self, fx: &Bound<'_, PyAny>, fy: &Bound<'_, PyAny>) -> PyResult<()> {
+        let n = self.sim.scene.tissue.cells;
+        let fx = column(fx, "fx", Some(n))?;
+        let fy = column(fy, "fy", Some(n))?;
+        self.sim.check_column("fx", &fx).map_err(value_error)?;
+        self.sim.check_column("fy", &fy).map_err(value_error)?;
+        match &mut self.pending {
+            Some((px, py)) => {
+                px.iter_mut().zip(&fx).for_each(|(p, f)| *p += f);
+                py.iter_mut().zip(&fy).for_each(|(p, f)| *p += f);
+            }
+            None => self.pending = Some((fx, fy)),
+        }
+        Ok(())
+    }
+
+    /// Sets every cell's shape index.
+    fn set_p0(&mut self, p0: &Bound<'_, PyAny>) -> PyResult<()> {
+        let p0 = column(p0, "p0", Some(self.sim.scene.tissue.cells))?;
+        self.sim.set_p0(&p0).map_err(value_error)
+    }
+
+    /// Positions, shape (N, 2): a copy.
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = &self.sim.tissue.cells;
+        let xy: Vec<f64> = c.x.iter().zip(&c.y).flat_map(|(&x, &y)| [x, y]).collect();
+        PyArray1::from_vec(py, xy).reshape([c.x.len(), 2])
+    }
+
+    /// Shape indices: a read-only view.
+    #[getter]
+    fn p0<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
+        view(slf, &slf.borrow().sim.tissue.cells.p0)
+    }
+
+    /// Areas: a read-only view (None without mechanics).
+    #[getter]
+    fn area<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
+        let s = slf.borrow();
+        s.sim
+            .scene
+            .has_mechanics()
+            .then(|| view(slf, &s.sim.tissue.cells.area))
+    }
+
+    /// Perimeters: a read-only view (None without mechanics).
+    #[getter]
+    fn perimeter<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
+        let s = slf.borrow();
+        s.sim
+            .scene
+            .has_mechanics()
+            .then(|| view(slf, &s.sim.tissue.cells.perimeter))
+    }
+
+    /// Polarity angles: a read-only view.
+    #[getter]
+    fn theta<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
+        view(slf, &slf.borrow().sim.motion.theta)
+    }
+
+    /// Time since the start of production.
+    #[getter]
+    fn t(&self) -> f64 {
+        self.sim.time()
+    }
+
+    /// Steps taken, relaxation included.
+    #[getter]
+    fn steps(&self) -> u64 {
+        self.sim.step.min(self.sim.total_steps())
+    }
+
+    /// Steps of the whole run.
+    #[getter]
+    fn total_steps(&self) -> u64 {
+        self.sim.total_steps()
+    }
+
+    /// Whether the run has taken all its steps.
+    #[getter]
+    fn done(&self) -> bool {
+        self.sim.is_done()
+    }
+
+    /// Number of cells.
+    #[getter]
+    fn cells(&self) -> usize {
+        self.sim.scene.tissue.cells
+    }
+
+    /// Side of the square periodic box.
+    #[getter]
+    fn box_side(&self) -> f64 {
+        self.sim.tissue.bx.lx()
+    }
+
+    /// The resolved scene as TOML.
+    #[getter]
+    fn scene(&self) -> String {
+        self.sim.scene.to_toml()
+    }
+
+    /// The rigidity observers' record so far.
+    fn observe<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let Some(obs) = &self.sim.observers else {
+            return Err(PyValueError::new_err(
+                "the rigidity observers are off in this scene: pass observe.rigidity = true (e.g. **{\"observe.rigidity\": True})",
+            ));
+        };
+        let rows = &self.sim.observed.rows;
+        let d = PyDict::new(py);
+        let col = |f: &dyn Fn(&confluent::simulation::Row) -> f64| {
+            PyArray1::from_vec(py, rows.iter().map(f).collect())
+        };
+        d.set_item("t", col(&|r| r.t))?;
+        d.set_item("f_r_pref", col(&|r| r.f_r_pref))?;
+        d.set_item("phi_pref", col(&|r| r.phi_pref))?;
+        d.set_item("wraps_pref", col(&|r| f64::from(r.wraps_pref)))?;
+        d.set_item("f_r_shape", col(&|r| r.f_r_shape))?;
+        d.set_item("phi_shape", col(&|r| r.phi_shape))?;
+        d.set_item("wraps_shape", col(&|r| f64::from(r.wraps_shape)))?;
+        d.set_item("tau_mean", col(&|r| r.tau_mean))?;
+        d.set_item("tau_var", col(&|r| r.tau_var))?;
+        d.set_item("tau_skew", col(&|r| r.tau_skew))?;
+        d.set_item("p_mean", col(&|r| r.p_mean))?;
+        d.set_item("p_sd", col(&|r| r.p_sd))?;
+        d.set_item("p0_mean", col(&|r| r.p0_mean))?;
+        d.set_item("p0_sd", col(&|r| r.p0_sd))?;
+        let hist = serde_json::to_string(&self.sim.observed.tension)
+            .map_err(|e| runtime_error(e.into()))?;
+        d.set_item("tension_histogram", from_json(py, &hist)?)?;
+        if self.sim.is_done() {
+            d.set_item("cluster_pref", PyArray1::from_slice(py, &obs.labels[0]))?;
+            d.set_item("cluster_shape", PyArray1::from_slice(py, &obs.labels[1]))?;
+        }
+        Ok(d)
+    }
+
+    /// The full state as the text of a `checkpoint.json`.
+    #[pyo3(signature = (path=None))]
+    fn checkpoint(&self, path: Option<PathBuf>) -> PyResult<String> {
+        let text = confluent::run::checkpoint_json(&self.sim, self.wall).map_err(runtime_error)?;
+        if let Some(p) = path {
+            confluent::output::write_atomic(&p, text.as_bytes())
+                .with_context(|| format!("writing {}", p.display()))
+                .map_err(runtime_error)?;
+        }
+        Ok(text)
+    }
+
+    /// A simulation from a checkpoint: its text, a checkpoint.json path, or a run folder.
+    #[staticmethod]
+    fn restore(py: Python<'_>, checkpoint: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let text = match checkpoint.cast::<PyString>() {
+            Ok(s) if s.to_str()?.trim_start().starts_with('{') => s.to_str()?.to_string(),
+            _ => {
+                let mut p: PathBuf = checkpoint.extract().map_err(|_| {
+                    PyTypeError::new_err(
+                        "restore: expected checkpoint text, a checkpoint.json path or a run folder",
+                    )
+                })?;
+                if p.is_dir() {
+                    p = p.join("checkpoint.json");
+                }
+                std::fs::read_to_string(&p)
+                    .with_context(|| format!("reading {}", p.display()))
+                    .map_err(value_error)?
+            }
+        };
+        let (state, wall) = confluent::run::parse_checkpoint(&text)
+            .context("reading the checkpoint")
+            .map_err(value_error)?;
+        let sim = py
+            .detach(|| confluent::simulation::Simulation::from_state(state))
+            .map_err(value_error)?;
+        Ok(Self {
+            sim,
+            pending: None,
+            wall,
+        })
+    }
+
+    /// What `summary.json` would hold now.
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let s = confluent::run::summarize(&self.sim, self.wall);
+        let text = serde_json::to_string(&s).map_err(|e| runtime_error(e.into()))?;
+        from_json(py, &text)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Simulation(cells={}, steps={}/{}, t={})",
+            self.sim.scene.tissue.cells,
+            self.steps(),
+            self.sim.total_steps(),
+            self.sim.time()
+        )
+    }
+}
+
+/// Does what `confluent run` does; returns the summary.
+#[pyfunction]
+#[pyo3(signature = (scene=None, out="confluent-run".into(), *, resume=false, force=false, progress=false, **overrides))]
+fn run<'py>(
+    py: Python<'py>,
+    scene: Option<&Bound<'py, PyAny>>,
+    out: PathBuf,
+    resume: bool,
+    force: bool,
+    progress: bool,
+    overrides: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let given = scene.is_some_and(|s| !s.is_none()) || overrides.is_some_and(|o| !o.is_empty());
+    if resume && given {
+        return Err(PyValueError::new_err(
+            "resume=True continues the scene stored in the checkpoint: give no scene and no overrides (to change the scene, start a new run in another out)",
+        ));
+    }
+    if resume && force {
+        return Err(PyValueError::new_err("resume and force exclude each other"));
+    }
+    let scene = if resume {
+        Scene::default()
+    } else {
+        let s = scene_of(scene, overrides)?;
+        warn_all(py, &s.warnings())?;
+        s
+    };
+    let opts = RunOptions {
+        out,
+        resume,
+        force,
+        progress,
+    };
+    let outcome = py
+        .detach(|| confluent::run::run(scene, &opts))
+        .map_err(runtime_error)?;
+    let text = match outcome {
+        Outcome::Ran(s) => {
+            warn_all(py, &s.warnings)?;
+            serde_json::to_string(&*s)
+        }
+        Outcome::AlreadyFinished(v) => serde_json::to_string(&v),
+    }
+    .map_err(|e| runtime_error(e.into()))?;
+    from_json(py, &text)
+}
+
+#[pymodule]
+fn _confluent(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(forces, m)?)?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_class::<Simulation>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
