@@ -159,7 +159,18 @@ fn from_json<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?.call_method1("loads", (text,))
 }
 
-/// Voronoi areas, perimeters and SPV forces: the computation of `confluent forces`.
+/// Voronoi areas, perimeters and SPV forces of cells in a periodic box.
+///
+/// The computation of `confluent forces`, to the last bit: cells at (x, y)
+/// (wrapped into the box [0, lx) x [0, ly); ly defaults to lx) with shape indices
+/// p0 (an array, or one number for every cell; the preferred perimeter is
+/// p0 sqrt(a0)), energy E = sum K_A (A_i - a0)^2 + K_P (P_i - P0_i)^2.
+///
+/// Returns a dict: numpy arrays "area", "perimeter", "fx", "fy" (F = -dE/dr) and
+/// the float "energy". Raises ValueError naming the problem (cells by index) for
+/// arrays of different lengths or not 1-D, non-finite values, a bad box or
+/// modulus, coincident cells, too few cells, cells leaving a gap of half the box,
+/// or results that overflow. Runs without the GIL.
 #[pyfunction]
 #[pyo3(signature = (x, y, p0, lx, ly=None, *, ka=1.0, kp=1.0, a0=1.0))]
 #[allow(clippy::too_many_arguments)]
@@ -190,6 +201,20 @@ fn forces<'py>(
 }
 
 /// A running simulation of a scene, stepped from Python.
+///
+/// Simulation(scene=None, **overrides): scene is None (the built-in defaults), a
+/// path to a scene TOML file (str or os.PathLike), TOML text, or a dict of dotted
+/// keys ({"tissue.cells": 256}); overrides take the dotted names of
+/// `confluent run --set`, as **{"run.steps": 1000}, and win over the dict's.
+/// Raises ValueError naming the key, its value and where it came from.
+///
+/// Stepped to its end (in any chunks), a Simulation holds exactly the bits that
+/// `confluent run` writes for the same scene. p0, area, perimeter and theta are
+/// read-only numpy views of the simulation's own buffers (no copy: they change as
+/// it steps, so copy one to keep it; do not read them from another thread while
+/// step() runs). positions is an (N, 2) copy, since x and y are stored apart.
+/// area and perimeter are those measured in the last step, before its move (at
+/// the end of the run: of the final positions).
 #[pyclass(module = "confluent")]
 struct Simulation {
     sim: confluent::simulation::Simulation,
@@ -239,7 +264,11 @@ impl Simulation {
         })
     }
 
-    /// Takes `n` steps (without the GIL).
+    /// Takes n steps (relaxation first, then production) without the GIL, stopping
+    /// at the end of the run; the step that reaches it also takes the final
+    /// measurement, as `confluent run` does. A force from add_force applies to the
+    /// first of them. Raises RuntimeError if a step fails (the error names the
+    /// step, the cell and the likely cause) or the run is finished.
     #[pyo3(signature = (n=1))]
     fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
         let force = self.pending.take();
@@ -250,7 +279,10 @@ impl Simulation {
         result.map_err(runtime_error)
     }
 
-    /// Adds a host force to the computed forces of the next step.
+    /// Adds the host force (fx, fy: arrays of one value per cell, or numbers for
+    /// every cell) to the computed forces of the next step only; forces added
+    /// before one step sum. Raises ValueError for a wrong length or non-finite
+    /// values.
     fn add_force(&mut self, fx: &Bound<'_, PyAny>, fy: &Bound<'_, PyAny>) -> PyResult<()> {
         let n = self.sim.scene.tissue.cells;
         let fx = column(fx, "fx", Some(n))?;
@@ -267,13 +299,15 @@ impl Simulation {
         Ok(())
     }
 
-    /// Sets every cell's shape index.
+    /// Sets every cell's shape index p0 (an array or one number), kept until set
+    /// again. Raises ValueError in substrate scenes (each step reads p0 from the
+    /// substrate), for a wrong length, non-finite or negative values.
     fn set_p0(&mut self, p0: &Bound<'_, PyAny>) -> PyResult<()> {
         let p0 = column(p0, "p0", Some(self.sim.scene.tissue.cells))?;
         self.sim.set_p0(&p0).map_err(value_error)
     }
 
-    /// Positions, shape (N, 2): a copy.
+    /// Positions in the box, an (N, 2) float64 array (a copy).
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = &self.sim.tissue.cells;
@@ -281,13 +315,13 @@ impl Simulation {
         PyArray1::from_vec(py, xy).reshape([c.x.len(), 2])
     }
 
-    /// Shape indices: a read-only view.
+    /// Shape indices p0_i, a read-only view (N,).
     #[getter]
     fn p0<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
         view(slf, &slf.borrow().sim.tissue.cells.p0)
     }
 
-    /// Areas: a read-only view (None without mechanics).
+    /// Voronoi areas, a read-only view (N,); None without mechanics (K_A = K_P = 0).
     #[getter]
     fn area<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
         let s = slf.borrow();
@@ -297,7 +331,7 @@ impl Simulation {
             .then(|| view(slf, &s.sim.tissue.cells.area))
     }
 
-    /// Perimeters: a read-only view (None without mechanics).
+    /// Voronoi perimeters, a read-only view (N,); None without mechanics.
     #[getter]
     fn perimeter<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
         let s = slf.borrow();
@@ -307,13 +341,13 @@ impl Simulation {
             .then(|| view(slf, &s.sim.tissue.cells.perimeter))
     }
 
-    /// Polarity angles: a read-only view.
+    /// Polarity angles theta_i, a read-only view (N,).
     #[getter]
     fn theta<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
         view(slf, &slf.borrow().sim.motion.theta)
     }
 
-    /// Time since the start of production.
+    /// Time since the start of production (negative during relaxation).
     #[getter]
     fn t(&self) -> f64 {
         self.sim.time()
@@ -355,7 +389,13 @@ impl Simulation {
         self.sim.scene.to_toml()
     }
 
-    /// The rigidity observers' record so far.
+    /// The rigidity observers' record so far (scenes with observe.rigidity = true;
+    /// ValueError otherwise): a dict of numpy arrays, one value per observation,
+    /// with the columns of observables.csv (t, f_r_pref, phi_pref, wraps_pref,
+    /// f_r_shape, phi_shape, wraps_shape, tau_mean, tau_var, tau_skew, p_mean, p_sd,
+    /// p0_mean, p0_sd), "tension_histogram" (a dict as in summary.json) and, once
+    /// the run is finished, the final state's cluster labels "cluster_pref" and
+    /// "cluster_shape" (int32: -1 not rigid, 0 the largest cluster).
     fn observe<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let Some(obs) = &self.sim.observers else {
             return Err(PyValueError::new_err(
@@ -391,7 +431,8 @@ impl Simulation {
         Ok(d)
     }
 
-    /// The full state as the text of a `checkpoint.json`.
+    /// The full state as the text of a checkpoint.json (the format `confluent run`
+    /// writes and --resume reads), also written to path if given.
     #[pyo3(signature = (path=None))]
     fn checkpoint(&self, path: Option<PathBuf>) -> PyResult<String> {
         let text = confluent::run::checkpoint_json(&self.sim, self.wall).map_err(runtime_error)?;
@@ -403,7 +444,9 @@ impl Simulation {
         Ok(text)
     }
 
-    /// A simulation from a checkpoint: its text, a checkpoint.json path, or a run folder.
+    /// A simulation from a checkpoint: its text (from checkpoint()), the path of a
+    /// checkpoint.json, or a run folder of `confluent run`. It continues exactly as
+    /// the checkpointed one would. Raises ValueError for an unreadable checkpoint.
     #[staticmethod]
     fn restore(py: Python<'_>, checkpoint: &Bound<'_, PyAny>) -> PyResult<Self> {
         let text = match checkpoint.cast::<PyString>() {
@@ -435,7 +478,9 @@ impl Simulation {
         })
     }
 
-    /// What `summary.json` would hold now.
+    /// The summary as a dict: what summary.json holds at the end of a run (D and
+    /// its error fitted to the samples so far, q_mean, energy_per_cell, mesh
+    /// counters, the scene, ...); wall_seconds counts the time spent in step().
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let s = confluent::run::summarize(&self.sim, self.wall);
         let text = serde_json::to_string(&s).map_err(|e| runtime_error(e.into()))?;
@@ -453,7 +498,14 @@ impl Simulation {
     }
 }
 
-/// Does what `confluent run` does; returns the summary.
+/// Does what `confluent run` does: runs the scene (as for Simulation) and writes
+/// its outputs to out; returns the summary dict (summary.json).
+///
+/// out must be new or empty, or hold a run of ours: resume=True continues a killed
+/// run from its checkpoint (give no scene then), force=True replaces a failed or
+/// unfinished one, a finished run is never overwritten. progress=True prints
+/// progress to stderr. Runs without the GIL. Raises ValueError for a bad scene,
+/// RuntimeError when the run cannot start or fails (failed.json records why).
 #[pyfunction]
 #[pyo3(signature = (scene=None, out="confluent-run".into(), *, resume=false, force=false, progress=false, **overrides))]
 fn run<'py>(

@@ -27,7 +27,7 @@ cells = 64
 relax_steps = 150
 steps = 600
 msd_every = 50
-checkpoint_every = 200
+checkpoint_every = 400
 seed = 7
 [observe]
 rigidity = true
