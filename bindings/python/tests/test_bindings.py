@@ -117,7 +117,9 @@ def run_cli(tmp_path, scene_text, name="cli"):
     return scene, out
 
 
-COMPARED = ["D", "D_stderr", "q_mean", "energy_per_cell", "steps", "relax_steps", "cells", "samples", "mesh", "observables", "substrate", "scene"]
+# Everything but the timings; `build` too: the extension must be built with the
+# CLI's target flags (the repository's .cargo/config.toml) to give its bits.
+COMPARED = ["D", "D_stderr", "q_mean", "energy_per_cell", "steps", "relax_steps", "cells", "samples", "mesh", "observables", "substrate", "scene", "build"]
 
 
 def check_equal_to_run(sim, out):

@@ -29,8 +29,12 @@ impl Simulation {
     /// it also takes the final measurement and sample, as `confluent run` does, so
     /// stepping a scene to its end in any chunks gives the bits of `confluent run`.
     /// `force` (per-cell `fx`, `fy`, checked by [`Simulation::check_column`]) is
-    /// added to the computed forces of the first of these steps only.
+    /// added to the computed forces of the first of these steps only (`n` = 0
+    /// does nothing and drops it).
     pub fn step_by(&mut self, n: u64, force: Option<(&[f64], &[f64])>) -> Result<()> {
+        if n == 0 {
+            return Ok(());
+        }
         if self.is_done() {
             bail!(
                 "the run is finished (all {} steps taken): raise run.steps in the scene for a longer one",
