@@ -205,7 +205,9 @@ fn forces<'py>(
 /// Simulation(scene=None, **overrides): scene is None (the built-in defaults), a
 /// path to a scene TOML file (str or os.PathLike), TOML text, or a dict of dotted
 /// keys ({"tissue.cells": 256}); overrides take the dotted names of
-/// `confluent run --set`, as **{"run.steps": 1000}, and win over the dict's.
+/// `confluent run --set`, as **{"run.steps": 1000}, and win over the dict's. (A
+/// str holding a newline, "=" or "[" is TOML text; pass a pathlib.Path for a file
+/// name with those.)
 /// Raises ValueError naming the key, its value and where it came from.
 ///
 /// Stepped to its end (in any chunks), a Simulation holds exactly the bits that
