@@ -3,6 +3,7 @@
 use crate::config::Scene;
 use crate::io::{fmt_f64, parse_point_file};
 use crate::output::write_atomic;
+use crate::reproduce::{ReproduceOptions, Scale};
 use crate::run::{Outcome, RunOptions};
 use crate::sweep::{Sweep, SweepOptions};
 use anyhow::{Context, Result, bail};
@@ -108,15 +109,68 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Reduces merged sweep tables to one row per parameter point: D with its
-    /// standard error over samples, q, and with the rigidity observers f_r, phi
-    /// and chi = <phi^2> - <phi>^2 (bootstrap error), tension. Writes DIR/points.csv.
+    /// Analyses merged sweep tables: per parameter point D with its standard error
+    /// over samples, D/D*, q, f_r predicted and measured, phi and chi (bootstrap
+    /// error), tension; per family the collapse's p0*, the chi peak f_r* and its
+    /// extrapolation in N, beta and the onset line. Writes DIR/points.csv,
+    /// collapse.csv, percolation.csv, onset.csv and analysis.json.
     Analyze {
         /// Tables written by `confluent merge` (or a sweep's table.csv).
         #[arg(required = true)]
         tables: Vec<PathBuf>,
         /// Output folder.
         #[arg(long)]
+        out: PathBuf,
+        /// The range of the collapse's p0* search: LOW,HIGH.
+        #[arg(long, value_delimiter = ',', default_values_t = [3.70, 3.90], allow_negative_numbers = true)]
+        p0_range: Vec<f64>,
+        /// The percolation threshold f_r* for the onset lines (default: the peak of
+        /// chi in the tables, which needs `observe.rigidity`).
+        #[arg(long)]
+        fr_star: Option<f64>,
+    },
+    /// Regenerates a figure of the study: runs or resumes its sweeps (into
+    /// OUT/sweeps/SCALE/), merges, analyses and draws (into OUT/FIGURE/SCALE/:
+    /// analysis/, figures/, caption.md saying what the scale cut).
+    Reproduce {
+        /// The figure (`--list` names them).
+        #[arg(required_unless_present = "list")]
+        figure: Option<String>,
+        /// List the figures, one name per line.
+        #[arg(long, conflicts_with = "figure")]
+        list: bool,
+        /// smoke: under a minute, tiny; quick: about half an hour on 2 cores; full:
+        /// the paper's protocol (prints its cost; --slurm writes the cluster jobs,
+        /// --yes runs it here).
+        #[arg(long, value_enum, default_value_t = Scale::Quick)]
+        scale: Scale,
+        /// The folder under which FIGURE/SCALE/ goes.
+        #[arg(long, default_value = "reproduce")]
+        out: PathBuf,
+        /// Run a full-scale figure on this machine.
+        #[arg(long)]
+        yes: bool,
+        /// Write the SLURM jobs of a full-scale figure's sweeps.
+        #[arg(long, conflicts_with = "yes")]
+        slurm: bool,
+        /// Runs at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress output.
+        #[arg(short, long)]
+        quiet: bool,
+    },
+    /// Draws the Voronoi cells of every frame of RUN_DIR/trajectory.gsd (a run with
+    /// output.trajectory_every), coloured as asked and with the time, as an animated GIF.
+    Movie {
+        /// The run's folder.
+        run: PathBuf,
+        /// What colours the cells: p0 and rigidity need those trajectory fields
+        /// (output.trajectory_fields: p0; cluster_shape or cluster_pref).
+        #[arg(long, value_enum, default_value_t = crate::movie::Color::P0)]
+        color: crate::movie::Color,
+        /// The GIF to write.
+        #[arg(long, default_value = "movie.gif")]
         out: PathBuf,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
@@ -185,6 +239,11 @@ fn read_input(path: &Path) -> Result<String> {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
+        Command::Movie { run, color, out } => {
+            let frames = crate::movie::movie(&run, color, &out)?;
+            let _ = writeln!(std::io::stdout(), "{frames} frames -> {}", out.display());
+            Ok(())
+        }
         Command::Sweep {
             sweep,
             set,
@@ -261,17 +320,85 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Analyze { tables, out } => {
+        Command::Analyze {
+            tables,
+            out,
+            p0_range,
+            fr_star,
+        } => {
             let paths: Vec<&Path> = tables.iter().map(PathBuf::as_path).collect();
-            let a = crate::analyze::analyze(&paths)?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            write_atomic(&out.join("points.csv"), a.csv().as_bytes())?;
+            let [lo, hi] = p0_range[..] else {
+                bail!(
+                    "--p0-range: give two numbers LOW,HIGH (got {})",
+                    p0_range.len()
+                );
+            };
+            let opts = crate::analyze::Options {
+                p0_range: (lo, hi),
+                fr_star,
+                ..Default::default()
+            };
+            let a = crate::analyze::analyze(&paths, &opts)?;
+            a.write(&out)?;
+            for n in &a.notes {
+                say(&format!("confluent: {n}"));
+            }
             let _ = writeln!(
                 std::io::stdout(),
                 "{} points -> {}",
                 a.points.len(),
-                out.join("points.csv").display()
+                out.display()
             );
+            Ok(())
+        }
+        Command::Reproduce {
+            figure,
+            list,
+            scale,
+            out,
+            yes,
+            slurm,
+            jobs,
+            quiet,
+        } => {
+            if list {
+                let mut o = std::io::stdout().lock();
+                for f in crate::reproduce::figures() {
+                    let _ = writeln!(o, "{}", f.name);
+                }
+                return Ok(());
+            }
+            let fig = crate::reproduce::figure(figure.as_deref().expect("clap requires it"))?;
+            let opts = ReproduceOptions {
+                scale,
+                out,
+                yes,
+                slurm,
+                jobs: jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                progress: !quiet,
+            };
+            crate::reproduce::check(&opts)?;
+            let Some(done) = crate::reproduce::reproduce(&fig, &opts, &say)? else {
+                return Ok(());
+            };
+            for f in &done.failed {
+                say(&format!("confluent: a run failed: {f}"));
+            }
+            for n in &done.notes {
+                say(&format!("confluent: {n}"));
+            }
+            let mut o = std::io::stdout().lock();
+            for i in &done.images {
+                let _ = writeln!(o, "{}", i.display());
+            }
+            let _ = writeln!(o, "{} -> {}", fig.name, done.folder.display());
+            if !done.failed.is_empty() {
+                bail!(
+                    "{} runs failed (listed above); the figure is drawn from the others",
+                    done.failed.len()
+                );
+            }
             Ok(())
         }
         Command::Merge { dirs, out } => {
