@@ -5,6 +5,7 @@ pub mod cli;
 pub mod cluster;
 pub mod config;
 pub mod figures;
+pub mod forces;
 pub mod gsd;
 pub mod io;
 pub mod movie;
