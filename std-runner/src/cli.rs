@@ -182,6 +182,13 @@ enum Command {
         /// Output folder (default: RUN_DIR/plots).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Draw only frame K of RUN_DIR/trajectory.gsd (a run with
+        /// output.trajectory_every), as frame_K.png and .svg.
+        #[arg(long, value_name = "K")]
+        frame: Option<u64>,
+        /// What colours the frame's cells (with --frame).
+        #[arg(long, value_enum, default_value_t = crate::movie::Color::P0, requires = "frame")]
+        color: crate::movie::Color,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
@@ -254,7 +261,28 @@ fn run(cli: Cli) -> Result<()> {
             let _ = writeln!(std::io::stdout(), "{frames} frames -> {}", out.display());
             Ok(())
         }
-        Command::Plot { run_dir, out } => {
+        Command::Plot {
+            run_dir,
+            out,
+            frame: Some(k),
+            color,
+        } => {
+            let dir = out.unwrap_or_else(|| run_dir.join(crate::run::PLOTS));
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let written = crate::movie::still(&run_dir, k, color, &dir.join(format!("frame_{k}")))?;
+            let lines: String = written
+                .iter()
+                .map(|p| format!("{}\n", p.display()))
+                .collect();
+            let _ = std::io::stdout().lock().write_all(lines.as_bytes());
+            Ok(())
+        }
+        Command::Plot {
+            run_dir,
+            out,
+            frame: None,
+            ..
+        } => {
             let plots = crate::plot::run::plot_run(&run_dir, out.as_deref())?;
             for s in &plots.skipped {
                 say(&format!("confluent: not drawn: {s}"));

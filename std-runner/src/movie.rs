@@ -33,9 +33,8 @@ pub enum Color {
 /// Milliseconds each frame shows.
 const FRAME_MS: u32 = 100;
 
-/// Draws the movie of the run in `run` to `out` (written whole or not at all);
-/// returns the number of frames.
-pub fn movie(run: &Path, color: Color, out: &Path) -> Result<u64> {
+/// A run's trajectory opened: its scene and reader.
+fn open(run: &Path) -> Result<(Scene, Reader, std::path::PathBuf)> {
     let path = run.join(FILE);
     ensure!(
         path.exists(),
@@ -47,9 +46,61 @@ pub fn movie(run: &Path, color: Color, out: &Path) -> Result<u64> {
         .with_context(|| format!("reading {}", scene_path.display()))?;
     let scene =
         Scene::from_toml(&text).with_context(|| format!("reading {}", scene_path.display()))?;
-    let mut reader = Reader::open(&path)?;
+    let reader = Reader::open(&path)?;
+    ensure!(reader.frames() > 0, "{} holds no frame yet", path.display());
+    Ok((scene, reader, path))
+}
+
+/// The cells of a frame, positions moved back into `[0, L)`.
+fn frame_polygons(f: &Frame, bx: &PeriodicBox, k: usize) -> Result<Vec<crate::plot::Polygon>> {
+    let l = bx.lx();
+    let (x, y): (Vec<f64>, Vec<f64>) = f
+        .position
+        .iter()
+        .map(|p| (f64::from(p[0]) + 0.5 * l, f64::from(p[1]) + 0.5 * l))
+        .unzip();
+    voronoi_polygons(bx, &x, &y)
+        .with_context(|| format!("the cells of frame {k} (step {})", f.step))
+}
+
+/// Draws frame `k` of the run's trajectory as `STEM.png` and `STEM.svg`, coloured
+/// as asked (on the scale of that frame; speed from the frame before it, or after
+/// the first).
+pub fn still(run: &Path, k: u64, color: Color, stem: &Path) -> Result<[std::path::PathBuf; 2]> {
+    let (scene, mut reader, path) = open(run)?;
     let count = reader.frames();
-    ensure!(count > 0, "{} holds no frame yet", path.display());
+    ensure!(
+        k < count,
+        "--frame {k}: {} holds frames 0 to {}",
+        path.display(),
+        count - 1
+    );
+    let pair = if k > 0 {
+        [k - 1, k]
+    } else {
+        [0, 1.min(count - 1)]
+    };
+    let frames = if color == Color::Speed {
+        vec![reader.frame(pair[0])?, reader.frame(pair[1])?]
+    } else {
+        vec![reader.frame(k)?]
+    };
+    let at = if color == Color::Speed && k > 0 { 1 } else { 0 };
+    let l = scene.box_side();
+    let bx = PeriodicBox::new(l, l)?;
+    let dt = scene.run.dt;
+    let colouring = Colouring::new(color, &frames, l, dt, &path)?;
+    let f = &frames[at];
+    let polygons = frame_polygons(f, &bx, k as usize)?;
+    let view = colouring.view(at, f.step as f64 * dt, &bx, polygons);
+    crate::plot::save(&view, stem)
+}
+
+/// Draws the movie of the run in `run` to `out` (written whole or not at all);
+/// returns the number of frames.
+pub fn movie(run: &Path, color: Color, out: &Path) -> Result<u64> {
+    let (scene, mut reader, path) = open(run)?;
+    let count = reader.frames();
     let frames = (0..count)
         .map(|k| reader.frame(k))
         .collect::<Result<Vec<Frame>>>()?;
@@ -76,13 +127,7 @@ pub fn movie(run: &Path, color: Color, out: &Path) -> Result<u64> {
         .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
     let mut area = None;
     for (k, f) in frames.iter().enumerate() {
-        let (x, y): (Vec<f64>, Vec<f64>) = f
-            .position
-            .iter()
-            .map(|p| (f64::from(p[0]) + 0.5 * l, f64::from(p[1]) + 0.5 * l))
-            .unzip();
-        let polygons = voronoi_polygons(&bx, &x, &y)
-            .with_context(|| format!("the cells of frame {k} (step {})", f.step))?;
+        let polygons = frame_polygons(f, &bx, k)?;
         let view = colouring.view(k, f.step as f64 * dt, &bx, polygons);
         let area = match &mut area {
             Some(a) => a,

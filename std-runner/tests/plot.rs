@@ -205,3 +205,54 @@ fn positions_without_a_tessellation_leave_out_only_the_tissue_pictures() {
     );
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `--frame K` draws one frame of the trajectory, coloured as asked; a frame past
+/// the end and a run without a trajectory are refused by name.
+#[test]
+fn one_frame_of_the_trajectory_is_drawn() {
+    let d = dir("frame");
+    let r = d.join("run");
+    let o = bin()
+        .args(["run", "-q", "--out"])
+        .arg(&r)
+        .args(["--set", "tissue.cells=64", "--set", "run.relax_steps=100"])
+        .args(["--set", "run.steps=400", "--set", "run.fit_from_step=100"])
+        .args([
+            "--set",
+            "output.trajectory_every=100",
+            "--set",
+            "output.trajectory_fields=p0",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for (k, color) in [("2", "p0"), ("0", "speed"), ("4", "speed")] {
+        let o = bin()
+            .args(["plot", r.to_str().unwrap(), "--frame", k, "--color", color])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        check_figure(&r.join("plots").join(format!("frame_{k}")));
+    }
+    let o = bin()
+        .args(["plot", r.to_str().unwrap(), "--frame", "5"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("holds frames 0 to 4"),
+        "{e}"
+    );
+    let plain = d.join("plain");
+    run(&plain, false);
+    let o = bin()
+        .args(["plot", plain.to_str().unwrap(), "--frame", "0"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("has no trajectory.gsd"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
