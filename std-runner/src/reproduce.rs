@@ -187,7 +187,6 @@ impl Scale {
         for (key, value) in sweep.iter_mut() {
             match value {
                 toml::Value::Array(list) if key == "tissue.cells" => {
-                    let before = list.len();
                     let kept: Vec<toml::Value> = if self == Scale::Smoke {
                         vec![toml::Value::Integer(36), toml::Value::Integer(64)]
                     } else {
@@ -197,7 +196,6 @@ impl Scale {
                             .collect()
                     };
                     cuts.push(format!("N in {} (the paper: {})", show(&kept), show(list)));
-                    let _ = before;
                     *list = kept;
                 }
                 toml::Value::Array(list) if list.len() > list_max => {
