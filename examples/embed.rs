@@ -12,7 +12,7 @@
 use confluent::tissue::Tissue;
 use confluent_core::dynamics::{Active, Fixed, Motion};
 use confluent_core::rng::{Purpose, Stream};
-use confluent_core::{Dynamics, Moduli, PeriodicBox, Stepper};
+use confluent_core::{Dynamics, Integrator, Moduli, PeriodicBox, Stepper};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n = 400;
@@ -39,6 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         dt: 0.01,
         mobility: 1.0,
         max_move: 0.1,
+        integrator: Integrator::Euler,
     };
     let stepper = Stepper::new(bx, moduli, dynamics, Fixed, activity);
     let mut noise = Stream::new(7, 0, Purpose::Noise);
@@ -54,7 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &stepper,
             &mut motion.view_mut(),
             &mut noise,
-            |cells, _, _| {
+            |cells, _, _, _| {
                 // The host's own force: a harmonic trap on cell 0.
                 pull = bx.min_image(trap.0 - cells.x[0], trap.1 - cells.y[0]);
                 cells.fx[0] += 0.5 * pull.0;

@@ -1,7 +1,11 @@
 //! Core never allocates: a counting global allocator sees zero allocations across
 //! repeated moves, mesh repairs (with flips), rebuilds, force evaluations and the
-//! rigidity observers once the buffers exist.
+//! rigidity observers and whole steps (either integrator, either mesh filter) once
+//! the buffers exist.
 
+use confluent_core::dynamics::{Active, Fixed, Motion};
+use confluent_core::rng::{Purpose, Stream};
+use confluent_core::{Dynamics, Integrator, MeshFilter, Stepper};
 use confluent_suite::{Points, Rng};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -77,6 +81,46 @@ fn repair_and_forces_do_not_allocate() {
     COUNTING.with(|c| c.set(false));
     assert!(flips > 0, "the test should exercise flips");
     assert!(wraps > 0, "the observers should find wrapping clusters");
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0);
+    // Whole steps with each integrator and filter (the host's predictor buffer is
+    // allocated by its first Heun step, before counting).
+    let mut motion = Motion {
+        theta: vec![0.3; n],
+        dx: vec![0.0; n],
+        dy: vec![0.0; n],
+    };
+    let mut noise = Stream::new(1, 0, Purpose::Noise);
+    let active = Active {
+        v0: 0.1,
+        rotational_diffusion: 1.0,
+    };
+    for integrator in [Integrator::Euler, Integrator::Heun] {
+        for filter in [MeshFilter::Certified, MeshFilter::Exact] {
+            let dynamics = Dynamics {
+                dt: 0.01,
+                mobility: 1.0,
+                max_move: f64::INFINITY,
+                integrator,
+            };
+            let stepper =
+                Stepper::new(t.bx, t.moduli, dynamics, Fixed, active).with_mesh_filter(filter);
+            let mut step = |t: &mut confluent::tissue::Tissue| {
+                t.step(
+                    &stepper,
+                    &mut motion.view_mut(),
+                    &mut noise,
+                    |_, _, _, _| {},
+                )
+                .unwrap()
+            };
+            step(&mut t);
+            COUNTING.with(|c| c.set(true));
+            for _ in 0..20 {
+                step(&mut t);
+            }
+            COUNTING.with(|c| c.set(false));
+        }
+    }
     assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0);
     // The counter does see allocations made while counting.
     COUNTING.with(|c| c.set(true));

@@ -7,7 +7,7 @@ use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::StepError;
 use confluent_core::{
-    Cells, Dynamics, MeshError, Moduli, StepSizes, Stepper, Workspace, forces, update,
+    Cells, Dynamics, Integrator, MeshError, Moduli, StepSizes, Stepper, Workspace, forces, update,
 };
 use confluent_suite::{Points, Rng};
 
@@ -18,6 +18,7 @@ struct Host {
     mesh: Mesh<Vec<[u32; 3]>, Vec<u32>>,
     sigma: Vec<[f64; 4]>,
     stack: Vec<u32>,
+    predictor: Vec<f64>,
     points: Vec<PlanarPoint>,
     tri: Vec<[u32; 3]>,
     adj: Vec<[u32; 3]>,
@@ -55,6 +56,7 @@ impl Host {
             .unwrap(),
             sigma: vec![[0.0; 4]; s.triangles],
             stack: vec![0; s.stack],
+            predictor: vec![0.0; s.predictor],
             points: vec![PlanarPoint::default(); s.build.points],
             tri: vec![[0; 3]; s.build.triangles],
             adj: vec![[0; 3]; s.build.triangles],
@@ -72,6 +74,7 @@ impl Host {
         let mut ws = Workspace {
             sigma: &mut self.sigma,
             stack: &mut self.stack,
+            predictor: &mut self.predictor,
             build: BuildWorkspace::new(
                 &mut self.points,
                 &mut self.tri,
@@ -81,9 +84,14 @@ impl Host {
             ),
         };
         let (mut c, mut m) = (self.cells.view_mut(), self.motion.view_mut());
-        stepper.step(&mut self.mesh, &mut c, &mut m, &mut ws, rng, |c, _, _| {
-            c.fx[0] += push
-        })
+        stepper.step(
+            &mut self.mesh,
+            &mut c,
+            &mut m,
+            &mut ws,
+            rng,
+            |c, _, _, _| c.fx[0] += push,
+        )
     }
 }
 
@@ -95,6 +103,7 @@ const DYNAMICS: Dynamics = Dynamics {
     dt: 0.01,
     mobility: 1.0,
     max_move: f64::INFINITY,
+    integrator: Integrator::Euler,
 };
 
 const ACTIVE: Active = Active {

@@ -395,6 +395,226 @@ fn integrate_with<A: Activity, const CAPPED: bool>(
     Ok(libm::sqrt(l[0].max(l[1]).max(l[2]).max(l[3])))
 }
 
+/// Heun's scratch: the step's starting positions, its first velocity and the
+/// rotated polarities, five columns of the cells' length lent by the host
+/// ([`crate::StepSizes::predictor`]).
+pub struct Predictor<'a> {
+    /// `x` at the start of the step.
+    pub x: &'a mut [f64],
+    /// `y` at the start of the step.
+    pub y: &'a mut [f64],
+    /// The first velocity `μ F + v0 n(θ)`, x.
+    pub vx: &'a mut [f64],
+    /// The first velocity, y.
+    pub vy: &'a mut [f64],
+    /// The polarities at the end of the step, `θ'`.
+    pub theta: &'a mut [f64],
+}
+
+impl<'a> Predictor<'a> {
+    /// Splits one buffer of `5 n` values into the five columns.
+    pub fn split(buffer: &'a mut [f64], n: usize) -> Result<Self, LengthError> {
+        LengthError::check("predictor", 5 * n, buffer.len())?;
+        let (x, rest) = buffer.split_at_mut(n);
+        let (y, rest) = rest.split_at_mut(n);
+        let (vx, rest) = rest.split_at_mut(n);
+        let (vy, theta) = rest.split_at_mut(n);
+        Ok(Self {
+            x,
+            y,
+            vx,
+            vy,
+            theta,
+        })
+    }
+}
+
+/// The first half of a stochastic Heun step: saves the positions, the velocity
+/// `v = μ F + v0 n(θ)` and the rotated polarities `θ' = θ + sqrt(2 D_r dt) ξ` (the
+/// same draws as [`integrate`]'s) in `saved`, and moves the cells to the predicted
+/// `r* = r + dt v`. Neither `theta` nor the displacements change: [`heun_correct`]
+/// commits the step, and a step abandoned after the prediction is undone by
+/// [`heun_restore`] (with the stream as it was before the draws). Returns the
+/// longest predicted move; a move beyond two mean spacings is
+/// [`MoveError::LargeMove`], with the cells restored.
+///
+/// Heun's velocities are the trapezoid of the two ends of the step, so its error
+/// in the deterministic part of the motion is second order in `dt` where Euler's
+/// is first, at the price of a second mesh update and force evaluation per step.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub fn heun_predict<A: Activity>(
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    theta: &[f64],
+    saved: &mut Predictor<'_>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+    rng: &mut Stream,
+) -> Result<f64, MoveError> {
+    let n = cells.len()?;
+    LengthError::check("theta", n, theta.len())?;
+    LengthError::check("predictor", n, saved.x.len())?;
+    let v0 = activity.speed();
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
+    let mut longest = f64x4::ZERO;
+    let mut ok = true;
+    for i in (0..n).step_by(4) {
+        let len = (n - i).min(4);
+        let (mut vx, mut vy) = (mu4 * load(cells.fx, i, len), mu4 * load(cells.fy, i, len));
+        if v0 != 0.0 {
+            let (s, c) = load(theta, i, len).sin_cos();
+            vx += v04 * c;
+            vy += v04 * s;
+        }
+        let (x, y) = (load(cells.x, i, len), load(cells.y, i, len));
+        store(saved.x, i, len, x);
+        store(saved.y, i, len, y);
+        store(saved.vx, i, len, vx);
+        store(saved.vy, i, len, vy);
+        let (ddx, ddy) = (dt4 * vx, dt4 * vy);
+        let d2 = masked(ddx * ddx + ddy * ddy, len);
+        // A NaN fails every comparison: it is caught below.
+        ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
+        longest = longest.max(d2);
+        store(cells.x, i, len, wrap4(x + ddx, lx));
+        store(cells.y, i, len, wrap4(y + ddy, ly));
+    }
+    let limit = 2.0 * libm::sqrt(bx.area() / n.max(1) as f64);
+    let longest = max_lane(longest);
+    if !ok || longest > limit {
+        heun_restore(cells, saved);
+        let (cell, distance) = worst(n, |i| (dt * saved.vx[i], dt * saved.vy[i]));
+        return Err(MoveError::LargeMove {
+            cell,
+            distance,
+            limit,
+        });
+    }
+    saved.theta.copy_from_slice(theta);
+    activity.rotate(saved.theta, dt, rng);
+    Ok(longest)
+}
+
+/// The second half of a Heun step, on the forces at the predicted positions: the
+/// step's move is `dt (v + v*) / 2` from the saved positions, with
+/// `v* = μ F* + v0 n(θ')`; it is added to the displacements, and `θ'` becomes
+/// `theta`. Returns the longest move. A move beyond two mean spacings is
+/// [`MoveError::LargeMove`], and nothing is committed: the cells stay at the
+/// predicted positions.
+#[inline(never)]
+pub fn heun_correct<A: Activity>(
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
+    saved: &Predictor<'_>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+) -> Result<f64, MoveError> {
+    let n = cells.len()?;
+    for (buffer, found) in [
+        ("theta", motion.theta.len()),
+        ("dx", motion.dx.len()),
+        ("dy", motion.dy.len()),
+        ("predictor", saved.x.len()),
+    ] {
+        LengthError::check(buffer, n, found)?;
+    }
+    let v0 = activity.speed();
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let (mu4, v04, half4) = (
+        f64x4::splat(mobility),
+        f64x4::splat(v0),
+        f64x4::splat(0.5 * dt),
+    );
+    // The move, as one expression for the check and the commit (same bits).
+    let step = |i: usize, len: usize| {
+        let mut vx = load(saved.vx, i, len) + mu4 * load(cells.fx, i, len);
+        let mut vy = load(saved.vy, i, len) + mu4 * load(cells.fy, i, len);
+        if v0 != 0.0 {
+            let (s, c) = load(saved.theta, i, len).sin_cos();
+            vx += v04 * c;
+            vy += v04 * s;
+        }
+        (half4 * vx, half4 * vy)
+    };
+    let mut longest = f64x4::ZERO;
+    let mut ok = true;
+    for i in (0..n).step_by(4) {
+        let len = (n - i).min(4);
+        let (ddx, ddy) = step(i, len);
+        let d2 = masked(ddx * ddx + ddy * ddy, len);
+        ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
+        longest = longest.max(d2);
+    }
+    let limit = 2.0 * libm::sqrt(bx.area() / n.max(1) as f64);
+    let longest = max_lane(longest);
+    if !ok || longest > limit {
+        let (cell, distance) = worst(n, |i| {
+            let (d, l) = (step(i & !3, (n - (i & !3)).min(4)), i & 3);
+            (d.0.as_array()[l], d.1.as_array()[l])
+        });
+        return Err(MoveError::LargeMove {
+            cell,
+            distance,
+            limit,
+        });
+    }
+    for i in (0..n).step_by(4) {
+        let len = (n - i).min(4);
+        let (ddx, ddy) = step(i, len);
+        store(cells.x, i, len, wrap4(load(saved.x, i, len) + ddx, lx));
+        store(cells.y, i, len, wrap4(load(saved.y, i, len) + ddy, ly));
+        store(motion.dx, i, len, load(motion.dx, i, len) + ddx);
+        store(motion.dy, i, len, load(motion.dy, i, len) + ddy);
+    }
+    motion.theta.copy_from_slice(saved.theta);
+    Ok(longest)
+}
+
+/// Puts the cells back where [`heun_predict`] found them (the caller restores its
+/// stream): the prediction is undone exactly.
+pub fn heun_restore(cells: &mut CellsMut<'_>, saved: &Predictor<'_>) {
+    cells.x.copy_from_slice(saved.x);
+    cells.y.copy_from_slice(saved.y);
+}
+
+/// The padded lanes of a last, partial block zeroed: they are not cells.
+#[inline(always)]
+fn masked(d2: f64x4, len: usize) -> f64x4 {
+    if len == 4 {
+        d2
+    } else {
+        d2 * f64x4::new(core::array::from_fn(|l| if l < len { 1.0 } else { 0.0 }))
+    }
+}
+
+/// The square root of the largest lane of squared moves.
+#[inline(always)]
+fn max_lane(d2: f64x4) -> f64 {
+    let l = d2.as_array();
+    libm::sqrt(l[0].max(l[1]).max(l[2]).max(l[3]))
+}
+
+/// The cell with the longest (or the first non-finite) move, on the rare path.
+fn worst(n: usize, d: impl Fn(usize) -> (f64, f64)) -> (u32, f64) {
+    let mut worst = (0u32, 0.0f64);
+    for i in 0..n {
+        let (x, y) = d(i);
+        let dist = libm::sqrt(x * x + y * y);
+        if !dist.is_finite() {
+            return (i as u32, dist);
+        }
+        if dist > worst.1 {
+            worst = (i as u32, dist);
+        }
+    }
+    worst
+}
+
 #[inline(always)]
 fn load(a: &[f64], i: usize, len: usize) -> f64x4 {
     if len == 4 {
@@ -499,6 +719,169 @@ mod tests {
                 assert!(bx.contains(cells.x[i], cells.y[i]));
             }
         }
+    }
+
+    /// Heun's two halves against the scalar equations: the prediction moves by
+    /// `dt v` and saves what the correction needs, the correction moves by
+    /// `dt (v + v*) / 2` from the start, and the polarities take Euler's draws.
+    #[test]
+    fn heun_matches_scalar_equations() {
+        let bx = PeriodicBox::new(7.0, 5.0).unwrap();
+        let mut rng = Stream::new(2, 0, Purpose::Initial);
+        for n in [1usize, 3, 4, 5, 17] {
+            let col = |rng: &mut Stream, s: f64, o: f64| {
+                (0..n).map(|_| o + s * rng.uniform()).collect::<Vec<f64>>()
+            };
+            let mut cells = Cells {
+                x: col(&mut rng, 7.0, 0.0),
+                y: col(&mut rng, 5.0, 0.0),
+                p0: col(&mut rng, 0.0, 3.8),
+                area: col(&mut rng, 0.0, 1.0),
+                perimeter: col(&mut rng, 0.0, 3.8),
+                fx: col(&mut rng, 20.0, -10.0),
+                fy: col(&mut rng, 20.0, -10.0),
+            };
+            let mut motion = Motion {
+                theta: col(&mut rng, 20.0, -10.0),
+                dx: col(&mut rng, 0.0, 0.5),
+                dy: col(&mut rng, 0.0, -0.5),
+            };
+            let (c0, m0) = (cells.clone(), motion.clone());
+            let act = Active {
+                v0: 0.3,
+                rotational_diffusion: 0.7,
+            };
+            let (dt, mu) = (0.01, 1.5);
+            let mut buffer = std::vec![0.0; 5 * n];
+            let mut saved = Predictor::split(&mut buffer, n).unwrap();
+            let mut noise = Stream::new(1, 0, Purpose::Noise);
+            let mut euler_noise = noise.clone();
+            let theta = motion.theta.clone();
+            let c = &mut cells.view_mut();
+            heun_predict(&bx, c, &theta, &mut saved, &act, dt, mu, &mut noise).unwrap();
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * (1.0 + b.abs());
+            let amp = libm::sqrt(2.0 * 0.7 * dt);
+            for i in 0..n {
+                let (s, c) = libm::sincos(m0.theta[i]);
+                let (vx, vy) = (mu * c0.fx[i] + 0.3 * c, mu * c0.fy[i] + 0.3 * s);
+                assert!(close(saved.vx[i], vx) && close(saved.vy[i], vy));
+                let (wx, wy) = bx.wrap(c0.x[i] + dt * vx, c0.y[i] + dt * vy);
+                assert!(close(cells.x[i], wx) && close(cells.y[i], wy));
+                assert_eq!((saved.x[i], saved.y[i]), (c0.x[i], c0.y[i]));
+                let drawn = m0.theta[i] + amp * euler_noise.normal();
+                assert_eq!(saved.theta[i], drawn);
+            }
+            assert_eq!(motion, m0, "the prediction commits nothing");
+            // New forces at the predicted positions, then the correction.
+            cells.fx = col(&mut rng, 20.0, -10.0);
+            cells.fy = col(&mut rng, 20.0, -10.0);
+            let c1 = cells.clone();
+            let c = &mut cells.view_mut();
+            heun_correct(&bx, c, &mut motion.view_mut(), &saved, &act, dt, mu).unwrap();
+            for i in 0..n {
+                let (s, c) = libm::sincos(saved.theta[i]);
+                let (vx, vy) = (mu * c1.fx[i] + 0.3 * c, mu * c1.fy[i] + 0.3 * s);
+                let ddx = 0.5 * dt * (saved.vx[i] + vx);
+                let ddy = 0.5 * dt * (saved.vy[i] + vy);
+                let (wx, wy) = bx.wrap(c0.x[i] + ddx, c0.y[i] + ddy);
+                assert!(close(cells.x[i], wx) && close(cells.y[i], wy));
+                assert!(close(motion.dx[i] - m0.dx[i], ddx) && close(motion.dy[i] - m0.dy[i], ddy));
+                assert_eq!(motion.theta[i], saved.theta[i]);
+                assert!(bx.contains(cells.x[i], cells.y[i]));
+            }
+            // Restoring after a prediction gives the start back, bit for bit.
+            let mut again = c0.clone();
+            let mut noise = Stream::new(1, 0, Purpose::Noise);
+            let c = &mut again.view_mut();
+            heun_predict(&bx, c, &theta, &mut saved, &act, dt, mu, &mut noise).unwrap();
+            heun_restore(&mut again.view_mut(), &saved);
+            assert_eq!(again, c0);
+        }
+    }
+
+    /// Heun refuses a blown-up prediction (restoring the cells) and a blown-up
+    /// correction (committing nothing), naming the cell.
+    #[test]
+    fn heun_refuses_large_moves() {
+        let bx = PeriodicBox::new(4.0, 4.0).unwrap();
+        let n = 16;
+        let mut cells = Cells {
+            x: (0..n).map(|i| (i % 4) as f64 + 0.5).collect::<Vec<f64>>(),
+            y: (0..n).map(|i| (i / 4) as f64 + 0.5).collect(),
+            p0: std::vec![3.8; n],
+            area: std::vec![1.0; n],
+            perimeter: std::vec![3.8; n],
+            fx: std::vec![0.0; n],
+            fy: std::vec![0.0; n],
+        };
+        let mut motion = Motion {
+            theta: std::vec![0.0; n],
+            dx: std::vec![0.0; n],
+            dy: std::vec![0.0; n],
+        };
+        let mut buffer = std::vec![0.0; 5 * n];
+        let mut saved = Predictor::split(&mut buffer, n).unwrap();
+        let mut noise = Stream::new(1, 0, Purpose::Noise);
+        let theta = motion.theta.clone();
+        let c0 = cells.clone();
+        cells.fx[5] = 30.0;
+        cells.fy[5] = 40.0;
+        let e = heun_predict(
+            &bx,
+            &mut cells.view_mut(),
+            &theta,
+            &mut saved,
+            &Passive,
+            0.1,
+            1.0,
+            &mut noise,
+        );
+        assert_eq!(
+            e,
+            Err(MoveError::LargeMove {
+                cell: 5,
+                distance: 5.0,
+                limit: 2.0
+            })
+        );
+        assert_eq!((&cells.x, &cells.y), (&c0.x, &c0.y));
+        cells.fx[5] = 0.0;
+        cells.fy[5] = 0.0;
+        heun_predict(
+            &bx,
+            &mut cells.view_mut(),
+            &theta,
+            &mut saved,
+            &Passive,
+            0.1,
+            1.0,
+            &mut noise,
+        )
+        .unwrap();
+        cells.fx[9] = f64::NAN;
+        let m0 = motion.clone();
+        let e = heun_correct(
+            &bx,
+            &mut cells.view_mut(),
+            &mut motion.view_mut(),
+            &saved,
+            &Passive,
+            0.1,
+            1.0,
+        );
+        assert!(
+            matches!(e, Err(MoveError::LargeMove { cell: 9, .. })),
+            "{e:?}"
+        );
+        assert_eq!(motion, m0);
+        assert!(matches!(
+            Predictor::split(&mut [0.0; 9], 2),
+            Err(LengthError {
+                buffer: "predictor",
+                expected: 10,
+                found: 9
+            })
+        ));
     }
 
     /// A move of more than half the mean spacing is an error naming the cell; the

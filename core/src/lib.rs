@@ -12,6 +12,10 @@
 //! shape indices → mesh update (rebuilt when a move inverted a triangle) → forces →
 //! the host's hook (add forces, change `p0`) → move. [`Stepper::evaluate`] and
 //! [`Stepper::advance`] are its two halves, for a host that measures between them.
+//! [`Dynamics::integrator`] picks Euler-Maruyama or stochastic Heun ([`Integrator`]:
+//! Heun evaluates the forces a second time, at the predicted positions, and the
+//! hook sees which evaluation it is in, [`Stage`]); [`Stepper::with_mesh_filter`]
+//! the certified or the all-exact mesh update ([`MeshFilter`]: the same bits).
 //! [`StepSizes`] gives every buffer's length (`const`, for static arrays);
 //! [`Workspace`] holds the step's scratch. The effects are types, so a step is
 //! compiled for exactly the effects a scene has:
@@ -43,7 +47,9 @@
 //! use confluent_core::dynamics::{Fixed, Motion, Passive};
 //! use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 //! use confluent_core::rng::{Purpose, Stream};
-//! use confluent_core::{Cells, Dynamics, Moduli, PeriodicBox, StepSizes, Stepper, Workspace};
+//! use confluent_core::{
+//!     Cells, Dynamics, Integrator, Moduli, PeriodicBox, StepSizes, Stepper, Workspace,
+//! };
 //!
 //! // 64 cells on a perturbed square lattice, in fixed-size storage.
 //! const N: usize = 64;
@@ -63,16 +69,18 @@
 //! let mut ws = Workspace {
 //!     sigma: &mut sigma,
 //!     stack: &mut stack,
+//!     predictor: &mut [],
 //!     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
 //! };
 //!
-//! let dynamics = Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY };
+//! let dynamics =
+//!     Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY, integrator: Integrator::Euler };
 //! let stepper = Stepper::new(bx, Moduli::default(), dynamics, Fixed, Passive);
 //! let mut rng = Stream::new(1, 0, Purpose::Noise);
 //! let mut energy = Vec::new();
 //! for _ in 0..100 {
 //!     let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
-//!     stepper.step(&mut mesh, &mut c, &mut m, &mut ws, &mut rng, |_, _, _| {})?;
+//!     stepper.step(&mut mesh, &mut c, &mut m, &mut ws, &mut rng, |_, _, _, _| {})?;
 //!     energy.push(stepper.energy(&cells.view()));
 //! }
 //! // Overdamped relaxation without activity: the energy never rises.
@@ -101,4 +109,6 @@ pub use cells::{Cells, CellsMut, CellsRef};
 pub use error::{LengthError, MeshError};
 pub use forces::Moduli;
 pub use periodic::{BoxError, PeriodicBox};
-pub use step::{Dynamics, StepError, StepReport, StepSizes, Stepper, Workspace};
+pub use step::{
+    Dynamics, Integrator, MeshFilter, Stage, StepError, StepReport, StepSizes, Stepper, Workspace,
+};

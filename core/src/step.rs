@@ -15,9 +15,13 @@
 //! continues exactly as if the workspace had been large enough.
 
 use crate::cells::{CellsMut, CellsRef};
-use crate::dynamics::{Activity, MotionMut, MoveError, ShapeIndex, integrate, integrate_capped};
+use crate::dynamics::{
+    Activity, MotionMut, MoveError, Predictor, ShapeIndex, heun_correct, heun_predict,
+    heun_restore, integrate, integrate_capped,
+};
 use crate::error::MeshError;
 use crate::forces::{self, Moduli};
+use crate::geometry;
 use crate::mesh::{Buffer, BuildSizes, BuildWorkspace, Mesh, MeshLayout};
 use crate::periodic::PeriodicBox;
 use crate::rng::Stream;
@@ -41,6 +45,9 @@ pub struct StepSizes {
     pub triangles: usize,
     /// The flip stack.
     pub stack: usize,
+    /// Heun's scratch ([`Workspace::predictor`]): five columns of the cells' length.
+    /// An Euler step takes an empty one.
+    pub predictor: usize,
     /// The build workspace ([`BuildWorkspace::sizes`]).
     pub build: BuildSizes,
 }
@@ -70,6 +77,7 @@ impl StepSizes {
             cells: layout.cells,
             triangles: layout.triangles,
             stack: 3 * cells,
+            predictor: 5 * cells,
             build: BuildWorkspace::sizes(cells, planar_points),
         }
     }
@@ -83,6 +91,9 @@ pub struct Workspace<'a> {
     /// The flip stack, `StepSizes::stack` long (any length works; a short one costs
     /// extra passes).
     pub stack: &'a mut [u32],
+    /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
+    /// step ignores it (pass `&mut []`).
+    pub predictor: &'a mut [f64],
     /// Scratch for rebuilding the mesh.
     pub build: BuildWorkspace<'a>,
 }
@@ -96,8 +107,49 @@ pub struct Dynamics {
     pub mobility: f64,
     /// Longest move allowed in one step, or infinity. Finite, moves are shortened
     /// to it ([`integrate_capped`]: a relaxation from random positions); infinite,
-    /// a move of more than two cell spacings is an error ([`integrate`]).
+    /// a move of more than two cell spacings is an error ([`integrate`]). A capped
+    /// step is Euler's whatever the integrator: it relaxes, it does not integrate.
     pub max_move: f64,
+    /// How a step integrates the equations of motion.
+    pub integrator: Integrator,
+}
+
+/// The integration scheme of a step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Integrator {
+    /// Euler-Maruyama ([`integrate`]): one force evaluation per step, error first
+    /// order in `dt`.
+    #[default]
+    Euler,
+    /// Stochastic Heun ([`heun_predict`], then the forces at the predicted
+    /// positions, then [`heun_correct`]): the velocity is the mean of the two ends
+    /// of the step, second order in `dt` for the deterministic part, at two mesh
+    /// updates and force evaluations per step. The noise is Euler's, draw for draw.
+    Heun,
+}
+
+/// How the mesh update decides which edges to test.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MeshFilter {
+    /// The certified filter ([`update`]): exact predicates only where the measured
+    /// geometry cannot decide.
+    #[default]
+    Certified,
+    /// Exact predicates on every triangle and edge ([`Mesh::repair`]), then the
+    /// geometry: the reference the filter is tested against, with the same mesh
+    /// and the same bits, several times slower.
+    Exact,
+}
+
+/// Which force evaluation of a step a hook sees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// The positions the step starts from (every integrator): the state a host
+    /// samples.
+    Start,
+    /// Heun's predicted positions, where the step evaluates the forces a second
+    /// time. A host adding forces adds them here too; a host sampling skips it.
+    Predicted,
 }
 
 /// What one step did.
@@ -161,7 +213,7 @@ impl core::error::Error for StepError {
 /// use confluent_core::dynamics::{Active, Fixed, Motion};
 /// use confluent_core::mesh::{Mesh, PlanarPoint};
 /// use confluent_core::rng::{Purpose, Stream};
-/// use confluent_core::step::{Dynamics, StepSizes, Stepper, Workspace};
+/// use confluent_core::step::{Dynamics, Integrator, StepSizes, Stepper, Workspace};
 /// use confluent_core::mesh::BuildWorkspace;
 /// use confluent_core::{Cells, Moduli, PeriodicBox};
 ///
@@ -189,9 +241,11 @@ impl core::error::Error for StepError {
 /// let mut ws = Workspace {
 ///     sigma: &mut sigma,
 ///     stack: &mut stack,
+///     predictor: &mut [],
 ///     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
 /// };
-/// let dynamics = Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY };
+/// let dynamics =
+///     Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY, integrator: Integrator::Euler };
 /// let activity = Active { v0: 0.1, rotational_diffusion: 1.0 };
 /// let stepper = Stepper::new(bx, Moduli::default(), dynamics, Fixed, activity);
 /// let mut noise = Stream::new(1, 0, Purpose::Noise);
@@ -199,7 +253,7 @@ impl core::error::Error for StepError {
 ///     let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
 ///     // The host's own force on cell 0, added to the SPV forces before the move.
 ///     stepper
-///         .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _| c.fx[0] += 5.0)
+///         .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _, _| c.fx[0] += 5.0)
 ///         .unwrap();
 /// }
 /// // Pushed by 5 for 10 steps of 0.01, against the other cells.
@@ -213,6 +267,7 @@ pub struct Stepper<S, A> {
     shape: S,
     activity: A,
     mechanics: bool,
+    filter: MeshFilter,
 }
 
 impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
@@ -226,7 +281,13 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             shape,
             activity,
             mechanics: moduli.area != 0.0 || moduli.perimeter != 0.0,
+            filter: MeshFilter::Certified,
         }
+    }
+
+    /// The same step with another mesh filter.
+    pub fn with_mesh_filter(self, filter: MeshFilter) -> Self {
+        Self { filter, ..self }
     }
 
     /// The same step with another longest move (see [`Dynamics::max_move`]).
@@ -254,6 +315,11 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         &self.moduli
     }
 
+    /// The time stepping.
+    pub fn dynamics(&self) -> &Dynamics {
+        &self.dynamics
+    }
+
     /// The energy of the geometry last measured (by [`Stepper::evaluate`] or a step).
     pub fn energy(&self, cells: &CellsRef<'_>) -> f64 {
         forces::energy(cells, &self.moduli)
@@ -277,7 +343,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             return Ok(StepReport::default());
         }
         let bx = &self.bx;
-        let report = update_mesh(mesh, bx, cells, ws)?;
+        let report = update_mesh(mesh, bx, cells, ws, self.filter)?;
         forces::forces(mesh, bx, &self.moduli, cells, ws.sigma)?;
         Ok(report)
     }
@@ -294,6 +360,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             dt,
             mobility,
             max_move,
+            ..
         } = self.dynamics;
         let (bx, act) = (&self.bx, &self.activity);
         if max_move.is_finite() {
@@ -305,7 +372,12 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
 
     /// One whole step: [`Stepper::evaluate`], then `hook` (which may add forces to
     /// `fx`, `fy` or change `p0`; it sees the measured geometry, the motion and the
-    /// mesh the geometry was measured on), then [`Stepper::advance`].
+    /// mesh the geometry was measured on), then [`Stepper::advance`]. With
+    /// [`Integrator::Heun`] (and no cap on moves) the forces are evaluated again at
+    /// the predicted positions, and `hook` runs there too, with [`Stage::Predicted`].
+    ///
+    /// A step that fails with [`StepError::Mesh`] has moved no cell and drawn no
+    /// noise: after growing a workspace the host calls it again.
     pub fn step<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &self,
         mesh: &mut Mesh<T, C>,
@@ -313,12 +385,60 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         motion: &mut MotionMut<'_>,
         ws: &mut Workspace<'_>,
         rng: &mut Stream,
-        hook: impl FnOnce(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>),
+        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>, Stage),
     ) -> Result<StepReport, StepError> {
         let mut report = self.evaluate(mesh, cells, ws)?;
-        hook(cells, motion, mesh);
-        report.longest_move = self.advance(cells, motion, rng)?;
+        hook(cells, motion, mesh, Stage::Start);
+        let heun =
+            self.dynamics.integrator == Integrator::Heun && !self.dynamics.max_move.is_finite();
+        if !heun {
+            report.longest_move = self.advance(cells, motion, rng)?;
+            return Ok(report);
+        }
+        // The scratch is taken out of the workspace for the step, so that the mesh
+        // stage can borrow the rest.
+        let buffer = core::mem::take(&mut ws.predictor);
+        let result = self.heun(mesh, cells, motion, ws, &mut *buffer, rng, &mut hook);
+        ws.predictor = buffer;
+        let predicted = result?;
+        report.longest_move = predicted.longest_move;
+        report.flips += predicted.flips;
+        report.exact_tests += predicted.exact_tests;
+        report.rebuilt |= predicted.rebuilt;
         Ok(report)
+    }
+
+    /// Heun's prediction, second evaluation and correction (see [`Stepper::step`]).
+    #[allow(clippy::too_many_arguments)]
+    fn heun<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        &self,
+        mesh: &mut Mesh<T, C>,
+        cells: &mut CellsMut<'_>,
+        motion: &mut MotionMut<'_>,
+        ws: &mut Workspace<'_>,
+        buffer: &mut [f64],
+        rng: &mut Stream,
+        hook: &mut impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>, Stage),
+    ) -> Result<StepReport, StepError> {
+        let Dynamics { dt, mobility, .. } = self.dynamics;
+        let n = cells.len().map_err(MoveError::from)?;
+        let mut saved = Predictor::split(buffer, n).map_err(MoveError::from)?;
+        let before = rng.clone();
+        let (bx, act) = (&self.bx, &self.activity);
+        heun_predict(bx, cells, motion.theta, &mut saved, act, dt, mobility, rng)?;
+        let mut predicted = match self.evaluate(mesh, cells, ws) {
+            Ok(r) => r,
+            Err(e) => {
+                // Undone, so that the host can grow its workspace and call again.
+                heun_restore(cells, &saved);
+                self.shape.refresh(cells.x, cells.y, cells.p0);
+                *rng = before;
+                return Err(e.into());
+            }
+        };
+        hook(cells, motion, mesh, Stage::Predicted);
+        predicted.longest_move = heun_correct(bx, cells, motion, &saved, act, dt, mobility)?;
+        Ok(predicted)
     }
 }
 
@@ -331,17 +451,26 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
     ws: &mut Workspace<'_>,
+    filter: MeshFilter,
 ) -> Result<StepReport, MeshError> {
     let mut rebuilt = false;
     if !mesh.is_ready() {
         mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
         rebuilt = true;
     }
-    let repaired = match update(mesh, bx, cells, ws.sigma, ws.stack) {
+    let mut repair = |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>| match filter {
+        MeshFilter::Certified => update(mesh, bx, cells, ws.sigma, ws.stack),
+        MeshFilter::Exact => {
+            let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
+            geometry::measure(mesh, bx, cells, ws.sigma)?;
+            Ok(r)
+        }
+    };
+    let repaired = match repair(mesh, cells) {
         Err(MeshError::Inverted { .. }) => {
             mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
             rebuilt = true;
-            update(mesh, bx, cells, ws.sigma, ws.stack)?
+            repair(mesh, cells)?
         }
         other => other?,
     };

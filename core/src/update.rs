@@ -40,6 +40,9 @@ const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 /// mesh (then calls `update` again). The mesh is unchanged, or, when a flip would
 /// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
+// Out of line: inlined into the step's mesh stage it split its flip refresh out
+// and cost 3 instructions more per cell-step (callgrind).
+#[inline(never)]
 pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,

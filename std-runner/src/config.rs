@@ -157,6 +157,34 @@ pub struct RunConfig {
     /// random start puts some centres almost on top of each other, and their forces
     /// would throw them across the box. Production moves are never capped.
     pub relax_max_move: f64,
+    /// How production steps integrate the equations of motion ("euler" or "heun";
+    /// relaxation steps are capped Euler steps either way).
+    pub integrator: Integrator,
+    /// How the mesh update decides which edges to test exactly ("certified" or
+    /// "exact": the same mesh and bits, the exact one several times slower).
+    pub mesh_filter: MeshFilter,
+}
+
+/// `run.integrator`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Euler-Maruyama: one force evaluation per step.
+    #[default]
+    Euler,
+    /// Stochastic Heun (predictor-corrector): two force evaluations per step.
+    Heun,
+}
+
+/// `run.mesh_filter`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MeshFilter {
+    /// Exact predicates only where the measured geometry cannot decide.
+    #[default]
+    Certified,
+    /// Exact predicates on every edge and triangle.
+    Exact,
 }
 
 impl Default for TissueConfig {
@@ -205,6 +233,8 @@ impl Default for RunConfig {
             fit_from_step: 50_000,
             checkpoint_every: 50_000,
             relax_max_move: 0.05,
+            integrator: Integrator::Euler,
+            mesh_filter: MeshFilter::Certified,
         }
     }
 }

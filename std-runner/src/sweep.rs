@@ -549,10 +549,11 @@ pub fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
                     .with_context(|| format!("parsing {}", path.display()))?;
                 if rec.id != sweep.id {
                     bail!(
-                        "{} holds another sweep (id {}, this one is {}): the sweep file or its --set options differ from those it was started with; a changed sweep needs a new --out",
+                        "{} holds another sweep (id {}, this one is {}): {}; a changed sweep needs a new --out",
                         out.display(),
                         rec.id,
-                        sweep.id
+                        sweep.id,
+                        difference(out, &rec, sweep)
                     );
                 }
                 return Ok(true);
@@ -584,6 +585,88 @@ pub fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
                 );
             }
             Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    }
+}
+
+/// What differs between the sweep recorded in `out` and `sweep`, as a user can act
+/// on it: the runs, or the first run's scene key by key (a key the folder's
+/// `scene.toml` lacks was added by a later confluent).
+fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
+    let folders = |f: &mut dyn Iterator<Item = String>| f.collect::<Vec<_>>();
+    let recorded = folders(&mut rec.runs.iter().map(|r| r.folder.clone()));
+    let now = folders(
+        &mut sweep
+            .runs
+            .iter()
+            .map(|r| r.folder.to_string_lossy().into_owned()),
+    );
+    if recorded != now {
+        return format!(
+            "its runs differ ({} recorded, {} now; the sweep's axes or samples changed)",
+            recorded.len(),
+            now.len()
+        );
+    }
+    let started = sweep.runs.iter().find_map(|r| {
+        let text = std::fs::read_to_string(out.join(&r.folder).join("scene.toml")).ok()?;
+        Some((r, text.parse::<toml::Table>().ok()?))
+    });
+    let Some((run, old)) = started else {
+        return "the sweep file or its --set options differ from those it was started with".into();
+    };
+    let mut was = Vec::new();
+    toml_pairs("", &old, &mut was);
+    let new: toml::Table = run.scene.to_toml().parse().expect("a scene's TOML parses");
+    let mut is = Vec::new();
+    toml_pairs("", &new, &mut is);
+    let mut changes = Vec::new();
+    for (k, v) in &is {
+        match was.iter().find(|(w, _)| w == k) {
+            None => changes.push(format!("`{k}` = {v} is new")),
+            Some((_, w)) if w != v => changes.push(format!("`{k}` = {v}, was {w}")),
+            _ => {}
+        }
+    }
+    for (k, w) in &was {
+        if !is.iter().any(|(i, _)| i == k) {
+            changes.push(format!("`{k}` is gone (was {w})"));
+        }
+    }
+    if changes.is_empty() {
+        return "the sweep file or its --set options differ from those it was started with".into();
+    }
+    let added = changes.iter().any(|c| c.ends_with(" is new"));
+    let more = changes.len().saturating_sub(3);
+    changes.truncate(3);
+    format!(
+        "the scene of {} differs: {}{}{}",
+        run.folder.display(),
+        changes.join("; "),
+        if more > 0 {
+            format!(" (and {more} more)")
+        } else {
+            String::new()
+        },
+        if added {
+            " (a new key: an older confluent started these runs)"
+        } else {
+            ""
+        }
+    )
+}
+
+/// `table.key = value` pairs of a TOML table, dotted, in file order.
+fn toml_pairs(prefix: &str, t: &toml::Table, out: &mut Vec<(String, String)>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(inner) => toml_pairs(&key, inner, out),
+            other => out.push((key, other.to_string())),
         }
     }
 }
@@ -1000,7 +1083,30 @@ mod tests {
         let other = Sweep::parse("[sweep]\nsamples = 3\n", &[], false).unwrap();
         let e = prepare_folder(&base.join("0"), &other).unwrap_err();
         assert!(e.to_string().contains("holds another sweep"), "{e}");
+        assert!(e.to_string().contains("its runs differ"), "{e}");
         std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    /// A folder whose runs were started with another scene is refused naming the
+    /// keys that differ, and a key its runs lack as new (an older confluent).
+    #[test]
+    fn another_scene_is_refused_by_key() {
+        let text = "[run]\nsteps = 100\nrelax_steps = 0\n[sweep]\nsamples = 2\n";
+        let s = Sweep::parse(text, &[], false).unwrap();
+        let out = std::env::temp_dir().join(format!("confluent-scene-diff-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        prepare_folder(&out, &s).unwrap();
+        let run = out.join(&s.runs[0].folder);
+        std::fs::create_dir_all(&run).unwrap();
+        let mut old: toml::Table = s.runs[0].scene.to_toml().parse().unwrap();
+        old["run"].as_table_mut().unwrap().remove("integrator");
+        std::fs::write(run.join("scene.toml"), toml::to_string(&old).unwrap()).unwrap();
+        let other = Sweep::parse(text, &["run.dt=0.005".into()], false).unwrap();
+        let e = prepare_folder(&out, &other).unwrap_err().to_string();
+        assert!(e.contains("`run.dt` = 0.005, was 0.01"), "{e}");
+        assert!(e.contains("`run.integrator` = \"euler\" is new"), "{e}");
+        assert!(e.contains("an older confluent"), "{e}");
+        std::fs::remove_dir_all(&out).unwrap();
     }
 
     #[test]

@@ -6,7 +6,9 @@ use confluent_core::mesh::{
     BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport, hilbert_key,
 };
 use confluent_core::rng::Stream;
-use confluent_core::step::{self, StepError, StepReport, StepSizes, Stepper, Workspace};
+use confluent_core::step::{
+    self, Integrator, MeshFilter, Stage, StepError, StepReport, StepSizes, Stepper, Workspace,
+};
 use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, forces};
 
 /// Growable scratch for mesh builds.
@@ -57,6 +59,8 @@ pub struct Tissue {
     pub moduli: Moduli,
     build: BuildBuffers,
     stack: Vec<u32>,
+    /// Heun's scratch, allocated by the first Heun step.
+    predictor: Vec<f64>,
     /// Full rebuilds performed after the first build.
     pub rebuilds: u64,
 }
@@ -97,6 +101,7 @@ impl Tissue {
             moduli,
             build: BuildBuffers::default(),
             stack: vec![0; sizes.stack],
+            predictor: Vec::new(),
             rebuilds: 0,
         };
         t.build.reserve(n, sizes.build.points - 3);
@@ -119,6 +124,7 @@ impl Tissue {
         let ws = Workspace {
             sigma: &mut self.sigma,
             stack: &mut self.stack,
+            predictor: &mut self.predictor,
             build: self.build.workspace(),
         };
         (&mut self.mesh, self.cells.view_mut(), ws)
@@ -176,7 +182,15 @@ impl Tissue {
     pub fn update(&mut self) -> Result<StepReport, MeshError> {
         let bx = self.bx;
         let report = self
-            .with_room(|mesh, cells, ws| Ok(step::update_mesh(mesh, &bx, cells, ws)?))
+            .with_room(|mesh, cells, ws| {
+                Ok(step::update_mesh(
+                    mesh,
+                    &bx,
+                    cells,
+                    ws,
+                    MeshFilter::Certified,
+                )?)
+            })
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
         Ok(report)
@@ -207,14 +221,20 @@ impl Tissue {
     }
 
     /// One whole step of `stepper` ([`Stepper::step`]); `hook` runs between the
-    /// forces and the move.
+    /// forces and the move (for Heun, at both evaluations). After a failed build
+    /// the workspace grows and the step runs again, so `hook` may see
+    /// [`Stage::Start`] twice for one step.
     pub fn step<S: ShapeIndex, A: Activity>(
         &mut self,
         stepper: &Stepper<S, A>,
         motion: &mut MotionMut<'_>,
         rng: &mut Stream,
-        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &OwnedMesh),
+        mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &OwnedMesh, Stage),
     ) -> Result<StepReport, StepError> {
+        let n = self.len();
+        if stepper.dynamics().integrator == Integrator::Heun && self.predictor.len() != 5 * n {
+            self.predictor = vec![0.0; StepSizes::for_cells(n).predictor];
+        }
         let report = self
             .with_room(|mesh, cells, ws| stepper.step(mesh, cells, motion, ws, rng, &mut hook))?;
         self.rebuilds += u64::from(report.rebuilt);

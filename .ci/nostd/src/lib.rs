@@ -5,7 +5,9 @@
 use confluent_core::dynamics::{Ballistic, Fixed, Motion};
 use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::rng::{Purpose, Stream};
-use confluent_core::{Cells, Dynamics, Moduli, PeriodicBox, StepSizes, Stepper, Workspace};
+use confluent_core::{
+    Cells, Dynamics, Integrator, Moduli, PeriodicBox, StepSizes, Stepper, Workspace,
+};
 
 const NX: usize = 8;
 const N: usize = NX * NX;
@@ -52,12 +54,14 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     let mut ws = Workspace {
         sigma: &mut sigma,
         stack: &mut stack,
+        predictor: &mut [],
         build: BuildWorkspace::new(&mut pts, &mut tri, &mut adj, &mut bstack, &mut edges),
     };
     let dynamics = Dynamics {
         dt: 0.01,
         mobility: 1.0,
         max_move: f64::INFINITY,
+        integrator: Integrator::Euler,
     };
     let moduli = Moduli::default();
     let stepper = Stepper::new(bx, moduli, dynamics, Fixed, Ballistic { v0: 0.1 });
@@ -65,7 +69,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     for _ in 0..10 {
         let (mut c, mut m) = (cells.view_mut(), motion.view_mut());
         if stepper
-            .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _| {
+            .step(&mut mesh, &mut c, &mut m, &mut ws, &mut noise, |c, _, _, _| {
                 c.fx[0] += 0.5
             })
             .is_err()

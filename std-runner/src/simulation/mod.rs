@@ -27,7 +27,7 @@ use confluent_core::dynamics::{
     Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate,
 };
 use confluent_core::rng::{Purpose, Stream};
-use confluent_core::step::{Dynamics, Stepper};
+use confluent_core::step::{Dynamics, Integrator, MeshFilter, Stage, Stepper};
 use confluent_core::{CellsMut, Moduli};
 use sample::{sample, snapshot};
 use serde::{Deserialize, Serialize};
@@ -192,10 +192,19 @@ impl Simulation {
 
     /// The production step of the scene (relaxation caps its moves).
     fn stepper<S: ShapeIndex, A: Activity>(&self, shape: S, activity: A) -> Stepper<S, A> {
+        let run = &self.scene.run;
         let dynamics = Dynamics {
-            dt: self.scene.run.dt,
+            dt: run.dt,
             mobility: self.scene.motility.mobility,
             max_move: f64::INFINITY,
+            integrator: match run.integrator {
+                crate::config::Integrator::Euler => Integrator::Euler,
+                crate::config::Integrator::Heun => Integrator::Heun,
+            },
+        };
+        let filter = match run.mesh_filter {
+            crate::config::MeshFilter::Certified => MeshFilter::Certified,
+            crate::config::MeshFilter::Exact => MeshFilter::Exact,
         };
         Stepper::new(
             self.tissue.bx,
@@ -204,6 +213,7 @@ impl Simulation {
             shape,
             activity,
         )
+        .with_mesh_filter(filter)
     }
 
     /// The step loop: core's step, with a sample between its forces and its move.
@@ -279,23 +289,34 @@ impl Simulation {
                 let bx = self.tissue.bx;
                 let mut failed = None;
                 let mut motion = self.motion.view_mut();
-                let result =
-                    self.tissue
-                        .step(stepper, &mut motion, &mut self.noise, |c, m, mesh| {
-                            if due {
-                                samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
-                            }
-                            if let (true, Some(obs)) = (observe, observers.as_mut()) {
-                                failed = obs
-                                    .observe(labels, t, mesh, &bx, &c.view(), unit, observed)
-                                    .err();
-                            }
-                            if frame {
-                                let labels = observers.as_ref().map(|o| &o.labels);
-                                frames.push(snapshot(scene, &c.view(), m, labels, s - relax));
-                            }
+                // A step retried after its workspace grew shows the hook its start
+                // again: the state is sampled once.
+                let mut started = false;
+                let result = self.tissue.step(
+                    stepper,
+                    &mut motion,
+                    &mut self.noise,
+                    |c, m, mesh, stage| {
+                        if stage != Stage::Start || started {
                             hook(c);
-                        });
+                            return;
+                        }
+                        started = true;
+                        if due {
+                            samples.push(sample(scene, &moduli, &c.view(), m, s - relax));
+                        }
+                        if let (true, Some(obs)) = (observe, observers.as_mut()) {
+                            failed = obs
+                                .observe(labels, t, mesh, &bx, &c.view(), unit, observed)
+                                .err();
+                        }
+                        if frame {
+                            let labels = observers.as_ref().map(|o| &o.labels);
+                            frames.push(snapshot(scene, &c.view(), m, labels, s - relax));
+                        }
+                        hook(c);
+                    },
+                );
                 let report = result.map_err(|e| self.blew_up(e, s))?;
                 if let Some(e) = failed {
                     return Err(e.context(format!("observing the tissue at step {s}")));
