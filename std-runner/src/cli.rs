@@ -13,8 +13,8 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 /// Self-Propelled Voronoi tissue simulator: runs one scene (`run`) or a sweep of
-/// them (`sweep`, `merge`), or computes the areas, perimeters and forces of a
-/// configuration (`forces`).
+/// them (`sweep`, `merge`), computes the areas, perimeters and forces of a
+/// configuration (`forces`), or measures what a step costs here (`bench`).
 #[derive(Parser, Debug)]
 #[command(name = "confluent", version, about)]
 pub struct Cli {
@@ -190,6 +190,45 @@ enum Command {
         #[arg(long, value_enum, default_value_t = crate::movie::Color::P0, requires = "frame")]
         color: crate::movie::Color,
     },
+    /// Measures what a step costs on this machine: ns per cell-step of the whole
+    /// step and of each of its stages, for each N, on one thread.
+    ///
+    /// For each N the scene (with tissue.cells = N) is built and relaxed as a run
+    /// relaxes it (run.relax_steps; this start-up takes most of the command's time,
+    /// and --set run.relax_steps=2000 shortens it), then warmed up for a tenth of the
+    /// timed steps; none of this is timed. Then the timed steps, in 5 blocks, alternate
+    /// whole steps (`step`) with steps timed stage by stage on the same trajectory:
+    /// `shape` (p0 from the substrate; substrate scenes only), `mesh` (the filtered
+    /// mesh update and the geometry, rebuilds included), `forces` and `move`
+    /// (propulsion, noise, the move). Each cell of the table is the median block
+    /// [fastest-slowest]; the parts add up to about `step`. Below: the timed steps,
+    /// the flips per step and the rebuilds while timing (a rebuild costs about a dozen
+    /// steps), and the start-up's seconds. The header names the build (version,
+    /// commit, the CPU features it was compiled for) and the machine (CPU model,
+    /// load average: a busy machine is slower).
+    Bench {
+        /// Scene file (TOML), or `-` for standard input (default: the built-in default
+        /// scene, as `confluent run` without SCENE).
+        scene: Option<PathBuf>,
+        /// Override a scene key, as in `confluent run` (not tissue.cells: --cells
+        /// gives N).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// The tissue sizes N, comma-separated.
+        #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [1024, 4096, 16384, 65536])]
+        cells: Vec<usize>,
+        /// Timed steps per N, rounded up to a multiple of 10 (default: about 2e7
+        /// cell-steps, at least 20: a second or two per N).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Also write the table's rows to FILE as CSV: cells, stage,
+        /// ns_per_cell_step (the median), low, high, steps, flips_per_step, rebuilds.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
+        /// No progress output.
+        #[arg(short, long)]
+        quiet: bool,
+    },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
     /// FILE (or `-` for stdin): `#` comment lines; a header `N Lx [Ly]`; then N lines
@@ -253,8 +292,35 @@ fn read_input(path: &Path) -> Result<String> {
     }
 }
 
+/// The text of a scene file (none: the built-in default scene, empty text).
+fn scene_text(path: Option<&Path>) -> Result<String> {
+    path.map_or(Ok(String::new()), read_input)
+}
+
+/// The scene of `text` (read from `path`) with `groups` of overrides; an error says
+/// where the scene came from.
+fn load_scene(
+    path: Option<&Path>,
+    text: &str,
+    groups: &[(&'static str, &[String])],
+) -> Result<Scene> {
+    Scene::with_overrides_from(text, groups).with_context(|| match path {
+        Some(p) if p.as_os_str() == "-" => "in the scene from standard input".into(),
+        Some(p) => format!("in {}", p.display()),
+        None => "in the scene".to_string(),
+    })
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Bench {
+            scene,
+            set,
+            cells,
+            steps,
+            csv,
+            quiet,
+        } => bench(scene.as_deref(), &set, &cells, steps, csv.as_deref(), quiet),
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
         Command::Movie { run, color, out } => {
             let frames = crate::movie::movie(&run, color, &out)?;
@@ -502,19 +568,8 @@ fn run(cli: Cli) -> Result<()> {
                         )
                     })?
             } else {
-                let text = match &scene {
-                    Some(p) => read_input(p)?,
-                    None => String::new(),
-                };
-                Some(
-                    Scene::with_overrides(&text, &set).with_context(|| match &scene {
-                        Some(p) if p.as_os_str() == "-" => {
-                            "in the scene from standard input".into()
-                        }
-                        Some(p) => format!("in {}", p.display()),
-                        None => "in the scene".to_string(),
-                    })?,
-                )
+                let text = scene_text(scene.as_deref())?;
+                Some(load_scene(scene.as_deref(), &text, &[("--set", &set)])?)
             };
             if print_scene {
                 let text = scene.map(|s| s.to_toml()).unwrap_or_default();
@@ -561,6 +616,66 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `confluent bench`: every N's scene is built and checked before the first is
+/// measured, so a bad value fails at once rather than after minutes of measuring.
+fn bench(
+    path: Option<&Path>,
+    set: &[String],
+    cells: &[usize],
+    steps: Option<u64>,
+    csv: Option<&Path>,
+    quiet: bool,
+) -> Result<()> {
+    if let Some(s) = set
+        .iter()
+        .find(|s| s.split('=').next().map(str::trim) == Some("tissue.cells"))
+    {
+        bail!("--set `{s}`: the bench takes N from --cells (e.g. --cells 256,1024)");
+    }
+    let opts = crate::bench::BenchOptions {
+        steps,
+        warmup: None,
+    };
+    opts.check().context("--steps")?;
+    let text = scene_text(path)?;
+    let scenes = cells
+        .iter()
+        .map(|n| {
+            let n = [format!("tissue.cells={n}")];
+            load_scene(path, &text, &[("--set", set), ("--cells", &n)])
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let Some(first) = scenes.first() else {
+        bail!("--cells: give at least one N");
+    };
+    for w in first.warnings() {
+        say(&format!("confluent: warning: {w}"));
+    }
+    // The machine as it was before the bench loaded it.
+    let host = crate::bench::Host::current();
+    let mut rows = Vec::with_capacity(scenes.len());
+    for sc in &scenes {
+        let n = sc.tissue.cells;
+        if !quiet {
+            say(&format!(
+                "confluent: N = {n}: relaxing {} steps, warming up {}, timing {}",
+                sc.run.relax_steps,
+                opts.warmup_steps(n),
+                opts.timed_steps(n)
+            ));
+        }
+        rows.push(crate::bench::measure(sc, &opts).with_context(|| format!("N = {n}"))?);
+    }
+    if let Some(path) = csv {
+        write_atomic(path, crate::bench::csv(&rows).as_bytes())?;
+    }
+    let table = crate::bench::table(&host, first, &rows);
+    let mut o = std::io::stdout().lock();
+    o.write_all(table.as_bytes())
+        .and_then(|()| o.flush())
+        .context("writing standard output")
 }
 
 fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {

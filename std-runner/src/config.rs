@@ -708,8 +708,9 @@ impl Scene {
         w
     }
 
-    /// The value of a dotted key, as TOML text (for error messages).
-    fn value_of(&self, key: &str) -> String {
+    /// The value of a dotted key, as TOML text (for error messages and the bench's
+    /// header).
+    pub(crate) fn value_of(&self, key: &str) -> String {
         let table = toml::Table::try_from(self).unwrap_or_default();
         let mut parts = key.split('.');
         let (Some(s), Some(k)) = (parts.next(), parts.next()) else {

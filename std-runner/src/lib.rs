@@ -1,6 +1,7 @@
 //! confluent: the std side of the simulator: buffers, input and output, the CLI.
 
 pub mod analyze;
+pub mod bench;
 pub mod cli;
 pub mod cluster;
 pub mod config;

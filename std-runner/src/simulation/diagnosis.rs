@@ -47,7 +47,7 @@ impl Simulation {
 
     /// Explains a failure of step `s`: what happened, to which cell, and the likely
     /// cause in terms of the scene's keys.
-    pub(super) fn blew_up(&self, e: StepError, s: u64) -> anyhow::Error {
+    pub(crate) fn blew_up(&self, e: StepError, s: u64) -> anyhow::Error {
         let sc = &self.scene;
         let (t, m, r) = (&sc.tissue, &sc.motility, &sc.run);
         let phase = if s < r.relax_steps {

@@ -98,6 +98,39 @@ pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 /// What a host may do between the forces and the move of every step.
 pub type Hook<'a> = &'a mut dyn FnMut(&mut CellsMut<'_>);
 
+/// Work done with a scene's production step, compiled for the scene's effects
+/// ([`Simulation::with_stepper`]). `shape` is the step's own shape-index source,
+/// for a caller that times the step's stages one by one.
+pub(crate) trait StepperTask {
+    /// What the work returns.
+    type Output;
+    /// Does the work on `sim` with its `production` step.
+    fn run<S: ShapeIndex + Clone, A: Activity + Clone>(
+        self,
+        sim: &mut Simulation,
+        shape: &S,
+        production: Stepper<S, A>,
+    ) -> Result<Self::Output>;
+}
+
+/// [`Simulation::run_until`]'s work: the step loop up to `target`.
+struct RunUntil<'a> {
+    target: u64,
+    hook: Hook<'a>,
+}
+
+impl StepperTask for RunUntil<'_> {
+    type Output = ();
+    fn run<S: ShapeIndex + Clone, A: Activity + Clone>(
+        self,
+        sim: &mut Simulation,
+        _: &S,
+        production: Stepper<S, A>,
+    ) -> Result<()> {
+        sim.advance(production, self.target, self.hook)
+    }
+}
+
 /// The scene's substrate, averaged, and the tiles in its averaging disk (none for
 /// other scenes). Drawn from the scene's own stream, so a resumed run redraws it
 /// instead of saving it (and a figure redraws it from the run's scene).
@@ -155,13 +188,19 @@ impl Simulation {
     /// between the force evaluation and the move of every step: the embedding point
     /// for a host simulator.
     pub fn run_until(&mut self, target: u64, hook: Hook<'_>) -> Result<()> {
-        // The scene's effects pick the step's types in two levels: the shape-index
-        // source here, the activity in `with_shape`.
+        self.with_stepper(RunUntil { target, hook })
+    }
+
+    /// Runs `task` with the scene's production step. The scene's effects pick the
+    /// step's types in two levels: the shape-index source here, the activity in
+    /// `with_shape`; so every caller (the run, the bench) steps with the code a run
+    /// of the scene compiles to.
+    pub(crate) fn with_stepper<T: StepperTask>(&mut self, task: T) -> Result<T::Output> {
         let field = self.substrate.take();
         let result = match &field {
-            None => self.with_shape(Fixed, target, hook),
+            None => self.with_shape(Fixed, task),
             Some(f) => match Substrate::new(&self.tissue.bx, &f.values, f.n, f.n) {
-                Ok(s) => self.with_shape(s, target, hook),
+                Ok(s) => self.with_shape(s, task),
                 Err(e) => Err(e.into()),
             },
         };
@@ -169,24 +208,26 @@ impl Simulation {
         result
     }
 
-    fn with_shape<S: ShapeIndex + Clone>(
+    fn with_shape<S: ShapeIndex + Clone, T: StepperTask>(
         &mut self,
         shape: S,
-        target: u64,
-        hook: Hook<'_>,
-    ) -> Result<()> {
+        task: T,
+    ) -> Result<T::Output> {
         let m = &self.scene.motility;
         let (v0, dr) = (m.v0, m.rotational_diffusion);
         if v0 == 0.0 {
-            self.advance(self.stepper(shape, Passive), target, hook)
+            let production = self.stepper(shape.clone(), Passive);
+            task.run(self, &shape, production)
         } else if dr == 0.0 {
-            self.advance(self.stepper(shape, Ballistic { v0 }), target, hook)
+            let production = self.stepper(shape.clone(), Ballistic { v0 });
+            task.run(self, &shape, production)
         } else {
             let active = Active {
                 v0,
                 rotational_diffusion: dr,
             };
-            self.advance(self.stepper(shape, active), target, hook)
+            let production = self.stepper(shape.clone(), active);
+            task.run(self, &shape, production)
         }
     }
 
