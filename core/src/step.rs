@@ -320,6 +320,11 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         &self.dynamics
     }
 
+    /// The mesh filter.
+    pub fn mesh_filter(&self) -> MeshFilter {
+        self.filter
+    }
+
     /// The energy of the geometry last measured (by [`Stepper::evaluate`] or a step).
     pub fn energy(&self, cells: &CellsRef<'_>) -> f64 {
         forces::energy(cells, &self.moduli)

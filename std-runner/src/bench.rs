@@ -12,7 +12,7 @@
 //! Wall time on a shared machine wanders, so the timed steps are split into
 //! [`BLOCKS`] blocks and each stage reports the median block with the range.
 
-use crate::config::{DisorderKind, Scene};
+use crate::config::{DisorderKind, Integrator, Scene};
 use crate::io::fmt_f64;
 use crate::run::Build;
 use crate::simulation::{Simulation, StepperTask};
@@ -67,13 +67,16 @@ impl Stage {
     }
 
     /// The stages a step of `scene` has: a stage the scene compiles away is not
-    /// reported, rather than reported as a misleading zero.
+    /// reported, rather than reported as a misleading zero. A Heun step evaluates
+    /// twice around a predictor and a corrector, so it is timed whole only.
     pub fn of(scene: &Scene) -> Vec<Stage> {
         let shape = scene.disorder.kind == DisorderKind::Substrate;
         let mechanics = scene.has_mechanics();
+        let heun = scene.run.integrator == Integrator::Heun;
         Stage::ALL
             .into_iter()
             .filter(|s| match s {
+                _ if heun => *s == Stage::Step,
                 Stage::Shape => shape,
                 Stage::Mesh | Stage::Forces => mechanics,
                 Stage::Step | Stage::Move => true,
@@ -193,6 +196,7 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
     let task = Timed {
         pairs: steps / (2 * BLOCKS as u64),
         mechanics: scene.has_mechanics(),
+        by_stage: scene.run.integrator == Integrator::Euler,
     };
     let window = sim.with_stepper(task)?;
     let per_cell_step = |d: Duration, steps: u64| d.as_nanos() as f64 / (steps as f64 * n as f64);
@@ -202,7 +206,11 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
             let mut ns: Vec<f64> = window
                 .blocks
                 .iter()
-                .map(|b| per_cell_step(b[stage.index()], task.pairs))
+                .map(|b| {
+                    // Without the steps by stage, every timed step is a whole one.
+                    let whole = stage == Stage::Step && !task.by_stage;
+                    per_cell_step(b[stage.index()], task.pairs * if whole { 2 } else { 1 })
+                })
                 .collect();
             ns.sort_by(f64::total_cmp);
             StageTime {
@@ -241,6 +249,8 @@ fn median(sorted: &[f64]) -> f64 {
 struct Timed {
     pairs: u64,
     mechanics: bool,
+    /// Whether the second step of each pair is timed by stage (Euler) or whole.
+    by_stage: bool,
 }
 
 /// Per block, the time of each stage (indexed by [`Stage::index`]); the mesh's work.
@@ -285,12 +295,25 @@ impl StepperTask for Timed {
                         &production,
                         &mut sim.motion.view_mut(),
                         &mut sim.noise,
-                        |_, _, _| {},
+                        |_, _, _, _| {},
                     )
                     .map_err(|e| sim.blew_up(e, s))?;
                 t[Stage::Step.index()] += t0.elapsed();
                 w.count(&report);
                 sim.step += 1;
+                if !self.by_stage {
+                    let s = sim.step;
+                    let t0 = Instant::now();
+                    let m = &mut sim.motion.view_mut();
+                    let report = sim
+                        .tissue
+                        .step(&production, m, &mut sim.noise, |_, _, _, _| {})
+                        .map_err(|e| sim.blew_up(e, s))?;
+                    t[Stage::Step.index()] += t0.elapsed();
+                    w.count(&report);
+                    sim.step += 1;
+                    continue;
+                }
 
                 let s = sim.step;
                 let t0 = Instant::now();
@@ -301,7 +324,7 @@ impl StepperTask for Timed {
                 if self.mechanics {
                     let report = sim
                         .tissue
-                        .update()
+                        .update_with(production.mesh_filter())
                         .map_err(|e| sim.blew_up(StepError::Mesh(e), s))?;
                     t2 = Instant::now();
                     w.count(&report);

@@ -109,6 +109,11 @@ pub fn figures() -> Vec<Figure> {
             sweeps: vec![sweep_file!("fig5_tension")],
         },
         Figure {
+            name: crate::accuracy::STUDY,
+            title: "what accuracy costs in time: dt, the integrator and the mesh filter against a reference",
+            sweeps: vec![],
+        },
+        Figure {
             name: "substrate-stats",
             title: "the averaged substrate's sd against xi next to sigma/sqrt(n), and its correlation length",
             sweeps: vec![],
@@ -289,6 +294,9 @@ pub fn reproduce(
     opts: &ReproduceOptions,
     say: &dyn Fn(&str),
 ) -> Result<Option<Reproduced>> {
+    if fig.name == crate::accuracy::STUDY {
+        return crate::accuracy::reproduce(opts, say);
+    }
     let folder = opts.out.join(fig.name).join(opts.scale.name());
     let mut sweeps = Vec::new();
     let mut caption = vec![format!("# {}: {}", fig.name, fig.title), String::new()];

@@ -180,17 +180,14 @@ impl Tissue {
     /// in one filtered pass (core's [`step::update_mesh`]), rebuilding the mesh when a
     /// triangle inverted.
     pub fn update(&mut self) -> Result<StepReport, MeshError> {
+        self.update_with(MeshFilter::Certified)
+    }
+
+    /// [`Tissue::update`] with either mesh filter (the same mesh and bits).
+    pub fn update_with(&mut self, filter: MeshFilter) -> Result<StepReport, MeshError> {
         let bx = self.bx;
         let report = self
-            .with_room(|mesh, cells, ws| {
-                Ok(step::update_mesh(
-                    mesh,
-                    &bx,
-                    cells,
-                    ws,
-                    MeshFilter::Certified,
-                )?)
-            })
+            .with_room(|mesh, cells, ws| Ok(step::update_mesh(mesh, &bx, cells, ws, filter)?))
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
         Ok(report)

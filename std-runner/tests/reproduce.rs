@@ -61,7 +61,7 @@ fn every_figure_reproduces_at_smoke_scale() {
     let d = tmp("smoke");
     let names = ok(bin().args(["reproduce", "--list"]).output().unwrap());
     let names: Vec<&str> = names.lines().collect();
-    assert_eq!(names.len(), 9, "{names:?}");
+    assert_eq!(names.len(), 10, "{names:?}");
     for name in &names {
         let out = ok(bin()
             .args(["reproduce", name, "--scale", "smoke", "--quiet", "--out"])
@@ -85,7 +85,21 @@ fn every_figure_reproduces_at_smoke_scale() {
         let folder = d.join(name).join("smoke");
         let caption = std::fs::read_to_string(folder.join("caption.md")).unwrap();
         assert!(caption.contains("Scale: smoke"), "{caption}");
-        if *name != "substrate-stats" {
+        if *name == "accuracy-vs-time" {
+            let md = std::fs::read_to_string(folder.join("accuracy.md")).unwrap();
+            // Every variant has its row, the filters agree bit for bit, and the
+            // recommendations name variants.
+            assert_eq!(md.matches("\n| H |").count(), 12, "{md}");
+            assert_eq!(md.matches("\n| S |").count(), 12, "{md}");
+            assert_eq!(md.matches("bit for bit the certified").count(), 4, "{md}");
+            assert!(md.contains("- the study's protocol"), "{md}");
+            let csv = std::fs::read_to_string(folder.join("accuracy.csv")).unwrap();
+            assert_eq!(csv.lines().count(), 25);
+            for line in csv.lines().skip(1) {
+                let ns: f64 = line.split(',').nth(4).unwrap().parse().unwrap();
+                assert!(ns > 0.0 && ns.is_finite(), "{line}");
+            }
+        } else if *name != "substrate-stats" {
             assert!(caption.contains("(the paper:"), "{name}: {caption}");
             assert!(folder.join("analysis/points.csv").is_file());
         }
@@ -126,6 +140,31 @@ fn full_scale_prints_its_cost_and_runs_nothing() {
     );
     assert!(err.contains("--slurm") && err.contains("--yes"), "{err}");
     assert!(!d.join("tension").exists());
+    // The accuracy study times its variants where it runs: no cluster jobs.
+    let o = bin()
+        .args(["reproduce", "accuracy-vs-time", "--scale", "full", "--out"])
+        .arg(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("pass --yes"), "{err}");
+    let o = bin()
+        .args([
+            "reproduce",
+            "accuracy-vs-time",
+            "--scale",
+            "full",
+            "--slurm",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("no cluster jobs"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
