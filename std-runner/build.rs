@@ -32,7 +32,15 @@ fn main() {
     let Some(commit) = git(&["rev-parse", "--short=12", "HEAD"]) else {
         return;
     };
-    let mut status = vec!["status", "--porcelain", "--untracked-files=no", "--"];
+    // No optional locks: a build must never hold the index lock a user's own git
+    // command (a commit while cargo builds) then fails on.
+    let mut status = vec![
+        "--no-optional-locks",
+        "status",
+        "--porcelain",
+        "--untracked-files=no",
+        "--",
+    ];
     status.extend(SOURCES);
     let dirty = git(&status).is_some();
     let suffix = if dirty { "-dirty" } else { "" };
