@@ -7,6 +7,7 @@ use confluent::bench::{BenchOptions, CSV_COLUMNS, Stage, measure};
 use confluent::config::Scene;
 use std::path::PathBuf;
 use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_confluent"))
@@ -18,18 +19,25 @@ fn file(name: &str) -> PathBuf {
     f
 }
 
-/// A quick bench: a short relaxation, enough timed steps that a block holds several.
-fn bench(args: &[&str]) -> Output {
+/// Held while a test times steps: the tests' benches one at a time, so that they
+/// do not slow each other down on a machine with few cores.
+static TIMING: Mutex<()> = Mutex::new(());
+
+fn timing() -> MutexGuard<'static, ()> {
+    TIMING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A quick bench of `steps` timed steps after a short relaxation.
+fn bench_steps(steps: &str, args: &[&str]) -> Output {
+    let _one_at_a_time = timing();
     let mut c = bin();
-    c.args([
-        "bench",
-        "--quiet",
-        "--steps",
-        "200",
-        "--set",
-        "run.relax_steps=100",
-    ]);
+    c.args(["bench", "--quiet", "--steps", steps]);
+    c.args(["--set", "run.relax_steps=100"]);
     c.args(args).output().unwrap()
+}
+
+fn bench(args: &[&str]) -> Output {
+    bench_steps("200", args)
 }
 
 fn stdout(o: &Output) -> String {
@@ -127,19 +135,50 @@ fn the_table_and_the_csv_have_every_stage_for_every_n() {
             );
             assert_eq!(r.rebuilds, of("step").rebuilds, "{r:?}");
         }
-        // The parts are timed on the same trajectory as the whole: they add up to
-        // it, within what a busy machine's scheduling can do to a median.
-        let step = of("step").ns_per_cell_step;
-        let parts: f64 = ["shape", "mesh", "forces", "move"]
-            .iter()
-            .map(|s| of(s).ns_per_cell_step)
-            .sum();
-        assert!(
-            parts > step / 3.0 && parts < 3.0 * step,
-            "N = {n}: parts {parts} against step {step}"
-        );
     }
     let _ = std::fs::remove_file(&csv);
+}
+
+#[test]
+fn the_parts_add_up_to_the_step() {
+    // The parts are timed on the same trajectory as the whole, so they add up to
+    // it. Compared by the fastest blocks, the ones a busy machine's scheduling
+    // disturbed least (it only ever slows a block down), within a generous factor:
+    // a check that the stages time the step, not of their speed. Short blocks (of
+    // 10 steps, a millisecond or so) let some escape preemption; on an
+    // oversubscribed machine even the fastest of 5 may not, so a failed comparison
+    // is measured again, up to 3 times in all.
+    let csv = file("parts.csv");
+    let mut failed = Vec::new();
+    for _ in 0..3 {
+        let o = bench_steps(
+            "100",
+            &["--cells", "64,256", "--csv", csv.to_str().unwrap()],
+        );
+        stdout(&o);
+        let rows = read_csv(&csv);
+        failed.clear();
+        for n in [64, 256] {
+            let low = |stage: &str| {
+                rows.iter()
+                    .find(|r| r.cells == n && r.stage == stage)
+                    .unwrap_or_else(|| panic!("no {stage} at N = {n}: {rows:?}"))
+                    .low
+            };
+            let step = low("step");
+            let parts: f64 = ["shape", "mesh", "forces", "move"].map(low).iter().sum();
+            if !(parts > step / 3.0 && parts < 3.0 * step) {
+                failed.push(format!(
+                    "N = {n}: parts {parts} against step {step}: {rows:?}"
+                ));
+            }
+        }
+        if failed.is_empty() {
+            break;
+        }
+    }
+    let _ = std::fs::remove_file(&csv);
+    assert!(failed.is_empty(), "{failed:?}");
 }
 
 #[test]
@@ -165,6 +204,7 @@ fn a_scene_file_is_read_as_run_reads_it() {
 
 #[test]
 fn measure_reports_the_stages_a_scene_has() {
+    let _one_at_a_time = timing();
     let opts = BenchOptions {
         steps: Some(40),
         warmup: Some(5),
