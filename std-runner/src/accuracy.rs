@@ -14,7 +14,7 @@
 
 use crate::analyze::stats::{least_squares, mean_se};
 use crate::bench::{self, BenchOptions, Stage};
-use crate::config::Scene;
+use crate::config::{Integrator, MeshFilter, Scene};
 use crate::io::fmt_f64;
 use crate::output::write_atomic;
 use crate::plot::{Axis, Chart, Corner, Point, Series, save};
@@ -121,23 +121,35 @@ impl Protocol {
 }
 
 /// One variant: the knobs' values.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct Variant {
     dt: f64,
-    integrator: String,
-    filter: String,
+    integrator: Integrator,
+    filter: MeshFilter,
 }
 
 impl Variant {
-    fn sets(&self) -> [String; 2] {
-        [
-            format!("run.integrator={}", self.integrator),
-            format!("run.mesh_filter={}", self.filter),
-        ]
+    fn of(scene: &Scene) -> Self {
+        Self {
+            dt: scene.run.dt,
+            integrator: scene.run.integrator,
+            filter: scene.run.mesh_filter,
+        }
     }
 
     fn is_reference(&self) -> bool {
-        self.dt == TIME_STEPS[0] && self.integrator == "euler" && self.filter == "certified"
+        self.dt == TIME_STEPS[0]
+            && self.integrator == Integrator::Euler
+            && self.filter == MeshFilter::Certified
+    }
+
+    /// The integrator's and the filter's names as a scene writes them.
+    fn names(&self) -> (String, String) {
+        let name = |v: toml::Value| v.as_str().unwrap_or("?").to_string();
+        (
+            name(toml::Value::try_from(self.integrator).expect("an enum serialises")),
+            name(toml::Value::try_from(self.filter).expect("an enum serialises")),
+        )
     }
 }
 
@@ -154,27 +166,52 @@ impl Estimate {
         Self { mean, se }
     }
 
-    /// `self - other`, errors combined as independent.
-    fn minus(self, other: Self) -> Self {
-        Self {
-            mean: self.mean - other.mean,
-            se: self.se.hypot(other.se),
-        }
-    }
-
-    /// `self / other - 1`, to first order.
-    fn relative_to(self, other: Self) -> Self {
-        let r = self.mean / other.mean;
-        Self {
-            mean: r - 1.0,
-            se: r * (self.se / self.mean).hypot(other.se / other.mean),
-        }
-    }
-
     /// Within two standard errors of zero.
     fn consistent_with_zero(self) -> bool {
         self.mean.abs() <= 2.0 * self.se
     }
+
+    /// Below `bound` in size at two standard errors.
+    fn within(self, bound: f64) -> bool {
+        self.mean.abs() + 2.0 * self.se < bound
+    }
+}
+
+/// One run's measurements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Sample {
+    index: u64,
+    d: f64,
+    q: f64,
+    energy: f64,
+    drift: f64,
+}
+
+/// The errors of `runs` against `reference`, paired by `run.index`: a variant's run
+/// and the reference's with the same index share the initial state, the substrate
+/// and the noise stream, so their difference has far less scatter than two
+/// independent means (D relative, q and energy absolute).
+fn paired(runs: &[Sample], reference: &[Sample]) -> Option<[Estimate; 3]> {
+    let pairs: Vec<(&Sample, &Sample)> = runs
+        .iter()
+        .filter_map(|r| {
+            reference
+                .iter()
+                .find(|f| f.index == r.index)
+                .map(|f| (r, f))
+        })
+        .collect();
+    if pairs.len() < 2 || pairs.iter().any(|(_, f)| f.d <= 0.0) {
+        return None;
+    }
+    let of = |f: &dyn Fn(&Sample, &Sample) -> f64| {
+        Estimate::of(&pairs.iter().map(|(r, f0)| f(r, f0)).collect::<Vec<f64>>())
+    };
+    Some([
+        of(&|r, f| r.d / f.d - 1.0),
+        of(&|r, f| r.q - f.q),
+        of(&|r, f| r.energy - f.energy),
+    ])
 }
 
 /// What one variant of one scene measured.
@@ -188,8 +225,8 @@ struct Row {
     q: Estimate,
     energy: Estimate,
     drift: Estimate,
-    /// The runs' D, q and energy, to check that the filters give the same bits.
-    values: Vec<[f64; 3]>,
+    /// The finished runs, by index.
+    samples: Vec<Sample>,
 }
 
 impl Row {
@@ -229,11 +266,25 @@ fn energy_of(run: &Path, from: f64) -> Result<(f64, f64)> {
     let path = run.join("msd.csv");
     let mut r =
         csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
+    let header = r
+        .headers()
+        .with_context(|| format!("reading {}", path.display()))?
+        .clone();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| format!("{} has no `{name}` column", path.display()))
+    };
+    let (tc, ec) = (col("t")?, col("energy_per_cell")?);
     let (mut t, mut e) = (Vec::new(), Vec::new());
+    // Sample times are multiples of the time step: a relative slack keeps the one
+    // at `from` however it rounded.
+    let from = from * (1.0 - 1e-9);
     for rec in r.records() {
         let rec = rec.with_context(|| format!("reading {}", path.display()))?;
-        let time: f64 = rec.get(0).unwrap_or("").parse().unwrap_or(f64::NAN);
-        let energy: f64 = rec.get(3).unwrap_or("").parse().unwrap_or(f64::NAN);
+        let time: f64 = rec.get(tc).unwrap_or("").parse().unwrap_or(f64::NAN);
+        let energy: f64 = rec.get(ec).unwrap_or("").parse().unwrap_or(f64::NAN);
         if time >= from && energy.is_finite() {
             t.push(time);
             e.push(energy);
@@ -291,6 +342,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
     std::fs::create_dir_all(&folder).with_context(|| format!("creating {}", folder.display()))?;
     let mut rows = Vec::new();
     let mut failed = Vec::new();
+    let mut notes = Vec::new();
     // All runs first, then all benchmarks: the timings come in one stretch, which
     // a user can keep the machine quiet for.
     let mut measured = Vec::new();
@@ -314,60 +366,67 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
             failed.push(format!("{name}/{}: {e}", f.display()));
         }
         // Group the runs by variant (every key but run.index).
-        let mut groups: Vec<(Variant, Vec<PathBuf>)> = Vec::new();
+        let mut groups: Vec<(Variant, Vec<(u64, PathBuf)>)> = Vec::new();
         for r in &sw.runs {
-            let v = Variant {
-                dt: *dt,
-                integrator: format!("{:?}", r.scene.run.integrator).to_lowercase(),
-                filter: format!("{:?}", r.scene.run.mesh_filter).to_lowercase(),
-            };
+            let v = Variant::of(&r.scene);
+            let run = (r.scene.run.index, dir.join(&r.folder));
             match groups.iter_mut().find(|g| g.0 == v) {
-                Some(g) => g.1.push(dir.join(&r.folder)),
-                None => groups.push((v, vec![dir.join(&r.folder)])),
+                Some(g) => g.1.push(run),
+                None => groups.push((v, vec![run])),
             }
         }
+        let from = Protocol::steps(p.production_time, *dt) / 4;
         for (variant, runs) in groups {
-            let from = p.production_time / 4.0;
-            let mut values = Vec::new();
-            let (mut e, mut slope) = (Vec::new(), Vec::new());
-            for run in &runs {
+            let mut samples = Vec::new();
+            for (index, run) in &runs {
                 if !run.join("summary.json").exists() {
                     continue;
                 }
                 let (d, q) = summary_of(run)?;
-                let (energy, drift) = energy_of(run, from)?;
-                values.push([d, q, energy]);
-                e.push(energy);
-                slope.push(drift);
+                let (energy, drift) = energy_of(run, from as f64 * dt)?;
+                samples.push(Sample {
+                    index: *index,
+                    d,
+                    q,
+                    energy,
+                    drift,
+                });
             }
-            if values.len() < 2 {
-                bail!(
-                    "{name}: {} of {} runs of {variant:?} finished; the study needs two or more",
-                    values.len(),
-                    runs.len()
-                );
+            let (integrator, filter) = variant.names();
+            if samples.len() < 2 {
+                notes.push(format!(
+                    "{} dt = {dt} {integrator} {filter}: {} of {} runs finished (see {}/failed.json in the failed runs); left out",
+                    case.name,
+                    samples.len(),
+                    runs.len(),
+                    dir.display()
+                ));
+                continue;
             }
-            let col = |k: usize| values.iter().map(|v| v[k]).collect::<Vec<f64>>();
+            let col = |f: fn(&Sample) -> f64| samples.iter().map(f).collect::<Vec<f64>>();
             let mut sets = p.sets(case, *dt);
-            sets.extend(variant.sets());
+            sets.extend([
+                format!("run.integrator={integrator}"),
+                format!("run.mesh_filter={filter}"),
+            ]);
             measured.push((Scene::with_overrides("", &sets)?, case.name));
             rows.push(Row {
                 case: case.name,
                 variant,
                 ns: (f64::NAN, f64::NAN, f64::NAN),
-                d: Estimate::of(&col(0)),
-                q: Estimate::of(&col(1)),
-                energy: Estimate::of(&e),
-                drift: Estimate::of(&slope),
-                values,
+                d: Estimate::of(&col(|s| s.d)),
+                q: Estimate::of(&col(|s| s.q)),
+                energy: Estimate::of(&col(|s| s.energy)),
+                drift: Estimate::of(&col(|s| s.drift)),
+                samples,
             });
         }
     }
     for (row, (scene, case)) in rows.iter_mut().zip(&measured) {
-        let v = &row.variant;
+        let (integrator, filter) = row.variant.names();
         say(&format!(
-            "accuracy-vs-time: timing {case} dt = {} {} {}",
-            v.dt, v.integrator, v.filter
+            "accuracy-vs-time: timing {case} dt = {} {integrator} {filter}",
+            row.variant.dt
         ));
         let opts = BenchOptions {
             steps: p.bench_steps,
@@ -381,7 +440,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
     }
     let csv = table_csv(&rows)?;
     write_atomic(&folder.join("accuracy.csv"), csv.as_bytes())?;
-    let md = table_md(&rows, &p, opts.scale)?;
+    let md = table_md(&rows, &p, opts.scale, &notes)?;
     write_atomic(&folder.join("accuracy.md"), md.as_bytes())?;
     let mut images = Vec::new();
     for (what, label) in [
@@ -400,7 +459,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
         folder,
         images,
         failed,
-        notes: Vec::new(),
+        notes,
     }))
 }
 
@@ -411,14 +470,15 @@ fn reference<'a>(rows: &'a [Row], case: &str) -> Result<&'a Row> {
         .with_context(|| format!("no reference run of {case}"))
 }
 
-/// Each row against its scene's reference: D relative, q and energy absolute.
+/// Each row against its scene's reference, paired by run ([`paired`]).
 fn errors(rows: &[Row], r: &Row) -> Result<[Estimate; 3]> {
     let reference = reference(rows, r.case)?;
-    Ok([
-        r.d.relative_to(reference.d),
-        r.q.minus(reference.q),
-        r.energy.minus(reference.energy),
-    ])
+    paired(&r.samples, &reference.samples).with_context(|| {
+        format!(
+            "{}: fewer than two runs pair with the reference's (or its D is not positive)",
+            r.case
+        )
+    })
 }
 
 fn table_csv(rows: &[Row]) -> Result<String> {
@@ -449,15 +509,14 @@ fn table_csv(rows: &[Row]) -> Result<String> {
             r.drift.se,
         ];
         let nums: Vec<String> = nums.iter().map(|x| fmt_f64(*x)).collect();
+        let (integrator, filter) = v.names();
         writeln!(
             s,
-            "{},{},{},{},{},{}",
+            "{},{},{integrator},{filter},{},{}",
             r.case,
             v.dt,
-            v.integrator,
-            v.filter,
             nums.join(","),
-            r.values.len()
+            r.samples.len()
         )?;
     }
     Ok(s)
@@ -468,11 +527,11 @@ fn pm(e: Estimate, scale: f64) -> String {
     format!("{:+.2} ± {:.2}", e.mean * scale, e.se * scale)
 }
 
-fn table_md(rows: &[Row], p: &Protocol, scale: Scale) -> Result<String> {
+fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
-        "Scale {}: N = {}, relaxation {} and production {} time units (the same for every dt), {} samples per variant, the same seeds; the reference is Euler at dt = {} with the certified filter. Errors are against it, ± one standard error over samples (both sides' combined): a difference within two of them is noise.\n",
+        "Scale {}: N = {}, relaxation {} and production {} time units (the same for every dt), {} samples per variant, the same seeds; the reference is Euler at dt = {} with the certified filter. Errors are against it, paired by run (a variant's run k and the reference's share the initial state, the substrate and the noise stream), ± one standard error of the mean of the pairs' differences: a difference within two of them is noise.\n",
         scale.name(),
         p.cells,
         p.relax_time,
@@ -491,14 +550,13 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale) -> Result<String> {
     for r in rows {
         let [d, q, e] = errors(rows, r)?;
         let v = &r.variant;
+        let (integrator, filter) = v.names();
         let flag = |x: Estimate| if x.consistent_with_zero() { "" } else { " *" };
         writeln!(
             s,
-            "| {} | {} | {} | {} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} |",
+            "| {} | {} | {integrator} | {filter} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} |",
             r.case,
             v.dt,
-            v.integrator,
-            v.filter,
             r.ns.0,
             r.ns.1,
             r.ns.2,
@@ -520,20 +578,21 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale) -> Result<String> {
     )?;
     // The mesh filters: the same bits, at a price.
     for case in CASES.iter().map(|c| c.name) {
-        for integ in ["euler", "heun"] {
-            let pick = |f: &str| {
-                rows.iter().find(|r| {
-                    r.case == case
-                        && r.variant.dt == FILTER_DT
-                        && r.variant.integrator == integ
-                        && r.variant.filter == f
-                })
+        for integrator in [Integrator::Euler, Integrator::Heun] {
+            let pick = |filter| {
+                let v = Variant {
+                    dt: FILTER_DT,
+                    integrator,
+                    filter,
+                };
+                rows.iter().find(|r| r.case == case && r.variant == v)
             };
-            if let (Some(c), Some(x)) = (pick("certified"), pick("exact")) {
+            if let (Some(c), Some(x)) = (pick(MeshFilter::Certified), pick(MeshFilter::Exact)) {
                 writeln!(
                     s,
-                    "- {case}, {integ}, dt = {FILTER_DT}: the exact filter's runs are {} the certified ones' (D, q and energy of every sample), at {:.2} times the time per step.",
-                    if c.values == x.values {
+                    "- {case}, {}, dt = {FILTER_DT}: the exact filter's runs are {} the certified ones' (D, q and energy of every sample), at {:.2} times the time per step.",
+                    c.variant.names().0,
+                    if c.samples == x.samples {
                         "bit for bit"
                     } else {
                         "NOT bit for bit"
@@ -544,49 +603,73 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale) -> Result<String> {
         }
     }
     writeln!(s, "\n{}", recommendations(rows)?)?;
+    for n in notes {
+        writeln!(s, "\nLeft out: {n}")?;
+    }
     Ok(s)
 }
 
 /// The cheapest variant (per unit of simulated time, summed over the scenes) whose
-/// every scene meets `ok`, for each use.
+/// every scene meets a bound at two standard errors, for each use.
 fn recommendations(rows: &[Row]) -> Result<String> {
-    let mut variants: Vec<&Variant> = Vec::new();
+    let mut variants: Vec<Variant> = Vec::new();
     for r in rows {
-        if r.variant.filter == "certified" && !variants.contains(&&r.variant) {
-            variants.push(&r.variant);
+        if r.variant.filter == MeshFilter::Certified && !variants.contains(&r.variant) {
+            variants.push(r.variant);
         }
     }
-    let pick = |ok: &dyn Fn(&Row, [Estimate; 3]) -> bool| -> Result<Option<(&Variant, f64)>> {
-        let mut best: Option<(&Variant, f64)> = None;
+    let pick = |ok: &dyn Fn([Estimate; 3]) -> bool| -> Result<Option<Variant>> {
+        let mut best: Option<(Variant, f64)> = None;
         for v in &variants {
-            let mine: Vec<&Row> = rows.iter().filter(|r| &r.variant == *v).collect();
-            let mut all = !mine.is_empty();
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.variant == *v).collect();
+            let mut all = mine.len() == CASES.len();
             for r in &mine {
-                all &= ok(r, errors(rows, r)?);
+                all &= ok(errors(rows, r)?);
             }
             let cost: f64 = mine.iter().map(|r| r.cost()).sum();
             if all && best.is_none_or(|b| cost < b.1) {
-                best = Some((v, cost));
+                best = Some((*v, cost));
             }
         }
-        Ok(best)
+        Ok(best.map(|b| b.0))
     };
-    let show = |b: Option<(&Variant, f64)>| match b {
-        Some((v, _)) => format!("dt = {}, {}", v.dt, v.integrator),
-        None => "none of the variants".to_string(),
+    let show = |b: Option<Variant>| match b {
+        Some(v) => format!("dt = {}, {}", v.dt, v.names().0),
+        None => "none of the variants at this scale's noise".to_string(),
     };
-    let quick = pick(&|_, [d, q, _]| d.mean.abs() < 0.2 && q.mean.abs() < 0.01)?;
-    let study = pick(&|_, [d, q, e]| {
-        d.consistent_with_zero() && q.consistent_with_zero() && e.consistent_with_zero()
-    })?;
+    let quick = pick(&|[d, q, _]| d.within(0.2) && q.within(0.01))?;
+    let study = pick(&|[d, q, _]| d.within(0.05) && q.within(0.002))?;
+    // Heun at the reference's step: how far the reference is from converged, as
+    // far as this protocol can tell.
+    let mut heun = Vec::new();
+    for case in CASES.iter().map(|c| c.name) {
+        let v = Variant {
+            dt: TIME_STEPS[0],
+            integrator: Integrator::Heun,
+            filter: MeshFilter::Certified,
+        };
+        if let Some(r) = rows.iter().find(|r| r.case == case && r.variant == v) {
+            let [d, q, _] = errors(rows, r)?;
+            heun.push(format!(
+                "{case}: D {}%, q {} x 1e-3",
+                pm(d, 100.0),
+                pm(q, 1e3)
+            ));
+        }
+    }
     Ok(format!(
-        "Recommendations (the cheapest per unit of simulated time over both scenes):\n\
+        "Recommendations (the cheapest per unit of simulated time over both scenes, bounds at two standard errors):\n\
          - a quick exploration (D within 20%, q within 0.01 of the reference): {};\n\
-         - the study's protocol (D, q and energy within two standard errors of the reference): {};\n\
-         - a reference run: dt = {} (the reference itself; where the study's variants are all within the noise, a smaller step buys nothing measurable at this protocol's length).",
+         - the study's protocol (D within 5%, q within 0.002): {};\n\
+         - a reference run: dt = {}, Euler (the reference); Heun at the same dt differs from it by {}.",
         show(quick),
         show(study),
-        TIME_STEPS[0]
+        TIME_STEPS[0],
+        if heun.is_empty() {
+            "(not measured)".to_string()
+        } else {
+            heun.join("; ")
+        }
     ))
 }
 
@@ -600,10 +683,19 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
     .legend(Some(Corner::UpperRight));
     let mut color = 0;
     for case in CASES.iter().map(|c| c.name) {
-        for integ in ["euler", "heun"] {
+        for integ in [Integrator::Euler, Integrator::Heun] {
             let mut points = Vec::new();
+            let name = Variant {
+                dt: 0.0,
+                integrator: integ,
+                filter: MeshFilter::Certified,
+            }
+            .names()
+            .0;
             for r in rows.iter().filter(|r| {
-                r.case == case && r.variant.integrator == integ && r.variant.filter == "certified"
+                r.case == case
+                    && r.variant.integrator == integ
+                    && r.variant.filter == MeshFilter::Certified
             }) {
                 let [d, q, e] = errors(rows, r)?;
                 let y = match what {
@@ -615,7 +707,7 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
             }
             if !points.is_empty() {
                 chart = chart
-                    .series(Series::line_markers(&format!("{case}, {integ}"), points).color(color));
+                    .series(Series::line_markers(&format!("{case}, {name}"), points).color(color));
             }
             color += 1;
         }
@@ -668,28 +760,32 @@ mod tests {
         }
     }
 
+    /// Paired errors: a shared offset between samples cancels, only the pairs'
+    /// differences scatter; unpaired or non-positive references give nothing.
     #[test]
-    fn estimates_combine_errors() {
-        let a = Estimate { mean: 2.0, se: 0.1 };
-        let b = Estimate { mean: 1.0, se: 0.1 };
-        let d = a.minus(b);
-        assert!((d.mean - 1.0).abs() < 1e-15 && (d.se - 0.1 * 2f64.sqrt()).abs() < 1e-15);
-        let r = a.relative_to(b);
-        assert!((r.mean - 1.0).abs() < 1e-15);
-        assert!((r.se - 2.0 * (0.05f64).hypot(0.1)).abs() < 1e-12);
-        assert!(
-            Estimate {
-                mean: 0.19,
-                se: 0.1
-            }
-            .consistent_with_zero()
-        );
-        assert!(
-            !Estimate {
-                mean: 0.21,
-                se: 0.1
-            }
-            .consistent_with_zero()
-        );
+    fn errors_pair_runs_by_index() {
+        let run = |index, d, q| Sample {
+            index,
+            d,
+            q,
+            energy: q,
+            drift: 0.0,
+        };
+        // Samples scatter by +-50% about 1; the variant is 10% above, +-1%.
+        let reference = [run(0, 0.5, 3.8), run(1, 1.5, 3.9), run(2, 1.0, 3.85)];
+        let variant = [run(2, 1.11, 3.86), run(0, 0.545, 3.81), run(1, 1.665, 3.91)];
+        let [d, q, e] = paired(&variant, &reference).unwrap();
+        assert!((d.mean - 0.1).abs() < 0.005 && d.se < 0.01, "{d:?}");
+        assert!((q.mean - 0.01).abs() < 1e-12 && q.se < 1e-12, "{q:?}");
+        assert_eq!(q, e);
+        assert!(!d.consistent_with_zero() && d.within(0.15) && !d.within(0.1));
+        assert!(paired(&variant[..1], &reference).is_none());
+        let zero = [run(0, 0.0, 3.8), run(1, 1.0, 3.8)];
+        assert!(paired(&variant, &zero).is_none());
+        let noise = Estimate {
+            mean: 0.19,
+            se: 0.1,
+        };
+        assert!(noise.consistent_with_zero() && !noise.within(0.3));
     }
 }
