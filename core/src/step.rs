@@ -149,6 +149,8 @@ pub enum Stage {
     Start,
     /// Heun's predicted positions, where the step evaluates the forces a second
     /// time. A host adding forces adds them here too; a host sampling skips it.
+    /// The motion the hook sees is still the start's (`theta` is `θ`, not the
+    /// `θ'` the corrector uses).
     Predicted,
 }
 
@@ -355,6 +357,8 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
 
     /// The second half of a step: moves the cells by the forces they hold and their
     /// self-propulsion, then rotates their polarities. Returns the longest move.
+    /// Always an Euler move (capped when [`Dynamics::max_move`] is finite): a Heun
+    /// step needs its second evaluation, so only [`Stepper::step`] takes one.
     pub fn advance(
         &self,
         cells: &mut CellsMut<'_>,
@@ -382,7 +386,17 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
     /// the predicted positions, and `hook` runs there too, with [`Stage::Predicted`].
     ///
     /// A step that fails with [`StepError::Mesh`] has moved no cell and drawn no
-    /// noise: after growing a workspace the host calls it again.
+    /// noise: after growing a workspace the host calls it again. For Euler the
+    /// retry is the step a large enough workspace would have taken, bit for bit.
+    /// For Heun, when the second evaluation's rebuild is what failed, the mesh is
+    /// left unbuilt and the retry rebuilds it at the start positions: the same
+    /// Delaunay mesh in other storage slots, so later sums can differ in the last
+    /// bits from a run whose workspace was large enough (a run is still
+    /// reproducible: the same scene and seed fail and retry the same way).
+    ///
+    /// After a Heun step, `area`, `perimeter`, the forces and [`Stepper::energy`]
+    /// describe the predicted positions, not the final ones; the next step (or
+    /// [`Stepper::evaluate`]) measures the final ones.
     pub fn step<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &self,
         mesh: &mut Mesh<T, C>,

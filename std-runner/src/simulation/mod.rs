@@ -95,7 +95,10 @@ fn moduli(scene: &Scene) -> Moduli {
 /// What a long preparation reports: `(what, done, total)`.
 pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 
-/// What a host may do between the forces and the move of every step.
+/// What a host may do between the forces and the move of every step: with
+/// `run.integrator = "heun"` at both of a step's force evaluations, and again when
+/// a step is retried after its build workspace grew, so a hook adds forces (or sets
+/// `p0`) as a function of the state it is shown, not by counting its calls.
 pub type Hook<'a> = &'a mut dyn FnMut(&mut CellsMut<'_>);
 
 /// Work done with a scene's production step, compiled for the scene's effects
