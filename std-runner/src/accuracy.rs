@@ -612,10 +612,13 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
 /// The cheapest variant (per unit of simulated time, summed over the scenes) whose
 /// every scene meets a bound at two standard errors, for each use.
 fn recommendations(rows: &[Row]) -> Result<String> {
+    // The reference meets every bound trivially: it is what the others are
+    // measured against.
     let mut variants: Vec<Variant> = Vec::new();
     for r in rows {
-        if r.variant.filter == MeshFilter::Certified && !variants.contains(&r.variant) {
-            variants.push(r.variant);
+        let v = r.variant;
+        if v.filter == MeshFilter::Certified && !v.is_reference() && !variants.contains(&v) {
+            variants.push(v);
         }
     }
     let pick = |ok: &dyn Fn([Estimate; 3]) -> bool| -> Result<Option<Variant>> {
@@ -638,7 +641,8 @@ fn recommendations(rows: &[Row]) -> Result<String> {
         None => "none of the variants at this scale's noise".to_string(),
     };
     let quick = pick(&|[d, q, _]| d.within(0.2) && q.within(0.01))?;
-    let study = pick(&|[d, q, _]| d.within(0.05) && q.within(0.002))?;
+    let study = pick(&|[d, q, _]| d.within(0.1) && q.within(0.002))?;
+    let energy = pick(&|[_, q, e]| q.within(0.001) && e.within(5e-4))?;
     // Heun at the reference's step: how far the reference is from converged, as
     // far as this protocol can tell.
     let mut heun = Vec::new();
@@ -649,21 +653,24 @@ fn recommendations(rows: &[Row]) -> Result<String> {
             filter: MeshFilter::Certified,
         };
         if let Some(r) = rows.iter().find(|r| r.case == case && r.variant == v) {
-            let [d, q, _] = errors(rows, r)?;
+            let [d, q, e] = errors(rows, r)?;
             heun.push(format!(
-                "{case}: D {}%, q {} x 1e-3",
+                "{case}: D {}%, q {} x 1e-3, energy {} x 1e-5",
                 pm(d, 100.0),
-                pm(q, 1e3)
+                pm(q, 1e3),
+                pm(e, 1e5)
             ));
         }
     }
     Ok(format!(
         "Recommendations (the cheapest per unit of simulated time over both scenes, bounds at two standard errors):\n\
          - a quick exploration (D within 20%, q within 0.01 of the reference): {};\n\
-         - the study's protocol (D within 5%, q within 0.002): {};\n\
-         - a reference run: dt = {}, Euler (the reference); Heun at the same dt differs from it by {}.",
+         - the study's protocol (D within 10%, q within 0.002): {};\n\
+         - energy and tension (q within 0.001, the energy per cell within 5e-4): {};\n\
+         - a reference run: dt = {}, Euler (the reference); Heun at the same dt differs from it by {} (a difference beyond two standard errors is the reference's own first-order error, which Heun's second order removes).",
         show(quick),
         show(study),
+        show(energy),
         TIME_STEPS[0],
         if heun.is_empty() {
             "(not measured)".to_string()
