@@ -215,15 +215,11 @@ impl Sweep {
                 pick[i] = 0;
             }
         }
-        let mut hash = Fnv::new();
-        for r in &runs {
-            hash.write(r.folder.to_string_lossy().as_bytes());
-            hash.write(r.scene.to_toml().as_bytes());
-        }
+        let id = expansion_id(&runs, &[]);
         Ok(Self {
             keys: axes.into_iter().map(|a| a.key).collect(),
             runs,
-            id: format!("{:016x}", hash.0),
+            id,
         })
     }
 
@@ -514,6 +510,67 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     Ok(report)
 }
 
+/// The id of an expansion: a hash of every run's folder and resolved scene, with
+/// the scene keys `without` left out (keys a later confluent added, which the
+/// recorded id did not see).
+fn expansion_id(runs: &[RunSpec], without: &[String]) -> String {
+    let mut hash = Fnv::new();
+    for r in runs {
+        hash.write(r.folder.to_string_lossy().as_bytes());
+        let text = r.scene.to_toml();
+        if without.is_empty() {
+            hash.write(text.as_bytes());
+        } else {
+            let mut t: toml::Table = text.parse().expect("a scene's TOML parses");
+            for key in without {
+                if let Some((table, k)) = key.split_once('.')
+                    && let Some(toml::Value::Table(inner)) = t.get_mut(table)
+                {
+                    inner.remove(k);
+                    if inner.is_empty() {
+                        t.remove(table);
+                    }
+                }
+            }
+            hash.write(toml::to_string(&t).expect("a table serialises").as_bytes());
+        }
+    }
+    format!("{:016x}", hash.0)
+}
+
+/// Keys of this confluent's scenes that the runs in `out` do not have (their
+/// `scene.toml` predates them), when each is at its default, so that leaving them
+/// out reproduces what the older confluent ran; empty otherwise.
+fn added_default_keys(out: &Path, sweep: &Sweep) -> Vec<String> {
+    let Some((run, old)) = sweep.runs.iter().find_map(|r| {
+        let text = std::fs::read_to_string(out.join(&r.folder).join("scene.toml")).ok()?;
+        Some((r, text.parse::<toml::Table>().ok()?))
+    }) else {
+        return Vec::new();
+    };
+    let mut was = Vec::new();
+    toml_pairs("", &old, &mut was);
+    let mut is = Vec::new();
+    let new: toml::Table = run.scene.to_toml().parse().expect("a scene's TOML parses");
+    toml_pairs("", &new, &mut is);
+    let mut defaults = Vec::new();
+    let base: toml::Table = Scene::default()
+        .to_toml()
+        .parse()
+        .expect("a scene's TOML parses");
+    toml_pairs("", &base, &mut defaults);
+    let mut added = Vec::new();
+    for (k, v) in &is {
+        if !was.iter().any(|(w, _)| w == k) {
+            if !defaults.iter().any(|(d, dv)| d == k && dv == v) {
+                return Vec::new();
+            }
+            added.push(k.clone());
+        }
+    }
+    added
+}
+
 /// Makes `out` the folder of `sweep`: refuses one that holds another sweep or
 /// anything but a sweep, and records the expansion (`sweep.json`) in a new or empty
 /// one. Shards started at once on a new folder agree: one writes `sweep.json`, the
@@ -547,7 +604,12 @@ pub fn check_folder(out: &Path, sweep: &Sweep) -> Result<bool> {
             Ok(text) => {
                 let rec: Record = serde_json::from_str(&text)
                     .with_context(|| format!("parsing {}", path.display()))?;
-                if rec.id != sweep.id {
+                // A folder of an older confluent whose runs lack only keys added
+                // since, at their defaults (which keep the older behaviour), holds
+                // this sweep: it resumes.
+                if rec.id != sweep.id
+                    && expansion_id(&sweep.runs, &added_default_keys(out, sweep)) != rec.id
+                {
                     bail!(
                         "{} holds another sweep (id {}, this one is {}): {}; a changed sweep needs a new --out",
                         out.display(),
@@ -1085,6 +1147,43 @@ mod tests {
         assert!(e.to_string().contains("holds another sweep"), "{e}");
         assert!(e.to_string().contains("its runs differ"), "{e}");
         std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    /// A folder an older confluent started (its runs' scenes lack keys added since,
+    /// its id was computed without them) resumes when the new keys are at their
+    /// defaults, and is refused when one is not.
+    #[test]
+    fn a_folder_of_an_older_confluent_resumes() {
+        let text = "[run]\nsteps = 100\nrelax_steps = 0\n[sweep]\nsamples = 2\n";
+        let s = Sweep::parse(text, &[], false).unwrap();
+        let out = std::env::temp_dir().join(format!("confluent-older-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let added = [
+            "run.integrator".to_string(),
+            "output.trajectory_every".to_string(),
+        ];
+        let mut rec = s.record();
+        rec.id = expansion_id(&s.runs, &added);
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::write(out.join(SWEEP_FILE), serde_json::to_string(&rec).unwrap()).unwrap();
+        let run = out.join(&s.runs[0].folder);
+        std::fs::create_dir_all(&run).unwrap();
+        let mut old: toml::Table = s.runs[0].scene.to_toml().parse().unwrap();
+        old["run"].as_table_mut().unwrap().remove("integrator");
+        old["output"]
+            .as_table_mut()
+            .unwrap()
+            .remove("trajectory_every");
+        std::fs::write(run.join("scene.toml"), toml::to_string(&old).unwrap()).unwrap();
+        assert!(
+            check_folder(&out, &s).unwrap(),
+            "the older folder is this sweep"
+        );
+        // The same folder asked for Heun: the runs did not run it.
+        let heun = Sweep::parse(text, &["run.integrator=heun".into()], false).unwrap();
+        let e = check_folder(&out, &heun).unwrap_err().to_string();
+        assert!(e.contains("`run.integrator` = \"heun\" is new"), "{e}");
+        std::fs::remove_dir_all(&out).unwrap();
     }
 
     /// A folder whose runs were started with another scene is refused naming the
