@@ -1,6 +1,5 @@
 //! confluent: the std side of the simulator: buffers, input and output, the CLI.
 
-pub mod accuracy;
 pub mod analyze;
 pub mod bench;
 pub mod cli;

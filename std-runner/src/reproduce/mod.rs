@@ -8,6 +8,8 @@
 //! figures), merges each to its `table.csv`, analyses them together into
 //! `OUT/FIGURE/SCALE/analysis/` and draws `OUT/FIGURE/SCALE/figures/`.
 
+pub mod accuracy;
+
 use crate::analyze::{self, Options};
 use crate::cluster;
 use crate::figures::Inputs;
@@ -40,7 +42,7 @@ macro_rules! sweep_file {
     ($name:literal) => {
         SweepFile {
             name: $name,
-            text: include_str!(concat!("../../examples/sweeps/", $name, ".toml")),
+            text: include_str!(concat!("../../../examples/sweeps/", $name, ".toml")),
         }
     };
 }
@@ -109,7 +111,7 @@ pub fn figures() -> Vec<Figure> {
             sweeps: vec![sweep_file!("fig5_tension")],
         },
         Figure {
-            name: crate::accuracy::STUDY,
+            name: accuracy::STUDY,
             title: "what accuracy costs in time: dt, the integrator and the mesh filter against a reference",
             sweeps: vec![],
         },
@@ -287,6 +289,37 @@ fn sweep_dir(opts: &ReproduceOptions, name: &str) -> PathBuf {
     opts.out.join("sweeps").join(opts.scale.name()).join(name)
 }
 
+/// Runs or resumes the sweep `name` of `figure` in `OUT/sweeps/SCALE/NAME`; its
+/// failed runs go to `failed`. Returns the sweep's folder.
+pub(crate) fn run_sweep(
+    opts: &ReproduceOptions,
+    figure: &str,
+    name: &str,
+    sweep: &Sweep,
+    say: &dyn Fn(&str),
+    failed: &mut Vec<String>,
+) -> Result<PathBuf> {
+    let dir = sweep_dir(opts, name);
+    say(&format!(
+        "{figure}: sweep {name} ({} runs) -> {}",
+        sweep.runs.len(),
+        dir.display()
+    ));
+    let report = sweep::execute(
+        sweep,
+        &SweepOptions {
+            out: dir.clone(),
+            jobs: opts.jobs,
+            shard: (0, 1),
+            progress: opts.progress,
+        },
+    )?;
+    for (f, e) in &report.failed {
+        failed.push(format!("{name}/{}: {e}", f.display()));
+    }
+    Ok(dir)
+}
+
 /// Runs or resumes a figure's sweeps, then merges, analyses and plots. A full
 /// scale figure only prints its cost (or writes SLURM jobs) unless `yes`.
 pub fn reproduce(
@@ -294,8 +327,8 @@ pub fn reproduce(
     opts: &ReproduceOptions,
     say: &dyn Fn(&str),
 ) -> Result<Option<Reproduced>> {
-    if fig.name == crate::accuracy::STUDY {
-        return crate::accuracy::reproduce(opts, say);
+    if fig.name == accuracy::STUDY {
+        return accuracy::reproduce(opts, say);
     }
     let folder = opts.out.join(fig.name).join(opts.scale.name());
     let mut sweeps = Vec::new();
@@ -341,26 +374,7 @@ pub fn reproduce(
     let mut tables = Vec::new();
     let mut failed = Vec::new();
     for (s, _, expanded) in &sweeps {
-        let dir = sweep_dir(opts, s.name);
-        say(&format!(
-            "{}: sweep {} ({} runs) -> {}",
-            fig.name,
-            s.name,
-            expanded.runs.len(),
-            dir.display()
-        ));
-        let report = sweep::execute(
-            expanded,
-            &SweepOptions {
-                out: dir.clone(),
-                jobs: opts.jobs,
-                shard: (0, 1),
-                progress: opts.progress,
-            },
-        )?;
-        for (f, e) in &report.failed {
-            failed.push(format!("{}/{}: {e}", s.name, f.display()));
-        }
+        let dir = run_sweep(opts, fig.name, s.name, expanded, say, &mut failed)?;
         let merged = sweep::merge(std::slice::from_ref(&dir))?;
         let table = dir.join("table.csv");
         crate::output::write_atomic(&table, merged.csv.as_bytes())?;

@@ -12,14 +12,14 @@
 //! step from [`crate::bench::measure`] (a benchmark, not a timed run), per
 //! cell-step and per cell and unit of simulated time (what a study pays).
 
+use super::{ReproduceOptions, Reproduced, Scale, run_sweep};
 use crate::analyze::stats::{least_squares, mean_se};
 use crate::bench::{self, BenchOptions, Stage};
 use crate::config::{Integrator, MeshFilter, Scene};
 use crate::io::fmt_f64;
 use crate::output::write_atomic;
 use crate::plot::{Axis, Chart, Corner, Point, Series, save};
-use crate::reproduce::{ReproduceOptions, Reproduced, Scale};
-use crate::sweep::{self, Sweep, SweepOptions};
+use crate::sweep::Sweep;
 use anyhow::{Context, Result, bail};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -347,24 +347,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
     // a user can keep the machine quiet for.
     let mut measured = Vec::new();
     for (name, case, dt, sw) in &sweeps {
-        let dir = opts.out.join("sweeps").join(opts.scale.name()).join(name);
-        say(&format!(
-            "accuracy-vs-time: sweep {name} ({} runs) -> {}",
-            sw.runs.len(),
-            dir.display()
-        ));
-        let report = sweep::execute(
-            sw,
-            &SweepOptions {
-                out: dir.clone(),
-                jobs: opts.jobs,
-                shard: (0, 1),
-                progress: opts.progress,
-            },
-        )?;
-        for (f, e) in &report.failed {
-            failed.push(format!("{name}/{}: {e}", f.display()));
-        }
+        let dir = run_sweep(opts, STUDY, name, sw, say, &mut failed)?;
         // Group the runs by variant (every key but run.index).
         let mut groups: Vec<(Variant, Vec<(u64, PathBuf)>)> = Vec::new();
         for r in &sw.runs {
