@@ -81,6 +81,8 @@ fn heun_is_second_order_and_euler_first() {
             .map(|dt| max_difference(&displacements(integrator, dt, t).0, &reference))
     };
     let (euler, heun) = (errors(Integrator::Euler), errors(Integrator::Heun));
+    // The numbers docs/accuracy.md quotes (`-- --nocapture` shows them).
+    eprintln!("errors at dt = 0.02, 0.01, 0.005: Euler {euler:?}, Heun {heun:?}");
     for w in euler.windows(2) {
         let ratio = w[0] / w[1];
         assert!(
