@@ -449,7 +449,10 @@ fn normalized_substrate_has_sd_sigma() {
     let sc = |normalize: &str| small(&["disorder.kind=substrate", "disorder.xi=1.0", normalize]);
     let plain = Simulation::new(sc("disorder.normalize=false")).unwrap();
     let norm = Simulation::new(sc("disorder.normalize=true")).unwrap();
-    let (a, b) = (plain.substrate.unwrap(), norm.substrate.unwrap());
+    let (a, b) = (
+        plain.substrate.clone().unwrap().to_field(),
+        norm.substrate.clone().unwrap().to_field(),
+    );
     let ((ma, sa), (mb, sb)) = (a.stats(), b.stats());
     let sigma = 0.184;
     let n = plain.substrate_disk as f64;
@@ -664,34 +667,61 @@ fn scaled_run_is_the_same(sets: &[&str]) {
 }
 
 /// In a substrate scene each cell's shape index is, at every step, the value of the
-/// tile under its centre (and the disorder is fixed in space, not carried along).
+/// tile under its centre (and the disorder is fixed in space, not carried along):
+/// for an averaged field, stored, and for independent tiles, computed on demand.
 #[test]
 fn substrate_scene_reads_the_tile_under_each_cell() {
-    let mut sim = Simulation::new(small(&[
-        "disorder.kind=substrate",
-        "disorder.xi=0.25",
-        "disorder.sigma=0.3",
-    ]))
-    .unwrap();
-    let field = sim.substrate.clone().unwrap();
-    let (n, l) = (field.n, sim.tissue.bx.lx());
-    let mut checked = 0;
-    let mut hook = |c: &mut confluent_core::CellsMut<'_>| {
-        for i in 0..c.x.len() {
-            let ti = ((c.x[i] / l * n as f64) as usize).min(n - 1);
-            let tj = ((c.y[i] / l * n as f64) as usize).min(n - 1);
-            assert_eq!(c.p0[i], field.values[tj * n + ti]);
-            checked += 1;
+    for xi in ["0.25", "0"] {
+        let mut sim = Simulation::new(small(&[
+            "disorder.kind=substrate",
+            &format!("disorder.xi={xi}"),
+            "disorder.sigma=0.3",
+        ]))
+        .unwrap();
+        let field = sim.substrate.clone().unwrap().to_field();
+        let (n, l) = (field.n, sim.tissue.bx.lx());
+        let mut checked = 0;
+        let mut hook = |c: &mut confluent_core::CellsMut<'_>| {
+            for i in 0..c.x.len() {
+                let ti = ((c.x[i] / l * n as f64) as usize).min(n - 1);
+                let tj = ((c.y[i] / l * n as f64) as usize).min(n - 1);
+                assert_eq!(c.p0[i], field.values[tj * n + ti]);
+                checked += 1;
+            }
+        };
+        sim.run_until(200, &mut hook).unwrap();
+        assert_eq!(checked, 200 * 256);
+        // The averaged field keeps the mean and shrinks the spread by sqrt(n): a disk
+        // of diameter 0.25 over tiles of 1/32 holds the 45 tiles with di² + dj² < 16.
+        let (mean, sd) = field.stats();
+        let disk = if xi == "0" { 1 } else { 45 };
+        assert_eq!(sim.substrate_disk, disk);
+        assert!(
+            (mean - 3.85).abs() < 0.01 && (sd / (0.3 / (disk as f64).sqrt()) - 1.0).abs() < 0.1,
+            "xi {xi}: {mean} {sd}"
+        );
+    }
+}
+
+/// A format-2 checkpoint (before substrate tiles were computed from a hash) of a
+/// substrate scene is refused with the reason, since it would resume on another
+/// substrate; one of any other scene resumes as before.
+#[test]
+fn old_checkpoints_resume_unless_their_substrate_changed() {
+    for (kind, resumes) in [("substrate", false), ("cell", true), ("none", true)] {
+        let mut sim = Simulation::new(small(&[&format!("disorder.kind={kind}")])).unwrap();
+        sim.run_until(50, &mut |_| {}).unwrap();
+        let mut state = sim.state();
+        state.version = 2;
+        match Simulation::from_state(state) {
+            Ok(resumed) => {
+                assert!(resumes, "{kind}");
+                assert_eq!(resumed.tissue.cells.x, sim.tissue.cells.x);
+            }
+            Err(e) => {
+                assert!(!resumes, "{kind}: {e:#}");
+                assert!(format!("{e:#}").contains("older confluent"), "{e:#}");
+            }
         }
-    };
-    sim.run_until(200, &mut hook).unwrap();
-    assert_eq!(checked, 200 * 256);
-    // The averaged field keeps the mean and shrinks the spread by sqrt(n): a disk of
-    // diameter 0.25 over tiles of 1/32 holds the 45 tiles with di² + dj² < 16.
-    let (mean, sd) = field.stats();
-    assert_eq!(sim.substrate_disk, 45);
-    assert!(
-        (mean - 3.85).abs() < 0.01 && (sd / (0.3 / 45f64.sqrt()) - 1.0).abs() < 0.1,
-        "{mean} {sd}"
-    );
+    }
 }

@@ -175,6 +175,141 @@ impl ShapeIndex for Substrate<'_> {
     }
 }
 
+/// A random substrate computed where it is read: tile `(i, j)` of an `nx x ny`
+/// grid holds `mean + sigma z`, `z` the standard normal
+/// [`hashed_normal`](crate::rng::hashed_normal)`(key, j nx + i)`. The tiles are
+/// independent Gaussians like [`Substrate`]'s stored ones, but need no memory at
+/// any size (a stored grid at the study's tile of 1/32 is 8 GB at 10^6 cells) and
+/// never miss the cache; a lookup costs a hash and a rational function.
+///
+/// ```
+/// use confluent_core::PeriodicBox;
+/// use confluent_core::dynamics::{GaussianTiles, ShapeIndex};
+/// let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+/// let tiles = GaussianTiles::new(&bx, 7, 256, 256, 3.85, 0.184);
+/// let mut p0 = [0.0; 2];
+/// tiles.refresh(&[0.01, 7.99], &[0.01, 0.01], &mut p0);
+/// assert_eq!(p0, [tiles.value(0, 0), tiles.value(255, 0)]);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaussianTiles {
+    key: u64,
+    mean: f64,
+    sigma: f64,
+    nx: usize,
+    ny: usize,
+    sx: f64,
+    sy: f64,
+}
+
+impl GaussianTiles {
+    /// `nx x ny` tiles over `bx` (at least one each way) drawn from `key`.
+    pub fn new(bx: &PeriodicBox, key: u64, nx: usize, ny: usize, mean: f64, sigma: f64) -> Self {
+        let (nx, ny) = (nx.max(1), ny.max(1));
+        Self {
+            key,
+            mean,
+            sigma,
+            nx,
+            ny,
+            sx: nx as f64 / bx.lx(),
+            sy: ny as f64 / bx.ly(),
+        }
+    }
+
+    /// Tiles along x and along y.
+    pub fn tiles(&self) -> (usize, usize) {
+        (self.nx, self.ny)
+    }
+
+    /// The mean and standard deviation the tiles are drawn with.
+    pub fn distribution(&self) -> (f64, f64) {
+        (self.mean, self.sigma)
+    }
+
+    /// Value of tile `(i, j)`, `i < nx`, `j < ny`.
+    #[inline(always)]
+    pub fn value(&self, i: usize, j: usize) -> f64 {
+        let z = crate::rng::hashed_normal(self.key, (j * self.nx + i) as u64);
+        self.mean + self.sigma * z
+    }
+
+    /// Value of the tile under `(x, y)` (a wrapped position).
+    #[inline(always)]
+    pub fn at(&self, x: f64, y: f64) -> f64 {
+        // As in Substrate::at: the min guards x * nx / L rounding up to nx.
+        let i = ((x * self.sx) as usize).min(self.nx - 1);
+        let j = ((y * self.sy) as usize).min(self.ny - 1);
+        self.value(i, j)
+    }
+}
+
+impl ShapeIndex for GaussianTiles {
+    #[inline]
+    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
+        for ((p, &x), &y) in p0.iter_mut().zip(x).zip(y) {
+            *p = self.at(x, y);
+        }
+    }
+}
+
+/// [`GaussianTiles`] read through each cell's last tile: a cell's tile changes
+/// only when it crosses a tile edge (every few dozen steps at the study's speeds),
+/// so most refreshes cost a tile index and a comparison, not a tile's computation.
+/// `p0` is written every refresh, as [`GaussianTiles`] writes it, with the same
+/// bits. `last` is one slot per cell, lent by the host; [`RememberedTiles::FORGOTTEN`]
+/// in a slot (how a host starts them) makes its next refresh compute.
+///
+/// ```
+/// use confluent_core::PeriodicBox;
+/// use confluent_core::dynamics::{GaussianTiles, RememberedTiles, ShapeIndex};
+/// let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+/// let tiles = GaussianTiles::new(&bx, 7, 256, 256, 3.85, 0.184);
+/// let mut last = [RememberedTiles::FORGOTTEN; 2];
+/// let (x, y) = ([0.01, 5.3], [0.01, 2.2]);
+/// let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+/// RememberedTiles::new(tiles, &mut last).refresh(&x, &y, &mut a);
+/// tiles.refresh(&x, &y, &mut b);
+/// assert_eq!(a, b);
+/// ```
+#[derive(Clone, Copy, Debug)]
+pub struct RememberedTiles<'a> {
+    tiles: GaussianTiles,
+    last: &'a [core::cell::Cell<(u64, f64)>],
+}
+
+impl<'a> RememberedTiles<'a> {
+    /// A slot that remembers no tile.
+    pub const FORGOTTEN: (u64, f64) = (u64::MAX, 0.0);
+
+    /// The tiles, with `last[i]` holding cell `i`'s last `(tile, value)`.
+    pub fn new(tiles: GaussianTiles, last: &'a mut [(u64, f64)]) -> Self {
+        let last = core::cell::Cell::from_mut(last).as_slice_of_cells();
+        Self { tiles, last }
+    }
+}
+
+impl ShapeIndex for RememberedTiles<'_> {
+    /// # Panics
+    /// If `last` does not have one slot per cell.
+    #[inline]
+    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
+        assert_eq!(self.last.len(), p0.len(), "one remembered tile per cell");
+        let t = &self.tiles;
+        for (((p, &x), &y), last) in p0.iter_mut().zip(x).zip(y).zip(self.last) {
+            let i = ((x * t.sx) as usize).min(t.nx - 1);
+            let j = ((y * t.sy) as usize).min(t.ny - 1);
+            let tile = (j * t.nx + i) as u64;
+            let (seen, mut v) = last.get();
+            if seen != tile {
+                v = t.value(i, j);
+                last.set((tile, v));
+            }
+            *p = v;
+        }
+    }
+}
+
 /// Self-propulsion and rotational noise.
 pub trait Activity {
     /// Self-propulsion speed `v0`.
@@ -649,6 +784,45 @@ mod tests {
     use crate::Cells;
     use crate::rng::Purpose;
     use std::vec::Vec;
+
+    /// Remembered tiles give the bits computed tiles give, step after step, as
+    /// cells wander across tile edges and the box's wrap, including after the host
+    /// forgets some slots; and the tile under a cell is the one its position names
+    /// (counted here independently, from the box's side).
+    #[test]
+    fn remembered_tiles_read_what_computed_tiles_read() {
+        let bx = PeriodicBox::new(6.0, 4.0).unwrap();
+        let tiles = GaussianTiles::new(&bx, 11, 48, 32, 3.85, 0.2);
+        let n = 300;
+        let mut rng = Stream::new(2, 0, Purpose::Initial);
+        let mut x: Vec<f64> = (0..n).map(|_| 6.0 * rng.uniform()).collect();
+        let mut y: Vec<f64> = (0..n).map(|_| 4.0 * rng.uniform()).collect();
+        let mut last = std::vec![RememberedTiles::FORGOTTEN; n];
+        let (mut a, mut b) = (std::vec![0.0; n], std::vec![0.0; n]);
+        let mut computed = 0;
+        for step in 0..400 {
+            let before = last.clone();
+            RememberedTiles::new(tiles, &mut last).refresh(&x, &y, &mut a);
+            computed += last.iter().zip(&before).filter(|(l, b)| l != b).count();
+            tiles.refresh(&x, &y, &mut b);
+            for k in 0..n {
+                assert_eq!(a[k].to_bits(), b[k].to_bits(), "step {step} cell {k}");
+                let (i, j) = ((x[k] / 6.0 * 48.0) as usize, (y[k] / 4.0 * 32.0) as usize);
+                assert_eq!(a[k], tiles.value(i, j));
+            }
+            if step % 97 == 0 {
+                last[step % n] = RememberedTiles::FORGOTTEN;
+            }
+            for k in 0..n {
+                (x[k], y[k]) = bx.wrap(x[k] + 0.01 * rng.normal(), y[k] + 0.01 * rng.normal());
+            }
+        }
+        // Tiles of 1/8 crossed by steps of 0.01: most refreshes remembered.
+        assert!(
+            computed > n && computed < 400 * n / 5,
+            "{computed} computed"
+        );
+    }
 
     /// The vector integrator against the scalar equations with `libm`'s sine and
     /// cosine: agreement to a few ulps, and exactly the same wrapping.

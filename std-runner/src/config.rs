@@ -304,10 +304,14 @@ fn finite(v: f64) -> bool {
 }
 
 /// Tiles per side for a box of side `l`: the tiling nearest to tiles of 1/32 (the
-/// study's), at most 16384 per side.
+/// study's).
 fn default_tiles(l: f64) -> usize {
-    ((l * 32.0).round() as usize).clamp(1, 16384)
+    ((l * 32.0).round() as usize).max(1)
 }
+
+/// Most tiles per side: computed tiles cost nothing, but an averaged field is
+/// stored, 8 bytes a tile (8.6 GB at this many per side).
+const MAX_AVERAGED_TILES: f64 = 32768.0;
 
 /// Default steps between samples: 100, or about a hundredth of a short run.
 fn default_msd_every(steps: u64) -> u64 {
@@ -481,9 +485,23 @@ impl Scene {
                 self.value_of(key),
             )?;
             c.check(
-                n.round() <= 16384.0,
+                n.round() <= (1u64 << 24) as f64,
                 key,
-                "at most 16384 substrate tiles per side",
+                "at most 2^24 substrate tiles per side",
+                self.value_of(key),
+            )?;
+            let averaged = crate::substrate::disk_count(d.xi, d.tile) > 1;
+            let key = c.blame(&["disorder.xi", "disorder.tile", "tissue.cells"]);
+            c.check(
+                !averaged || n.round() <= MAX_AVERAGED_TILES,
+                key,
+                &format!(
+                    "an averaged substrate (disorder.xi = {} over tiles of {}) is stored, 8 bytes a tile: at most {MAX_AVERAGED_TILES} tiles per side (8.6 GB), here {} ({:.1} GB)",
+                    d.xi,
+                    d.tile,
+                    n.round(),
+                    8.0 * n.round() * n.round() / 1e9
+                ),
                 self.value_of(key),
             )?;
             // The averaging disk must fit in the box: 2R + 1 rows of at most n.
@@ -905,8 +923,7 @@ fn coerce_integers(table: &mut toml::Table, known: &toml::Table) {
 /// - `run.msd_every` is 100, or `run.steps / 100` for runs shorter than 10^4 steps;
 /// - `run.fit_from_step` is a quarter of `run.steps`;
 /// - `observe.every` is `run.msd_every`;
-/// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32 (at most
-///   16384 per side).
+/// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32.
 ///
 /// The resolved scene (`scene.toml`, `--print-scene`) shows the values chosen.
 fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {

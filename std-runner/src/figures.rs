@@ -590,7 +590,7 @@ fn substrate_pictures(ctx: &Inputs, sweep: &str) -> Result<Box<dyn Saved>> {
                 continue;
             };
             let (field, n) = substrate_of(&run.scene, &|_, _, _| {});
-            let field = field.context("a substrate scene")?;
+            let field = field.context("a substrate scene")?.to_field();
             let c = final_cells(run)?;
             let polys = voronoi_polygons(&c.bx, &c.x, &c.y)?;
             let scale = ColorScale::fit("p₀ of the tile", &field.values, false)?;
@@ -696,7 +696,7 @@ fn substrate_stats(ctx: &Inputs) -> Result<Box<dyn Saved>> {
             .validate()
             .with_context(|| format!("the substrate at xi = {xi}"))?;
         let (field, n) = substrate_of(&scene, &|_, _, _| {});
-        let field = field.expect("a substrate scene");
+        let field = field.expect("a substrate scene").to_field();
         let (_, s) = field.stats();
         let l = correlation_length(&field.values, field.n) * field.tile;
         let x = if xi == 0.0 { field.tile } else { xi };

@@ -569,7 +569,7 @@ pub fn summarize(sim: &Simulation, wall: f64) -> Summary {
             SubstrateSummary {
                 mean,
                 sd,
-                tiles_per_side: f.n,
+                tiles_per_side: f.tiles_per_side(),
                 disk_tiles: sim.substrate_disk,
             }
         }),

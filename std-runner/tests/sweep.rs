@@ -434,13 +434,13 @@ fn a_failed_run_is_recorded_and_the_sweep_goes_on() {
 cells = 256
 [disorder]
 kind = "substrate"
-sigma = 0.5
+[motility]
+v0 = 1.0
 [run]
-dt = 0.005
 relax_steps = 300
-steps = 2000
+steps = 1500
 [sweep]
-"tissue.shape_index" = [3.85, 5.5]
+"run.dt" = [0.005, 0.1]
 "#,
     );
     let out = d.join("out");
@@ -452,10 +452,10 @@ steps = 2000
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(
-        e.contains("failed: shape_index=5.5") && e.contains("1 of 2 runs failed"),
+        e.contains("failed: dt=0.1") && e.contains("1 of 2 runs failed"),
         "{e}"
     );
-    assert!(out.join("shape_index=5.5/failed.json").exists());
+    assert!(out.join("dt=0.1/failed.json").exists());
     let rows = table(&out.join("table.csv"));
     let col = |name: &str| rows[0].iter().position(|h| h == name).unwrap();
     assert_eq!(rows[1][col("status")], "finished");

@@ -2,6 +2,7 @@
 
 use super::{MeshCounters, Observers, Report, Simulation, moduli, substrate_of};
 use crate::config::{DisorderKind, Scene};
+use crate::substrate::SubstrateField;
 use crate::tissue::{Tissue, hilbert_sorted};
 use anyhow::{Context, Result};
 use confluent_core::dynamics::{Motion, ShapeIndex, Substrate};
@@ -51,13 +52,15 @@ impl Simulation {
                 Err(e) => return Err(e).context("building the initial mesh"),
             }
         };
-        if let Some(f) = &substrate {
-            // Each step refreshes the shape indices again; refreshed here too, the state
-            // before the first step (a checkpoint of it) is already the scene's.
-            let c = &mut tissue.cells;
-            Substrate::new(&bx, &f.values, f.n, f.n)
+        // Each step refreshes the shape indices again; refreshed here too, the state
+        // before the first step (a checkpoint of it) is already the scene's.
+        let c = &mut tissue.cells;
+        match &substrate {
+            None => {}
+            Some(SubstrateField::Tiles { tiles, .. }) => tiles.refresh(&c.x, &c.y, &mut c.p0),
+            Some(SubstrateField::Averaged(f)) => Substrate::new(&bx, &f.values, f.n, f.n)
                 .expect("field sized by the scene")
-                .refresh(&c.x, &c.y, &mut c.p0);
+                .refresh(&c.x, &c.y, &mut c.p0),
         }
         Ok(Self {
             tissue,
@@ -68,6 +71,7 @@ impl Simulation {
             },
             substrate,
             substrate_disk,
+            last_tiles: Vec::new(),
             noise: Stream::new(scene.run.seed, scene.run.index, Purpose::Noise),
             step: 0,
             samples: Vec::new(),

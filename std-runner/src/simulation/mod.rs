@@ -20,15 +20,16 @@ pub use sample::{Sample, Snapshot};
 pub use state::State;
 
 use crate::config::{DisorderKind, Scene};
-use crate::substrate::Field;
+use crate::substrate::{Field, SubstrateField, disk_count};
 use crate::tissue::Tissue;
 use anyhow::Result;
 use confluent_core::dynamics::{
-    Active, Activity, Ballistic, Fixed, Motion, Passive, ShapeIndex, Substrate,
+    Active, Activity, Ballistic, Fixed, GaussianTiles, Motion, Passive, RememberedTiles,
+    ShapeIndex, Substrate,
 };
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::{Dynamics, Integrator, MeshFilter, Stage, Stepper};
-use confluent_core::{CellsMut, Moduli};
+use confluent_core::{CellsMut, Moduli, PeriodicBox};
 use sample::{sample, snapshot};
 use serde::{Deserialize, Serialize};
 
@@ -63,9 +64,13 @@ pub struct Simulation {
     /// Polarities and unwrapped displacements.
     pub motion: Motion<Vec<f64>>,
     /// The substrate the cells sit on (substrate scenes), already averaged.
-    pub substrate: Option<Field>,
+    pub substrate: Option<SubstrateField>,
     /// Tiles in the substrate's averaging disk.
     pub substrate_disk: usize,
+    /// Each cell's last substrate tile and its value (unaveraged substrates, whose
+    /// tiles are computed: [`RememberedTiles`]); not checkpointed, a resumed run
+    /// starts it forgotten.
+    pub last_tiles: Vec<(u64, f64)>,
     /// The noise stream.
     pub noise: Stream,
     /// Steps done, relaxation included.
@@ -135,31 +140,36 @@ impl StepperTask for RunUntil<'_> {
 }
 
 /// The scene's substrate, averaged, and the tiles in its averaging disk (none for
-/// other scenes). Drawn from the scene's own stream, so a resumed run redraws it
-/// instead of saving it (and a figure redraws it from the run's scene).
-pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<Field>, usize) {
+/// other scenes). Its tiles are computed from a key drawn from the scene's own
+/// stream, so a resumed run recomputes the substrate instead of saving it (and a
+/// figure recomputes it from the run's scene); only an averaged field is stored.
+pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<SubstrateField>, usize) {
     if scene.disorder.kind != DisorderKind::Substrate {
         return (None, 0);
     }
     let d = &scene.disorder;
-    let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);
-    let raw = Field::gaussian(
-        scene.tiles_per_side(),
-        d.tile,
-        scene.tissue.shape_index,
-        d.sigma,
-        &mut rng,
-    );
-    let rows = raw.n;
-    let (field, n) =
-        raw.disk_average_reporting(d.xi, &|k| report("averaging the substrate", k, rows));
+    let key = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder).bits();
+    let n = scene.tiles_per_side();
+    let l = scene.box_side();
+    let bx = PeriodicBox::new(l, l).expect("a validated scene's box");
+    let tiles = GaussianTiles::new(&bx, key, n, n, scene.tissue.shape_index, d.sigma);
+    if disk_count(d.xi, d.tile) == 1 {
+        return (
+            Some(SubstrateField::Tiles {
+                tiles,
+                tile: d.tile,
+            }),
+            1,
+        );
+    }
+    let (mut field, count) = Field::averaged(&tiles, d.tile, d.xi, &|k| {
+        report("averaging the substrate", k, n)
+    });
     // The second reading of the averaged substrate: a correlated field of sd sigma.
-    let field = if d.normalize && n > 1 {
-        field.rescaled(d.sigma)
-    } else {
-        field
-    };
-    (Some(field), n)
+    if d.normalize {
+        field.rescale(d.sigma);
+    }
+    (Some(SubstrateField::Averaged(field)), count)
 }
 
 impl Simulation {
@@ -200,14 +210,22 @@ impl Simulation {
     /// of the scene compiles to.
     pub(crate) fn with_stepper<T: StepperTask>(&mut self, task: T) -> Result<T::Output> {
         let field = self.substrate.take();
+        let mut last = std::mem::take(&mut self.last_tiles);
         let result = match &field {
             None => self.with_shape(Fixed, task),
-            Some(f) => match Substrate::new(&self.tissue.bx, &f.values, f.n, f.n) {
-                Ok(s) => self.with_shape(s, task),
-                Err(e) => Err(e.into()),
-            },
+            Some(SubstrateField::Tiles { tiles, .. }) => {
+                last.resize(self.tissue.cells.x.len(), RememberedTiles::FORGOTTEN);
+                self.with_shape(RememberedTiles::new(*tiles, &mut last), task)
+            }
+            Some(SubstrateField::Averaged(f)) => {
+                match Substrate::new(&self.tissue.bx, &f.values, f.n, f.n) {
+                    Ok(s) => self.with_shape(s, task),
+                    Err(e) => Err(e.into()),
+                }
+            }
         };
         self.substrate = field;
+        self.last_tiles = last;
         result
     }
 

@@ -49,7 +49,10 @@ pub struct State {
 // 2: p0 is the shape index (P0 = p0 sqrt(A0)), substrate lengths are in units of
 // sqrt(A0), and relaxation moves are capped; a version-1 checkpoint would resume
 // into different physics.
-const STATE_VERSION: u32 = 2;
+// 3: substrate tiles are computed from a counter-based hash (GaussianTiles), no
+// longer drawn in sequence: a version-2 checkpoint of a substrate scene would
+// resume on another substrate. Version 2 of any other scene resumes unchanged.
+const STATE_VERSION: u32 = 3;
 
 impl Simulation {
     /// Resumes from a checkpointed state.
@@ -59,7 +62,14 @@ impl Simulation {
 
     /// [`Simulation::from_state`], reporting the progress of long preparations.
     pub fn from_state_reporting(state: State, report: Report<'_>) -> Result<Self> {
-        if state.version != STATE_VERSION {
+        let substrate = state.scene.disorder.kind == crate::config::DisorderKind::Substrate;
+        if state.version == 2 && substrate {
+            bail!(
+                "the checkpoint (format 2) was written by an older confluent, whose substrate \
+                 tiles this one draws differently; rerun this substrate scene from the start"
+            );
+        }
+        if state.version != STATE_VERSION && state.version != 2 {
             bail!(
                 "checkpoint format {} is not the supported {}",
                 state.version,
@@ -160,6 +170,7 @@ impl Simulation {
             },
             substrate,
             substrate_disk,
+            last_tiles: Vec::new(),
             noise: Stream::from_generator(state.noise),
             step: state.step,
             samples: state.samples,
