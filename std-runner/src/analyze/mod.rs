@@ -282,9 +282,10 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
                     points: used,
                 }),
                 None => notes.push(format!(
-                    "{}: fewer than three points above f_r* = {:.4}, so no beta ({def})",
+                    "{}: fewer than three points above f_r* = {:.4} with phi below {} (phi saturated), so no beta ({def})",
                     g.name(),
-                    thr.value
+                    thr.value,
+                    percolation::PHI_SATURATED
                 )),
             }
         }
@@ -345,7 +346,7 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
         "beta": betas.iter().map(|b| json!({
             "family": b.family, "definition": b.definition, "beta": b.beta.value, "beta_se": b.beta.se,
             "points": b.points, "fr_star": b.fr_star,
-            "method": format!("weighted least squares of ln phi on ln(f_r - f_r*) for 0 < f_r - f_r* <= {}; error: parametric bootstrap of phi and f_r*", opts.beta_width),
+            "method": format!("weighted least squares of ln phi on ln(f_r - f_r*) for 0 < f_r - f_r* <= {} and phi < {} (saturated phi left out); error: parametric bootstrap of phi and f_r*", opts.beta_width, percolation::PHI_SATURATED),
             "random_percolation": 5.0 / 36.0,
         })).collect::<Vec<_>>(),
         "f_r_check": families.iter().filter_map(|f| {

@@ -129,16 +129,21 @@ pub fn extrapolate(thresholds: &[(u64, Estimate)]) -> Option<(Estimate, Estimate
     ))
 }
 
+/// Above this fraction of samples spanning, phi is saturated: bounded by 1, it no
+/// longer follows a power law of the distance to the threshold, and a fit through
+/// such points returns an exponent near zero whatever the transition's.
+pub const PHI_SATURATED: f64 = 0.9;
+
 /// The exponent of `phi = A (f_r - f_r*)^beta` above the threshold, fitted on log
-/// axes to the points with `0 < f_r - f_r* <= width`; with a bootstrap error that
-/// redraws the points and f_r*: `(beta, ln A, points used)`. Needs three points
-/// above the threshold.
+/// axes to the points with `0 < f_r - f_r* <= width` and `phi <` [`PHI_SATURATED`];
+/// with a bootstrap error that redraws the points and f_r*: `(beta, ln A, points
+/// used)`. Needs three such points.
 pub fn beta(points: &[Sampled], threshold: Estimate, width: f64) -> Option<(Estimate, f64, usize)> {
     let fit = |pts: &[Sampled], t: f64| -> Option<(f64, f64, usize)> {
         let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
         for p in pts {
             let dx = p.x - t;
-            if dx > 0.0 && dx <= width && p.y > 0.0 {
+            if dx > 0.0 && dx <= width && p.y > 0.0 && p.y < PHI_SATURATED {
                 xs.push(dx.ln());
                 ys.push(p.y.ln());
                 let rel = finite_or_zero(p.y_se) / p.y;
@@ -270,5 +275,35 @@ mod tests {
             within2 += usize::from((b.value - beta_true).abs() < 2.0 * b.se);
         }
         assert!(within2 >= 75, "{within2} of {repeats} within 2 se");
+    }
+
+    /// A spanning cluster in nearly every sample (phi 0.95-1 above the threshold,
+    /// as at quick scale by shape) gives no exponent rather than a meaningless one
+    /// near zero; points below saturation among them are still fitted, and only
+    /// those.
+    #[test]
+    fn saturated_phi_gives_no_beta() {
+        let t = Estimate {
+            value: 0.45,
+            se: 0.005,
+        };
+        let point = |x: f64, y: f64| Sampled {
+            x,
+            x_se: 0.0,
+            y,
+            y_se: 0.01,
+        };
+        let saturated: Vec<Sampled> = (0..8)
+            .map(|k| point(0.5 + 0.05 * k as f64, 0.95 + 0.005 * k as f64))
+            .collect();
+        assert!(beta(&saturated, t, 1.0).is_none());
+        // Three points on a planted power law below saturation, among them.
+        let mut mixed = saturated.clone();
+        for x in [0.46, 0.47, 0.49] {
+            mixed.push(point(x, 0.6 * ((x - 0.45) / 0.01f64).powf(5.0 / 36.0)));
+        }
+        let (b, _, used) = beta(&mixed, t, 1.0).unwrap();
+        assert_eq!(used, 3);
+        assert!((b.value - 5.0 / 36.0).abs() < 1e-9, "{b:?}");
     }
 }
