@@ -366,6 +366,17 @@ fn percolation(r: &Report, def: &str) -> Result<Box<dyn Saved>> {
             line,
         ));
     }
+    if shift.is_empty() {
+        // No N has a chi peak (chi highest at an edge of the sampled f_r, or too few
+        // rigid cells: the analysis notes say which): nothing to measure phi from,
+        // so chi itself is the panel, saying so.
+        let mut chi = chi;
+        chi.title = format!("Rigid cells {what}: χ has no peak in the sampled f_r");
+        return Ok(Box::new(Grid {
+            panels: vec![chi, phi],
+            columns: 2,
+        }));
+    }
     let above = above
         .legend(Some(Corner::LowerRight))
         .inset(chi, Corner::UpperLeft);

@@ -188,10 +188,9 @@ fn disk_average_of<F: Fn(usize, usize) -> f64 + Sync>(
             p[i + 1] = p[i] + (value(i, row) - centre);
         }
     };
-    // Sum of the `2w + 1` tiles of row `k` centred on column `c`, wrapping.
-    let row_sum = |ring: &[f64], k: isize, c: usize, w: usize| -> f64 {
-        let slot = k.rem_euclid(window as isize) as usize;
-        let p = &ring[slot * stride..(slot + 1) * stride];
+    // Sum of the `2w + 1` tiles of a row, from its prefix sums `p`, centred on
+    // column `c`, wrapping.
+    let row_sum = |p: &[f64], c: usize, w: usize| -> f64 {
         let (a, b) = (c as isize - w as isize, c + w + 1); // [a, b)
         if a < 0 {
             (p[n] - p[(a + n as isize) as usize]) + p[b]
@@ -210,14 +209,23 @@ fn disk_average_of<F: Fn(usize, usize) -> f64 + Sync>(
             for k in j0 - r..j0 + r {
                 fill(&mut ring, k);
             }
+            // The disk's rows in summation order (its centre row, then +1, -1,
+            // +2, -2, ...) as ring slots and half widths, found once per output row.
+            let mut disk: Vec<(usize, usize)> = Vec::with_capacity(window);
             for (dj, row) in rows.chunks_mut(n).enumerate() {
                 let j = j0 + dj as isize;
                 fill(&mut ring, j + r);
+                let slot = |k: isize| k.rem_euclid(window as isize) as usize * stride;
+                disk.clear();
+                disk.push((slot(j), half[0]));
+                for (d, &w) in half.iter().enumerate().skip(1) {
+                    disk.push((slot(j + d as isize), w));
+                    disk.push((slot(j - d as isize), w));
+                }
                 for (i, v) in row.iter_mut().enumerate() {
-                    let mut s = row_sum(&ring, j, i, half[0]);
-                    for (d, &w) in half.iter().enumerate().skip(1) {
-                        s += row_sum(&ring, j + d as isize, i, w);
-                        s += row_sum(&ring, j - d as isize, i, w);
+                    let mut s = 0.0;
+                    for &(at, w) in &disk {
+                        s += row_sum(&ring[at..at + stride], i, w);
                     }
                     *v = centre + s / count as f64;
                 }

@@ -205,17 +205,31 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             continue;
         }
         for def in ["pref", "shape"] {
-            let pts = sampled(&m, &format!("f_r_{def}"), &format!("chi_{def}"));
+            let mut pts = sampled(&m, &format!("f_r_{def}"), &format!("chi_{def}"));
+            let before = pts.len();
+            pts.retain(|p| p.x * f.cells as f64 >= percolation::MIN_RIGID_CELLS);
+            if pts.len() < before {
+                notes.push(format!(
+                    "{}: {} points with fewer than {} rigid cells on average left out of the chi peak ({def}): phi of a handful of rigid cells is 0 or 1 by chance, and its spread is no sign of percolation",
+                    f.name(),
+                    before - pts.len(),
+                    percolation::MIN_RIGID_CELLS
+                ));
+            }
             match percolation::chi_peak(&pts) {
-                Some(e) => peaks.push(Peak {
+                Ok(e) => peaks.push(Peak {
                     family: f.name(),
                     definition: def.into(),
                     cells: f.cells,
                     fr_star: e.value,
                     fr_star_se: e.se,
                 }),
-                None => notes.push(format!(
+                Err(percolation::NoPeak::TooFewPoints) => notes.push(format!(
                     "{}: fewer than three observed points, so no chi peak ({def})",
+                    f.name()
+                )),
+                Err(percolation::NoPeak::AtEdge(x)) => notes.push(format!(
+                    "{}: chi is highest at the edge of the sampled f_r (f_r = {x:.4}), so no chi peak and no f_r* ({def}): sample f_r across the threshold",
                     f.name()
                 )),
             }

@@ -63,19 +63,41 @@ fn peak_of(points: &[Sampled]) -> Option<f64> {
     }
 }
 
+/// Fewest rigid cells (f_r N, on average) at a point where chi can say anything:
+/// phi, the largest cluster's share of the rigid cells, is 1 or 0 by chance when
+/// there are one or two of them, so chi peaks there whatever the percolation (the
+/// averaged substrate as written, whose f_r is about 0 or 1, did exactly that).
+pub const MIN_RIGID_CELLS: f64 = 10.0;
+
+/// Why a curve gives no threshold.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NoPeak {
+    /// Fewer than three finite points.
+    TooFewPoints,
+    /// chi is highest at the first or last point (at this f_r): it rises or falls
+    /// across the whole sampled range, which then holds no peak.
+    AtEdge(f64),
+}
+
 /// The threshold f_r* where chi peaks, with its bootstrap error. Points are
 /// sorted by x here.
-pub fn chi_peak(points: &[Sampled]) -> Option<Estimate> {
+pub fn chi_peak(points: &[Sampled]) -> Result<Estimate, NoPeak> {
     let mut pts: Vec<Sampled> = points
         .iter()
         .copied()
         .filter(|p| p.x.is_finite() && p.y.is_finite())
         .collect();
     if pts.len() < 3 {
-        return None;
+        return Err(NoPeak::TooFewPoints);
     }
     pts.sort_by(|a, b| a.x.total_cmp(&b.x));
-    let value = peak_of(&pts)?;
+    let best = (0..pts.len())
+        .max_by(|&a, &b| pts[a].y.total_cmp(&pts[b].y))
+        .expect("three points");
+    if best == 0 || best == pts.len() - 1 {
+        return Err(NoPeak::AtEdge(pts[best].x));
+    }
+    let value = peak_of(&pts).expect("finite points");
     let mut rng = bootstrap_stream(2);
     let mut draw = pts.clone();
     let boots: Vec<f64> = (0..REPLICATES)
@@ -88,7 +110,7 @@ pub fn chi_peak(points: &[Sampled]) -> Option<Estimate> {
             peak_of(&draw)
         })
         .collect();
-    Some(Estimate {
+    Ok(Estimate {
         value,
         se: spread(&boots),
     })
@@ -275,6 +297,30 @@ mod tests {
             within2 += usize::from((b.value - beta_true).abs() < 2.0 * b.se);
         }
         assert!(within2 >= 75, "{within2} of {repeats} within 2 se");
+    }
+
+    /// chi highest at either end of the sampled f_r (a threshold outside the range,
+    /// or the averaged substrate as written, whose f_r jumps from 0 to 1) is no
+    /// peak: it is refused, naming where chi is highest, rather than placed there.
+    #[test]
+    fn chi_highest_at_an_edge_is_no_peak() {
+        let point = |x: f64, y: f64| Sampled {
+            x,
+            x_se: 0.0,
+            y,
+            y_se: 0.001,
+        };
+        let falling: Vec<Sampled> = (0..6)
+            .map(|k| point(0.1 * k as f64, 0.05 - 0.008 * k as f64))
+            .collect();
+        assert_eq!(chi_peak(&falling), Err(NoPeak::AtEdge(0.0)));
+        let rising: Vec<Sampled> = falling
+            .iter()
+            .rev()
+            .map(|p| point(p.x, 0.1 - p.y))
+            .collect();
+        assert_eq!(chi_peak(&rising), Err(NoPeak::AtEdge(0.5)));
+        assert_eq!(chi_peak(&rising[..2]), Err(NoPeak::TooFewPoints));
     }
 
     /// A spanning cluster in nearly every sample (phi 0.95-1 above the threshold,
