@@ -117,28 +117,13 @@ impl Field {
         }
     }
 
-    /// Each tile replaced by the mean of the tiles whose centres lie at periodic
-    /// distance `< xi / 2` from its centre. Returns the averaged field and the
-    /// number of tiles in each disk. Values are centred on their mean before
-    /// summing, so the prefix sums stay small and exact to ~1e-15.
-    pub fn disk_average(&self, xi: f64) -> (Field, usize) {
-        let (mean, _) = self.stats();
-        let n = self.n;
-        let (values, count) = disk_average_of(n, self.tile, mean, xi, &|_| {}, |i, j| {
-            self.values[j * n + i]
-        });
-        let f = Field {
-            n,
-            tile: self.tile,
-            values,
-        };
-        (f, count)
-    }
-
-    /// The disk average ([`Field::disk_average`]) of computed tiles of side `tile`,
-    /// without storing them, centred on the mean they are drawn with; calls
-    /// `rows_done(k)` as output rows complete (`k` of `n`, in no particular order):
-    /// large averages take seconds to minutes.
+    /// Computed tiles of side `tile`, each replaced by the mean of the tiles whose
+    /// centres lie at periodic distance `< xi / 2` from its centre, without storing
+    /// the tiles. Returns the averaged field and the number of tiles in each disk.
+    /// Values are centred on the mean they are drawn with before summing, so the
+    /// prefix sums stay small and exact to ~1e-15. Calls `rows_done(k)` as output
+    /// rows complete (`k` of `n`, in no particular order): large averages take
+    /// seconds to minutes.
     pub fn averaged(
         tiles: &GaussianTiles,
         tile: f64,
@@ -273,11 +258,6 @@ mod tests {
     use super::*;
     use confluent_core::PeriodicBox;
 
-    /// `n x n` stored Gaussian tiles of side `tile`.
-    fn gaussian(n: usize, tile: f64, mean: f64, sigma: f64, key: u64) -> Field {
-        Field::from_tiles(&tiles(n, tile, mean, sigma, key), tile)
-    }
-
     fn tiles(n: usize, tile: f64, mean: f64, sigma: f64, key: u64) -> GaussianTiles {
         let l = n as f64 * tile;
         GaussianTiles::new(&PeriodicBox::new(l, l).unwrap(), key, n, n, mean, sigma)
@@ -336,9 +316,10 @@ mod tests {
 
     #[test]
     fn averaging_matches_brute_force_with_periodic_wrap() {
-        let f = gaussian(24, 0.25, 3.85, 0.2, 3);
+        let t = tiles(24, 0.25, 3.85, 0.2, 3);
+        let f = Field::from_tiles(&t, 0.25);
         for xi in [0.25, 0.6, 1.0, 2.2, 4.0] {
-            let (avg, count) = f.disk_average(xi);
+            let (avg, count) = Field::averaged(&t, 0.25, xi, &|_| {});
             assert_eq!(count, disk_count(xi, 0.25));
             let brute = brute_average(&f, xi);
             for (a, b) in avg.values.iter().zip(&brute) {
@@ -349,9 +330,10 @@ mod tests {
 
     #[test]
     fn no_averaging_at_or_below_one_tile() {
-        let f = gaussian(16, 0.5, 3.85, 0.2, 4);
+        let t = tiles(16, 0.5, 3.85, 0.2, 4);
+        let f = Field::from_tiles(&t, 0.5);
         for xi in [0.0, 0.2, 0.5] {
-            let (avg, count) = f.disk_average(xi);
+            let (avg, count) = Field::averaged(&t, 0.5, xi, &|_| {});
             assert_eq!(count, 1);
             for (a, b) in avg.values.iter().zip(&f.values) {
                 assert!((a - b).abs() < 1e-14);
@@ -361,11 +343,11 @@ mod tests {
 
     #[test]
     fn mean_kept_and_sd_follows_sigma_over_sqrt_n() {
-        let f = gaussian(512, 0.03125, 3.85, 0.184, 5);
-        let (m0, s0) = f.stats();
+        let t = tiles(512, 0.03125, 3.85, 0.184, 5);
+        let (m0, s0) = Field::from_tiles(&t, 0.03125).stats();
         assert!((s0 - 0.184).abs() < 0.002);
         for xi in [0.125, 0.25, 0.5] {
-            let (avg, n) = f.disk_average(xi);
+            let (avg, n) = Field::averaged(&t, 0.03125, xi, &|_| {});
             let (m, s) = avg.stats();
             // Averaging keeps the mean exactly (every tile is in n disks).
             assert!((m - m0).abs() < 1e-12, "mean {m} vs {m0}");
