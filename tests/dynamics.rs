@@ -519,16 +519,20 @@ fn mean_q(sim: &Simulation) -> f64 {
 
 /// Above p0 of about 4.5 the relaxed tissue is full of thin triangles whose forces
 /// are far stiffer than the moduli. At p0 = 5.5 the default time step throws cells
-/// across their neighbours in most steps: the run warns that the mesh was rebuilt
-/// and moves were too long, and says to reduce run.dt. With dt ten
-/// times smaller and a real relaxation, rebuilds are rare and q follows p0, as in
-/// the fluid of Bi et al. 2016; a relaxation too short leaves the mesh rebuilt in
+/// across their neighbours in most steps: the run warns that moves inverted
+/// triangles and were too long, and says to reduce run.dt. With dt ten
+/// times smaller and a real relaxation, inversions are rare and q follows p0, as in
+/// the fluid of Bi et al. 2016; a relaxation too short leaves triangles inverted in
 /// most production steps, and the run warns. Ordinary scenes draw no warning.
 #[test]
 fn time_step_too_large_for_the_shape_index_is_reported() {
     let hot = high_shape_index(5.5, 0.01, 20, 300).unwrap();
     let w = hot.warnings();
-    assert!(hot.counters.production_rebuilds > 250, "{:?}", hot.counters);
+    assert!(
+        hot.counters.production_inversions > 250,
+        "{:?}",
+        hot.counters
+    );
     assert!(hot.counters.coarse_steps > 0, "{:?}", hot.counters);
     assert!(
         w.len() == 2 && w.iter().all(|w| w.contains("run.dt")),
@@ -538,7 +542,7 @@ fn time_step_too_large_for_the_shape_index_is_reported() {
 
     let cool = high_shape_index(5.5, 0.001, 4000, 2000).unwrap();
     assert!(
-        cool.counters.production_rebuilds < 2000 / 5,
+        cool.counters.production_inversions < 2000 / 5,
         "{:?}",
         cool.counters
     );

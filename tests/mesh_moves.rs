@@ -3,6 +3,7 @@
 //! triangulation is unique, so repair and build must agree exactly).
 
 use confluent::Tissue;
+use confluent_core::step::MeshFilter;
 use confluent_core::{MeshError, Moduli};
 use confluent_suite::{Points, Rng, mesh_triangles, rebuilt};
 
@@ -104,7 +105,8 @@ fn one_cell_crosses_the_tissue() {
 }
 
 /// The filtered update gives the same mesh and the same bits as an exact repair
-/// followed by a full measure, whether or not the move needed flips.
+/// followed by a full measure (`MeshFilter::Exact`), whether or not the move needed
+/// flips or inverted triangles.
 #[test]
 fn filtered_update_equals_exact_repair_and_measure() {
     let mut rng = Rng::new(23);
@@ -120,14 +122,7 @@ fn filtered_update_equals_exact_repair_and_measure() {
             shift(&mut a, &moves);
             shift(&mut b, &moves);
             flips += a.update().unwrap().flips;
-            b.repair().unwrap();
-            confluent_core::geometry::measure(
-                &b.mesh,
-                &b.bx,
-                &mut b.cells.view_mut(),
-                &mut b.sigma,
-            )
-            .unwrap();
+            b.update_with(MeshFilter::Exact).unwrap();
             assert_eq!(a.mesh.triangles(), b.mesh.triangles());
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);
@@ -269,19 +264,12 @@ fn small_systems_update_equals_repair_and_measure() {
                 .collect();
             shift(&mut a, &moves);
             shift(&mut b, &moves);
-            let (ra, rb) = (a.update(), b.repair());
+            let (ra, rb) = (a.update(), b.update_with(MeshFilter::Exact));
             match (ra, rb) {
                 (Ok(r), Ok(_)) => flips += r.flips,
                 (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => break,
                 (ra, rb) => panic!("case {case}: update {ra:?}, repair {rb:?}"),
             }
-            confluent_core::geometry::measure(
-                &b.mesh,
-                &b.bx,
-                &mut b.cells.view_mut(),
-                &mut b.sigma,
-            )
-            .unwrap();
             assert_eq!(a.mesh.triangles(), b.mesh.triangles(), "case {case}");
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);
@@ -289,4 +277,101 @@ fn small_systems_update_equals_repair_and_measure() {
         }
     }
     assert!(flips > 2000, "flips {flips}");
+}
+
+/// Asserts that `t` has the mesh of a fresh build for its positions and, to
+/// rounding, its geometry (the triangles sit in other slots, so sums run in
+/// another order).
+fn assert_fresh(t: &Tissue, what: &str) {
+    t.validate().unwrap_or_else(|e| panic!("{what}: {e}"));
+    let mut f = fresh(t);
+    f.update().unwrap();
+    assert_eq!(mesh_triangles(t), mesh_triangles(&f), "{what}");
+    for i in 0..t.len() {
+        let (a, fa) = (t.cells.area[i], f.cells.area[i]);
+        let (p, fp) = (t.cells.perimeter[i], f.cells.perimeter[i]);
+        assert!(
+            (a - fa).abs() <= 1e-12 * fa && (p - fp).abs() <= 1e-12 * fp,
+            "{what}: cell {i}: area {a} against {fa}, perimeter {p} against {fp}"
+        );
+    }
+}
+
+/// A few cells jump across their neighbours, alone or with their whole
+/// neighbourhood: the update mends the inverted patches locally and ends in the
+/// fresh build's mesh and geometry, with either filter. A lone cell jumping (by up
+/// to three spacings) is nearly always mended in place; a neighbourhood shifted by
+/// as much needs a patch wider than recovery takes, and then a rebuild.
+#[test]
+fn inverted_patches_recover_to_the_fresh_build() {
+    let mut rng = Rng::new(27);
+    // (steps that inverted triangles, of them rebuilt), for lone jumps and shifts.
+    let (mut lone, mut shifted, mut patches) = ((0, 0), (0, 0), 0);
+    for case in 0..40 {
+        let filter = [MeshFilter::Certified, MeshFilter::Exact][case % 2];
+        let mut t = Points::uniform(400, &mut rng).tissue(3.8);
+        for step in 0..10 {
+            let mut moves = vec![(0.0, 0.0); t.len()];
+            let together = step % 3 == 2;
+            for _ in 0..1 + rng.below(6) {
+                let i = rng.below(t.len());
+                let amp = [0.5, 0.7, 1.0][rng.below(3)];
+                let d = (amp * rng.normal(), amp * rng.normal());
+                if together {
+                    for j in t.mesh.neighbors(i as u32).chain([i as u32]) {
+                        moves[j as usize] = (d.0 + 0.3 * rng.normal(), d.1 + 0.3 * rng.normal());
+                    }
+                } else {
+                    moves[i] = d;
+                }
+            }
+            shift(&mut t, &moves);
+            let r = t.update_with(filter).unwrap();
+            patches += r.recovered;
+            let count = if together { &mut shifted } else { &mut lone };
+            count.0 += u32::from(r.rebuilt || r.recovered > 0);
+            count.1 += u32::from(r.rebuilt);
+            assert_fresh(&t, &format!("case {case} step {step} ({filter:?}): {r:?}"));
+        }
+    }
+    eprintln!("lone jumps {lone:?}, shifts {shifted:?} (inverted, rebuilt); patches {patches}");
+    assert!(lone.0 > 150 && shifted.0 > 80, "{lone:?} {shifted:?}");
+    assert!(
+        20 * lone.1 < lone.0,
+        "lone jumps inverted {}, rebuilt {}",
+        lone.0,
+        lone.1
+    );
+    assert!(patches > 500, "patches {patches}");
+}
+
+/// A random start, every cell moved by up to a spacing at once: inverted triangles
+/// everywhere, in patches that touch and merge. Recovery mends them or gives up for
+/// a rebuild; either way the mesh is the fresh build's.
+#[test]
+fn random_starts_recover_or_rebuild_to_the_fresh_build() {
+    let mut rng = Rng::new(28);
+    let (mut patches, mut rebuilt) = (0, 0);
+    for case in 0..12 {
+        let n = [64, 256, 1024][case % 3];
+        let mut t = Points::uniform(n, &mut rng).tissue(3.8);
+        for step in 0..8 {
+            let amp = [0.1, 0.3, 0.6][(case + step) % 3];
+            move_all(&mut t, &mut rng, amp);
+            let r = match t.update() {
+                Ok(r) => r,
+                // As for the exact repair: a hole too wide for the box is refused.
+                Err(MeshError::EdgeTooLong { .. }) => continue,
+                Err(e) => panic!("case {case} step {step}: {e}"),
+            };
+            patches += r.recovered;
+            rebuilt += u32::from(r.rebuilt);
+            assert_fresh(&t, &format!("case {case} step {step}: {r:?}"));
+        }
+    }
+    eprintln!("patches {patches}, rebuilt {rebuilt}");
+    assert!(
+        patches > 300 && rebuilt > 10,
+        "patches {patches}, rebuilt {rebuilt}"
+    );
 }

@@ -233,12 +233,7 @@ pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &CellsMut<'_>,
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
-    if !mesh.is_ready() {
-        return Err(MeshError::Invalid {
-            what: "mesh not built",
-            index: 0,
-        });
-    }
+    mesh.check_built()?;
     let n = cells.len()?;
     if n != mesh.cells() {
         return Err(MeshError::BufferLength {

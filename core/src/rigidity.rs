@@ -161,12 +161,7 @@ pub fn clusters<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     labels: Option<&mut [i32]>,
 ) -> Result<Clusters, MeshError> {
     let n = mesh.cells();
-    if !mesh.is_ready() {
-        return Err(MeshError::Invalid {
-            what: "mesh not built",
-            index: 0,
-        });
-    }
+    mesh.check_built()?;
     LengthError::check("x", n, x.len())?;
     LengthError::check("y", n, y.len())?;
     LengthError::check("cluster nodes", n, nodes.len())?;

@@ -161,8 +161,12 @@ pub struct StepReport {
     pub flips: u32,
     /// Edges and triangles the filter sent to the exact predicates.
     pub exact_tests: u32,
-    /// Whether the mesh was rebuilt (a move inverted a triangle, or the mesh was
-    /// unbuilt); the rebuild absorbs the step's topology changes, so `flips` is 0.
+    /// Patches of triangles a move inverted that were triangulated afresh
+    /// ([`Mesh::recover`]), each a few cells wide; their flips count in `flips`.
+    pub recovered: u32,
+    /// Whether the mesh was built from scratch: it was unbuilt, or a move inverted
+    /// triangles that local recovery could not mend. The build absorbs the step's
+    /// topology changes, so `flips` is then 0.
     pub rebuilt: bool,
     /// The longest move of any cell (0 if the step did not move).
     pub longest_move: f64,
@@ -423,6 +427,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         report.longest_move = predicted.longest_move;
         report.flips += predicted.flips;
         report.exact_tests += predicted.exact_tests;
+        report.recovered += predicted.recovered;
         report.rebuilt |= predicted.rebuilt;
         Ok(report)
     }
@@ -462,8 +467,10 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
 }
 
 /// Makes the mesh Delaunay for the cells' positions and measures `area`, `perimeter`
-/// and `ws.sigma`: the filtered [`update`], or a fresh build when the mesh is unbuilt
-/// or a move inverted a triangle (then the update on the new mesh only measures).
+/// and `ws.sigma`: the filtered [`update`]. When a move inverted triangles, the
+/// patches around them are triangulated afresh ([`Mesh::recover`]) and the update
+/// runs again; a fresh build is the last resort (a mesh unbuilt, a patch too large
+/// or wrapping around a small box), after which the update only measures.
 /// The step's mesh stage, for hosts that evaluate the geometry without a step.
 pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &mut Mesh<T, C>,
@@ -472,31 +479,41 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     ws: &mut Workspace<'_>,
     filter: MeshFilter,
 ) -> Result<StepReport, MeshError> {
-    let mut rebuilt = false;
+    let mut report = StepReport::default();
     if !mesh.is_ready() {
         mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
-        rebuilt = true;
+        report.rebuilt = true;
     }
-    let mut repair = |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>| match filter {
-        MeshFilter::Certified => update(mesh, bx, cells, ws.sigma, ws.stack),
-        MeshFilter::Exact => {
-            let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
-            geometry::measure(mesh, bx, cells, ws.sigma)?;
-            Ok(r)
+    let repair =
+        |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>, ws: &mut Workspace<'_>| match filter {
+            MeshFilter::Certified => update(mesh, bx, cells, ws.sigma, ws.stack),
+            MeshFilter::Exact => {
+                let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
+                geometry::measure(mesh, bx, cells, ws.sigma)?;
+                Ok(r)
+            }
+        };
+    let mut repaired = repair(mesh, cells, ws);
+    if matches!(repaired, Err(MeshError::Inverted { .. })) && mesh.is_ready() {
+        // The certified update measured every triangle before it found the inverted
+        // one: a triangle with a finite slack is certainly positively oriented. The
+        // exact repair checks before it measures, so there every triangle is suspect.
+        let sigma = &*ws.sigma;
+        let suspect = |t: usize| filter == MeshFilter::Exact || !sigma[t][3].is_finite();
+        if let Ok(patches) = mesh.recover(bx, cells.x, cells.y, suspect) {
+            report.recovered = patches;
+            repaired = repair(mesh, cells, ws);
         }
-    };
-    let repaired = match repair(mesh, cells) {
+    }
+    let repaired = match repaired {
         Err(MeshError::Inverted { .. }) => {
             mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
-            rebuilt = true;
-            repair(mesh, cells)?
+            report.rebuilt = true;
+            repair(mesh, cells, ws)?
         }
         other => other?,
     };
-    Ok(StepReport {
-        flips: repaired.flips,
-        exact_tests: repaired.exact_tests,
-        rebuilt,
-        longest_move: 0.0,
-    })
+    report.flips = repaired.flips;
+    report.exact_tests = repaired.exact_tests;
+    Ok(report)
 }

@@ -167,6 +167,8 @@ pub struct BenchRow {
     /// Full mesh rebuilds during the timed steps: one costs about as much as a dozen
     /// steps, so a few of them dominate the mesh stage.
     pub rebuilds: u64,
+    /// Patches of inverted triangles mended locally during the timed steps.
+    pub recoveries: u64,
     /// Wall time of the untimed start-up: building the tissue, relaxing and warming
     /// up.
     pub setup_seconds: f64,
@@ -229,6 +231,7 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
         stages,
         flips_per_step: window.flips as f64 / steps as f64,
         rebuilds: window.rebuilds,
+        recoveries: window.recoveries,
         setup_seconds,
     })
 }
@@ -258,12 +261,14 @@ struct Window {
     blocks: Vec<[Duration; 5]>,
     flips: u64,
     rebuilds: u64,
+    recoveries: u64,
 }
 
 impl Window {
     fn count(&mut self, r: &StepReport) {
         self.flips += u64::from(r.flips);
         self.rebuilds += u64::from(r.rebuilt);
+        self.recoveries += u64::from(r.recovered);
     }
 }
 
@@ -283,6 +288,7 @@ impl StepperTask for Timed {
             blocks: Vec::with_capacity(BLOCKS),
             flips: 0,
             rebuilds: 0,
+            recoveries: 0,
         };
         for _ in 0..BLOCKS {
             let mut t = [Duration::ZERO; 5];
@@ -495,6 +501,7 @@ pub fn table(host: &Host, scene: &Scene, rows: &[BenchRow]) -> String {
     row("timed steps", &|r| r.steps.to_string());
     row("flips/step", &|r| format!("{:.2}", r.flips_per_step));
     row("rebuilds", &|r| r.rebuilds.to_string());
+    row("recoveries", &|r| r.recoveries.to_string());
     row("start-up s", &|r| format!("{:.1}", r.setup_seconds));
     let relax: Vec<String> = rows.iter().map(|r| r.relax_steps.to_string()).collect();
     let warm: Vec<String> = rows.iter().map(|r| r.warmup_steps.to_string()).collect();
@@ -528,7 +535,7 @@ fn dedup(v: &[String]) -> String {
 }
 
 /// The CSV columns, in order.
-pub const CSV_COLUMNS: [&str; 8] = [
+pub const CSV_COLUMNS: [&str; 9] = [
     "cells",
     "stage",
     "ns_per_cell_step",
@@ -537,10 +544,11 @@ pub const CSV_COLUMNS: [&str; 8] = [
     "steps",
     "flips_per_step",
     "rebuilds",
+    "recoveries",
 ];
 
 /// The rows as CSV, one line per N and stage (`low` and `high`: the fastest and the
-/// slowest block; `steps`, `flips_per_step`, `rebuilds`: the N's, on each of its
+/// slowest block; `steps`, `flips_per_step`, `rebuilds`, `recoveries`: the N's, on each of its
 /// lines), for pandas.
 pub fn csv(rows: &[BenchRow]) -> String {
     let mut o = CSV_COLUMNS.join(",");
@@ -549,7 +557,7 @@ pub fn csv(rows: &[BenchRow]) -> String {
         for t in &r.stages {
             let _ = writeln!(
                 o,
-                "{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{}",
                 r.cells,
                 t.stage.name(),
                 fmt_f64(t.median),
@@ -557,7 +565,8 @@ pub fn csv(rows: &[BenchRow]) -> String {
                 fmt_f64(t.high),
                 r.steps,
                 fmt_f64(r.flips_per_step),
-                r.rebuilds
+                r.rebuilds,
+                r.recoveries
             );
         }
     }

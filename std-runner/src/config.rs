@@ -737,8 +737,10 @@ impl Scene {
         if self.disorder.kind == DisorderKind::Substrate {
             let n = self.tiles_per_side() as f64;
             let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
-            let bytes = 3.0 * 8.0 * n * n;
-            if bytes > 1e9 {
+            // Only an averaged field is stored (8 bytes a tile); tiles are computed.
+            let averaged = crate::substrate::disk_count(self.disorder.xi, self.disorder.tile) > 1;
+            let bytes = 8.0 * n * n;
+            if averaged && bytes > 1e9 {
                 w.push(format!(
                     "the substrate ({n} x {n} tiles) needs about {:.1} GB of memory",
                     bytes / 1e9
@@ -991,6 +993,19 @@ mod tests {
     fn err(text: &str, sets: &[&str]) -> String {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         format!("{:#}", Scene::with_overrides(text, &sets).unwrap_err())
+    }
+
+    /// Computed tiles take no memory, so only an averaged substrate warns of its size.
+    #[test]
+    fn only_a_stored_substrate_warns_of_its_memory() {
+        let warns = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            let w = Scene::with_overrides("", &sets).unwrap().warnings();
+            w.iter().any(|w| w.contains("GB of memory"))
+        };
+        assert!(!warns(&["tissue.cells=1000000"]));
+        assert!(warns(&["tissue.cells=1000000", "disorder.xi=0.5"]));
+        assert!(!warns(&["tissue.cells=65536", "disorder.xi=0.5"]));
     }
 
     #[test]

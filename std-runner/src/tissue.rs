@@ -63,6 +63,8 @@ pub struct Tissue {
     predictor: Vec<f64>,
     /// Full rebuilds performed after the first build.
     pub rebuilds: u64,
+    /// Patches of inverted triangles mended locally ([`Mesh::recover`]).
+    pub recoveries: u64,
 }
 
 impl Tissue {
@@ -103,6 +105,7 @@ impl Tissue {
             stack: vec![0; sizes.stack],
             predictor: Vec::new(),
             rebuilds: 0,
+            recoveries: 0,
         };
         t.build.reserve(n, sizes.build.points - 3);
         t.build()?;
@@ -177,8 +180,8 @@ impl Tissue {
     }
 
     /// Repairs the mesh for the current positions and measures areas and perimeters
-    /// in one filtered pass (core's [`step::update_mesh`]), rebuilding the mesh when a
-    /// triangle inverted.
+    /// in one filtered pass (core's [`step::update_mesh`]), mending triangles a move
+    /// inverted locally, or rebuilding the mesh when that fails.
     pub fn update(&mut self) -> Result<StepReport, MeshError> {
         self.update_with(MeshFilter::Certified)
     }
@@ -190,6 +193,7 @@ impl Tissue {
             .with_room(|mesh, cells, ws| Ok(step::update_mesh(mesh, &bx, cells, ws, filter)?))
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
+        self.recoveries += u64::from(report.recovered);
         Ok(report)
     }
 
@@ -214,6 +218,7 @@ impl Tissue {
             .with_room(|mesh, cells, ws| Ok(stepper.evaluate(mesh, cells, ws)?))
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
+        self.recoveries += u64::from(report.recovered);
         Ok(report)
     }
 
@@ -235,6 +240,7 @@ impl Tissue {
         let report = self
             .with_room(|mesh, cells, ws| stepper.step(mesh, cells, motion, ws, rng, &mut hook))?;
         self.rebuilds += u64::from(report.rebuilt);
+        self.recoveries += u64::from(report.recovered);
         Ok(report)
     }
 

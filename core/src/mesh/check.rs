@@ -32,9 +32,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// edge ends; each cell's triangles forming one closed fan, so the triangles number
     /// `2N`, the edges `3N`, and Euler's characteristic is zero.
     pub fn validate_topology(&self) -> Result<(), MeshError> {
-        if !self.is_ready() {
-            return Err(invalid("mesh not built", 0));
-        }
+        self.check_built()?;
         let n = self.cells();
         let tri = self.triangles();
         let adj = self.adjacency();

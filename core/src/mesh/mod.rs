@@ -20,8 +20,10 @@
 //! with the base take their minimum image; the one apex two edges from it (when the
 //! base is the other apex) takes the periodic copy nearest the sum of the two edges.
 //! `build` and `validate` refuse configurations beyond the limit; `repair` and
-//! [`crate::update::update`] ask for a rebuild ([`MeshError::Inverted`]) when a move
-//! or a flip would cross it, and the build decides from explicit images.
+//! [`crate::update::update`] report [`MeshError::Inverted`] when a move inverted a
+//! triangle or a flip would cross the limit. An inverted triangle is mended locally
+//! ([`Mesh::recover`]); what cannot be is rebuilt, and the build decides from
+//! explicit images.
 //!
 //! The module is split by responsibility:
 //!
@@ -30,6 +32,8 @@
 //! - `delaunay`: frames and predicates on the torus, and the Lawson flip driver that
 //!   [`Mesh::repair`] and [`crate::update::update`] share;
 //! - `repair`: [`Mesh::repair`], exact Lawson sweeps after a move;
+//! - `recover`: [`Mesh::recover`], local retriangulation around triangles a move
+//!   inverted;
 //! - `planar`: the planar Delaunay triangulation of the cells and their images;
 //! - `build`: [`Mesh::build`], the planar triangulation folded onto the torus;
 //! - `check`: [`Mesh::validate`] and the checked [`Mesh::restore`].
@@ -39,6 +43,7 @@ mod check;
 mod delaunay;
 mod edit;
 mod planar;
+mod recover;
 mod repair;
 
 pub use build::{BuildReport, BuildSizes, BuildWorkspace};
@@ -169,6 +174,18 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     #[inline]
     pub fn is_ready(&self) -> bool {
         self.ready
+    }
+
+    /// An error unless a triangulation has been built.
+    pub(crate) fn check_built(&self) -> Result<(), MeshError> {
+        if self.ready {
+            Ok(())
+        } else {
+            Err(MeshError::Invalid {
+                what: "mesh not built",
+                index: 0,
+            })
+        }
     }
 
     /// Triangles as counter-clockwise cell triples.

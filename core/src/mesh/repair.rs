@@ -39,12 +39,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         y: &[f64],
         stack: &mut [u32],
     ) -> Result<RepairReport, MeshError> {
-        if !self.is_ready() {
-            return Err(MeshError::Invalid {
-                what: "mesh not built",
-                index: 0,
-            });
-        }
+        self.check_built()?;
         self.check_positions(bx, x, y)?;
         self.check_triangles(bx, x, y, |_| true)?;
         let mut lawson = self.lawson(bx, x, y, stack);

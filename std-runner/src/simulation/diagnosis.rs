@@ -5,23 +5,23 @@ use super::Simulation;
 use confluent_core::dynamics::MoveError;
 use confluent_core::step::StepError;
 
-/// More production steps than one in this many rebuilding the mesh draws a warning.
-const REBUILD_WARNING_RATIO: u64 = 5;
+/// More production steps than one in this many inverting triangles draws a warning.
+const INVERSION_WARNING_RATIO: u64 = 5;
 
 impl Simulation {
     /// What makes this run's numbers suspect, in words (empty for a sound run).
     ///
     /// Continuous motion never inverts a Delaunay triangle (a flip always comes
-    /// first), so a rebuild means a step moved a cell across a neighbour's edge: a
-    /// discretisation event. At large shape indices (p0 above about 5) the tissue
+    /// first), so an inverted triangle means a step moved a cell across a neighbour's
+    /// edge: a discretisation event, whether the mesh mended it locally or rebuilt. At large shape indices (p0 above about 5) the tissue
     /// fills with thin, nearly flat Delaunay triangles whose Voronoi vertices, and so
     /// the forces, are very sensitive to the cells' positions; a time step too large
     /// for them inverts triangles in most steps, keeps the tissue far from its
-    /// relaxed states (q well below p0) and pays a full rebuild every step.
+    /// relaxed states (q well below p0) and pays a mesh recovery every step.
     pub fn warnings(&self) -> Vec<String> {
         let relax = self.scene.run.relax_steps;
         let production = self.step.saturating_sub(relax + 1);
-        let rebuilt = self.counters.production_rebuilds;
+        let inverted = self.counters.production_inversions;
         let mut w = Vec::new();
         let coarse = self.counters.coarse_steps;
         if coarse > 0 {
@@ -32,13 +32,12 @@ impl Simulation {
                 self.counters.longest_move, self.scene.run.dt
             ));
         }
-        if rebuilt >= 10 && REBUILD_WARNING_RATIO * rebuilt > production {
+        if inverted >= 10 && INVERSION_WARNING_RATIO * inverted > production {
             w.push(format!(
-                "the mesh was rebuilt after {rebuilt} of {production} production steps: \
-                 moves inverted Delaunay triangles (cells crossed a neighbour's edge within \
-                 one step), so run.dt = {} is too large for these forces and q, D and the \
-                 energy are distorted; reduce run.dt (at shape index 5.5, 0.001 keeps \
-                 rebuilds rare)",
+                "moves inverted Delaunay triangles in {inverted} of {production} production \
+                 steps (cells crossed a neighbour's edge within one step), so run.dt = {} \
+                 is too large for these forces and q, D and the energy are distorted; \
+                 reduce run.dt (at shape index 5.5, 0.001 keeps inversions rare)",
                 self.scene.run.dt
             ));
         }

@@ -38,12 +38,20 @@ use serde::{Deserialize, Serialize};
 pub struct MeshCounters {
     /// Edge flips.
     pub flips: u64,
-    /// Full rebuilds after a move inverted a triangle.
+    /// Full rebuilds: after a move inverted triangles that local recovery could not
+    /// mend (and the first build after a start or a resume).
     pub rebuilds: u64,
     /// Of `rebuilds`, those during production (after the relaxation). A step that
     /// rebuilds reports no flips: the rebuild absorbs the topology changes.
     #[serde(default)]
     pub production_rebuilds: u64,
+    /// Patches of triangles a move inverted, mended locally.
+    #[serde(default)]
+    pub recoveries: u64,
+    /// Production steps whose move inverted triangles (mended or rebuilt): each
+    /// means a cell crossed a neighbour's edge within one step (the run warns).
+    #[serde(default)]
+    pub production_inversions: u64,
     /// Edges and triangles sent to the exact predicates by the filter.
     pub exact_tests: u64,
     /// Production steps whose longest move exceeded half a cell spacing: steps too
@@ -390,8 +398,10 @@ impl Simulation {
             c.flips += u64::from(report.flips);
             c.exact_tests += u64::from(report.exact_tests);
             c.rebuilds += u64::from(report.rebuilt);
+            c.recoveries += u64::from(report.recovered);
             if s > relax {
                 c.production_rebuilds += u64::from(report.rebuilt);
+                c.production_inversions += u64::from(report.rebuilt || report.recovered > 0);
             }
             // Production moves (from step `relax` on; relaxation moves are capped).
             if s >= relax && report.longest_move > coarse {
