@@ -459,3 +459,52 @@ fn neighbour_queries_are_consistent() {
         "out-of-range cell: no neighbours"
     );
 }
+
+/// A random start's largest empty circles (about 4 spacings across at N = 65536)
+/// stick out of a band of 2.5 spacings, which used to cost a second build. Where
+/// the workspace holds a wider band the build starts with it and runs once; a
+/// workspace too small for it is told how many points it needs, as before.
+#[test]
+fn random_starts_build_in_one_attempt() {
+    use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
+    use confluent_core::step::StepSizes;
+    let mut rng = Rng::new(5);
+    let p = Points::uniform(65536, &mut rng);
+    let n = p.len();
+    let build = |planar_points: usize| {
+        let s = StepSizes::with_build_points(n, planar_points);
+        let mut mesh = Mesh::new(
+            n,
+            vec![[0; 3]; s.triangles],
+            vec![[0; 3]; s.triangles],
+            vec![0; n],
+        )
+        .unwrap();
+        let mut pts = vec![PlanarPoint::default(); s.build.points];
+        let (mut tri, mut adj) = (
+            vec![[0; 3]; s.build.triangles],
+            vec![[0; 3]; s.build.triangles],
+        );
+        let (mut stack, mut edges) = (vec![0; s.build.stack], vec![(0, 0); s.build.edges]);
+        let mut ws = BuildWorkspace::new(&mut pts, &mut tri, &mut adj, &mut stack, &mut edges);
+        let report = mesh.build(&p.bx, &p.x, &p.y, &mut ws)?;
+        mesh.validate(&p.bx, &p.x, &p.y).unwrap();
+        let mut t: Vec<[u32; 3]> = mesh
+            .triangles()
+            .iter()
+            .map(|&t| confluent_suite::canonical(t))
+            .collect();
+        t.sort_unstable();
+        Ok::<_, MeshError>((report, t))
+    };
+    let (wide, a) = build(StepSizes::for_cells(n).build.points).unwrap();
+    assert_eq!(wide.attempts, 1, "{wide:?}");
+    assert!(wide.margin > 2.5 * 1.2, "{wide:?}");
+    let needed = match build(n + 16 * n.isqrt() + 64) {
+        Err(MeshError::WorkspaceTooSmall { needed_points, .. }) => needed_points,
+        other => panic!("{:?}", other.map(|r| r.0)),
+    };
+    let (grown, b) = build(needed).unwrap();
+    assert_eq!(grown.attempts, 1, "{grown:?}");
+    assert_eq!(a, b);
+}

@@ -54,12 +54,12 @@ pub struct StepSizes {
 
 impl StepSizes {
     /// Sizes with a build workspace for a tissue: its cells plus a band of periodic
-    /// images two or three cell spacings wide (`16 sqrt(N) + 64` images). A
+    /// images up to five cell spacings wide (`24 sqrt(N) + 128` images). A
     /// configuration with a wider gap needs more; its build then reports
     /// [`MeshError::WorkspaceTooSmall`] with the number, and the step can be retried
     /// after growing ([`StepSizes::with_build_points`]).
     pub const fn for_cells(cells: usize) -> Self {
-        Self::with_build_points(cells, cells + 16 * cells.isqrt() + 64)
+        Self::with_build_points(cells, cells + 24 * cells.isqrt() + 128)
     }
 
     /// Sizes whose build workspace holds a full 3 x 3 replication of the cells: every

@@ -278,9 +278,13 @@ impl Tissue {
 /// ([`hilbert_key`]), so that neighbours sit close in memory: how a fresh tissue
 /// numbers its cells. The index breaks ties, so the order does not depend on the sort.
 pub fn hilbert_sorted(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let mut order: Vec<usize> = (0..x.len()).collect();
-    order.sort_unstable_by_key(|&i| (hilbert_key(bx, x[i], y[i]), i));
-    order.iter().map(|&i| (x[i], y[i])).unzip()
+    // Keyed once: a sort by a computed key recomputes it at every comparison, which
+    // was a quarter of a random start's set-up at N = 65536 (callgrind).
+    let mut order: Vec<(u32, usize)> = (0..x.len())
+        .map(|i| (hilbert_key(bx, x[i], y[i]), i))
+        .collect();
+    order.sort_unstable();
+    order.iter().map(|&(_, i)| (x[i], y[i])).unzip()
 }
 
 /// The mesh error of a stage that never moves cells.

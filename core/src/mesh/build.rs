@@ -133,7 +133,19 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         }
         let spacing = libm::sqrt(bx.area() / n as f64);
         let max_margin = 2.0 * bx.lx().max(bx.ly());
-        let mut margin = (2.5 * spacing).min(max_margin);
+        // 2.5 spacings hold every circumcircle of a relaxed tissue. A random start's
+        // largest empty circles (about 2 sqrt(ln N / pi) spacings across, 4.2 at
+        // N = 10^6) stick out of it, and the build then runs twice. Where a band of
+        // up to 5 spacings costs at most a tenth of N in images, and the workspace
+        // holds them, the first attempt takes it.
+        let narrow = (2.5 * spacing).min(max_margin);
+        let wide = ((0.025 * libm::sqrt(n as f64)).clamp(2.5, 5.0) * spacing).min(max_margin);
+        let fits = |m: f64| count_images(bx, x, y, m) <= ws.point_capacity();
+        let mut margin = if wide > narrow && fits(wide) {
+            wide
+        } else {
+            narrow
+        };
         let mut attempts = 0;
         loop {
             attempts += 1;
