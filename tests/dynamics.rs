@@ -561,6 +561,35 @@ fn time_step_too_large_for_the_shape_index_is_reported() {
     assert!(ordinary.warnings().is_empty(), "{:?}", ordinary.warnings());
 }
 
+/// Production that starts from a barely relaxed random start blows up with cells
+/// still almost on top of each other: the error blames the relaxation the user
+/// shortened, not the time step they left alone. Seeds are tried until one blows
+/// up (at N = 16384 after one relaxation step, most do).
+#[test]
+fn blow_up_after_a_short_relaxation_blames_it() {
+    let e = (1..=20)
+        .find_map(|seed| {
+            let seed = format!("run.seed={seed}");
+            let sets = [
+                "run.relax_steps=1",
+                "tissue.cells=16384",
+                "run.steps=200",
+                "run.fit_from_step=100",
+                &seed,
+            ];
+            let mut sim = Simulation::new(small(&sets)).unwrap();
+            sim.run_until(201, &mut no_hook()).err()
+        })
+        .expect("some seed blows up");
+    let e = format!("{e:#}");
+    assert!(
+        e.contains("the dynamics blew up")
+            && e.contains("run.relax_steps = 1")
+            && !e.contains("reduce run.dt"),
+        "{e}"
+    );
+}
+
 /// A time step too large for the moduli (but not refused up front) stops the run
 /// with an error that names the step, the cell and the likely cause, rather than
 /// continuing on garbage.

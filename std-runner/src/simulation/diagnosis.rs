@@ -5,6 +5,9 @@ use super::Simulation;
 use confluent_core::dynamics::MoveError;
 use confluent_core::step::StepError;
 
+/// Fewer relaxation steps than this leave a random start unrelaxed.
+const SHORT_RELAXATION: u64 = 100;
+
 /// More production steps than one in this many inverting triangles draws a warning.
 const INVERSION_WARNING_RATIO: u64 = 5;
 
@@ -75,8 +78,13 @@ impl Simulation {
         };
         let stiffness =
             r.dt * m.mobility * (t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus);
-        let cause = if r.relax_steps == 0 && s < 1000 {
-            "production started from random positions (run.relax_steps = 0), where cells almost on top of each other feel huge forces: relax first".to_string()
+        // A random start needs some tens of capped steps before cells stop sitting
+        // almost on top of each other (N = 10^6 blew up after 2, ran after 20).
+        let cause = if r.relax_steps < SHORT_RELAXATION && s < r.relax_steps + 1000 {
+            format!(
+                "production started after only run.relax_steps = {} relaxation steps from random positions, where cells almost on top of each other still feel huge forces: relax longer (at least {SHORT_RELAXATION} steps)",
+                r.relax_steps
+            )
         } else if stiffness > 0.1 {
             format!(
                 "the Euler step is unstable for these moduli (run.dt x motility.mobility x (K_A max(A0, 1) + K_P) = {stiffness:.2e}): reduce run.dt"
