@@ -106,7 +106,7 @@ fn one_cell_crosses_the_tissue() {
 
 /// The filtered update gives the same mesh and the same bits as an exact repair
 /// followed by a full measure (`MeshFilter::Exact`), whether or not the move needed
-/// flips or inverted triangles.
+/// flips.
 #[test]
 fn filtered_update_equals_exact_repair_and_measure() {
     let mut rng = Rng::new(23);
@@ -248,11 +248,12 @@ fn small_systems_repair_to_the_fresh_build() {
 }
 
 /// The filtered update on small systems: the same mesh and bits as an exact repair
-/// followed by a full measure.
+/// followed by a full measure, including the steps whose moves inverted triangles
+/// and were mended locally (the same patches, in the same order, on both sides).
 #[test]
 fn small_systems_update_equals_repair_and_measure() {
     let mut rng = Rng::new(26);
-    let mut flips = 0;
+    let (mut flips, mut recovered) = (0, 0);
     for case in 0..40 {
         let n = [32, 48, 64, 64][case % 4];
         let mut a = small_tissue(n, &mut rng);
@@ -266,7 +267,10 @@ fn small_systems_update_equals_repair_and_measure() {
             shift(&mut b, &moves);
             let (ra, rb) = (a.update(), b.update_with(MeshFilter::Exact));
             match (ra, rb) {
-                (Ok(r), Ok(_)) => flips += r.flips,
+                (Ok(r), Ok(_)) => {
+                    flips += r.flips;
+                    recovered += r.recovered;
+                }
                 (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => break,
                 (ra, rb) => panic!("case {case}: update {ra:?}, repair {rb:?}"),
             }
@@ -276,7 +280,11 @@ fn small_systems_update_equals_repair_and_measure() {
             assert_eq!(a.sigma, b.sigma);
         }
     }
-    assert!(flips > 2000, "flips {flips}");
+    eprintln!("flips {flips}, patches recovered {recovered}");
+    assert!(
+        flips > 2000 && recovered > 20,
+        "flips {flips}, recovered {recovered}"
+    );
 }
 
 /// Asserts that `t` has the mesh of a fresh build for its positions and, to

@@ -163,6 +163,7 @@ pub struct StepReport {
     pub exact_tests: u32,
     /// Patches of triangles a move inverted that were triangulated afresh
     /// ([`Mesh::recover`]), each a few cells wide; their flips count in `flips`.
+    /// 0 when the step rebuilt instead (the patches were then discarded).
     pub recovered: u32,
     /// Whether the mesh was built from scratch: it was unbuilt, or a move inverted
     /// triangles that local recovery could not mend. The build absorbs the step's
@@ -501,8 +502,17 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let sigma = &*ws.sigma;
         let suspect = |t: usize| filter == MeshFilter::Exact || !sigma[t][3].is_finite();
         if let Ok(patches) = mesh.recover(bx, cells.x, cells.y, suspect) {
-            report.recovered = patches;
-            repaired = repair(mesh, cells, ws);
+            // Any failure of the mended mesh goes to the rebuild. So does one whose
+            // cells' areas do not sum to the box's: a valid mesh covers it once,
+            // and the degree argument of `Mesh::recover` assumes the mesh after
+            // the move did; the sum costs one pass, on steps that recovered only.
+            repaired = match repair(mesh, cells, ws) {
+                Ok(r) if covers_box_once(bx, cells.area) => {
+                    report.recovered = patches;
+                    Ok(r)
+                }
+                _ => Err(MeshError::Inverted { triangle: 0 }),
+            };
         }
     }
     let repaired = match repaired {
@@ -516,4 +526,11 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     report.flips = repaired.flips;
     report.exact_tests = repaired.exact_tests;
     Ok(report)
+}
+
+/// Whether the cells' areas sum to the box's (to a millionth): a mesh that covers
+/// the box twice, or not at all, sums to another multiple.
+fn covers_box_once(bx: &PeriodicBox, area: &[f64]) -> bool {
+    let total: f64 = area.iter().sum();
+    (total - bx.area()).abs() <= 1e-6 * bx.area()
 }

@@ -36,8 +36,8 @@ const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 /// Repairs the mesh for the cells' current positions and measures `area`,
 /// `perimeter` and the per-triangle records `sigma`.
 ///
-/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller rebuilds the
-/// mesh (then calls `update` again). The mesh is unchanged, or, when a flip would
+/// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller mends the
+/// mesh ([`Mesh::recover`]) or rebuilds it, then calls `update` again. The mesh is unchanged, or, when a flip would
 /// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
 /// length (`3 * cells` never overflows in practice).
 // Out of line: inlined into the step's mesh stage it split its flip refresh out

@@ -2,7 +2,8 @@
 //! neighbourhood is triangulated afresh, instead of the whole mesh.
 //!
 //! The patch around an inverted triangle is the union of the stars of its cells.
-//! Its boundary is a cycle of edges whose outer triangles are valid, and its
+//! Its boundary is a cycle of edges (whose outer triangles may be inverted too,
+//! until their own patches are mended), and its
 //! interior cells are the patch's vertices off that cycle. The patch is
 //! triangulated again at the new positions: the boundary polygon by ear clipping,
 //! then each interior cell inserted into the triangle holding it. The new triangles
@@ -73,8 +74,9 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// The cost grows with the number of inverted triangles, not with the number of
     /// cells (apart from the scan `suspect` filters). Returns
     /// [`MeshError::Inverted`] when a patch cannot be recovered (a patch wider than
-    /// a few rings of cells, or one that wraps around a small box): the mesh is then
-    /// a valid topology with some triangles still inverted, and the caller rebuilds.
+    /// a few rings of cells, or one that wraps around a small box): the caller must
+    /// then rebuild, since the mesh may hold triangles still inverted (and, where
+    /// one of those bordered a mended patch, a cell with a fan of two).
     ///
     /// ```
     /// use confluent_core::mesh::{BuildWorkspace, Mesh, MeshLayout, PlanarPoint};
