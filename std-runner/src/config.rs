@@ -133,6 +133,14 @@ pub struct Disorder {
     pub normalize: bool,
 }
 
+impl Disorder {
+    /// Whether a substrate is averaged over disks of more than one tile: then its
+    /// field is stored; otherwise its tiles are computed where cells read them.
+    pub fn averaged(&self) -> bool {
+        crate::substrate::disk_count(self.xi, self.tile) > 1
+    }
+}
+
 /// `[run]`
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -490,7 +498,7 @@ impl Scene {
                 "at most 2^24 substrate tiles per side",
                 self.value_of(key),
             )?;
-            let averaged = crate::substrate::disk_count(d.xi, d.tile) > 1;
+            let averaged = d.averaged();
             let key = c.blame(&["disorder.xi", "disorder.tile", "tissue.cells"]);
             c.check(
                 !averaged || n.round() <= MAX_AVERAGED_TILES,
@@ -738,9 +746,8 @@ impl Scene {
             let n = self.tiles_per_side() as f64;
             let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
             // Only an averaged field is stored (8 bytes a tile); tiles are computed.
-            let averaged = crate::substrate::disk_count(self.disorder.xi, self.disorder.tile) > 1;
             let bytes = 8.0 * n * n;
-            if averaged && bytes > 1e9 {
+            if self.disorder.averaged() && bytes > 1e9 {
                 w.push(format!(
                     "the substrate ({n} x {n} tiles) needs about {:.1} GB of memory",
                     bytes / 1e9

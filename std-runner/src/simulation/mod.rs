@@ -20,7 +20,7 @@ pub use sample::{Sample, Snapshot};
 pub use state::State;
 
 use crate::config::{DisorderKind, Scene};
-use crate::substrate::{Field, SubstrateField, disk_count};
+use crate::substrate::{Field, SubstrateField};
 use crate::tissue::Tissue;
 use anyhow::Result;
 use confluent_core::dynamics::{
@@ -161,7 +161,7 @@ pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<SubstrateField
     let l = scene.box_side();
     let bx = PeriodicBox::new(l, l).expect("a validated scene's box");
     let tiles = GaussianTiles::new(&bx, key, n, n, scene.tissue.shape_index, d.sigma);
-    if disk_count(d.xi, d.tile) == 1 {
+    if !d.averaged() {
         return (
             Some(SubstrateField::Tiles {
                 tiles,
