@@ -351,6 +351,7 @@ fn resumed_run_writes_the_same_outputs() {
         resume,
         force: false,
         progress: false,
+        threads: None,
     };
     let ran = |o: Outcome| match o {
         Outcome::Ran(s) => s,

@@ -28,6 +28,7 @@ fn opts(out: &Path, resume: bool, force: bool) -> RunOptions {
         resume,
         force,
         progress: false,
+        threads: None,
     }
 }
 

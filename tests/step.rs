@@ -4,6 +4,7 @@
 
 use confluent_core::dynamics::{Active, Fixed, Motion, Passive, integrate};
 use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
+use confluent_core::parallel::Split;
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::StepError;
 use confluent_core::{
@@ -82,6 +83,7 @@ impl Host {
                 &mut self.bstack,
                 &mut self.edges,
             ),
+            split: Split::none(),
         };
         let (mut c, mut m) = (self.cells.view_mut(), self.motion.view_mut());
         stepper.step(

@@ -13,9 +13,11 @@
 use crate::cells::CellsMut;
 use crate::error::LengthError;
 use crate::mesh::Buffer;
+use crate::parallel::{self, Parallel, Serial};
 use crate::periodic::PeriodicBox;
 use crate::rng::Stream;
 use core::fmt;
+use core::sync::atomic::{AtomicU64, Ordering};
 use wide::f64x4;
 
 /// What the integrator refuses.
@@ -105,10 +107,42 @@ impl<B: AsRef<[f64]>> Motion<B> {
     }
 }
 
-/// Where each cell's shape index comes from.
-pub trait ShapeIndex {
+/// Where each cell's shape index comes from. `Sync`, so that a step split over
+/// threads ([`crate::Stepper::step_on`]) refreshes ranges of cells at once.
+pub trait ShapeIndex: Sync {
     /// Updates `p0` for the current positions (no-op for fixed shape indices).
-    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]);
+    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
+        self.refresh_range(0, x, y, p0);
+    }
+    /// [`ShapeIndex::refresh`] of the cells `start..start + p0.len()` alone, `x`,
+    /// `y` and `p0` their columns' slices; each cell's value depends on that cell
+    /// alone.
+    fn refresh_range(&self, start: usize, x: &[f64], y: &[f64], p0: &mut [f64]);
+}
+
+/// `shape`'s refresh of every cell, split into `par.parts()` ranges of cells run at
+/// once: the same values.
+pub fn refresh_on<P: Parallel, S: ShapeIndex>(
+    par: &P,
+    shape: &S,
+    x: &[f64],
+    y: &[f64],
+    p0: &mut [f64],
+) {
+    if par.parts() <= 1 {
+        return shape.refresh(x, y, p0);
+    }
+    let mut jobs = heapless::Vec::<(usize, &mut [f64]), { parallel::MAX_PARTS }>::new();
+    let mut rest = p0;
+    for r in parallel::ranges(x.len(), par.parts(), 4) {
+        let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
+        rest = more;
+        let _ = jobs.push((r.start, mine));
+    }
+    par.each(&mut jobs, |(start, p0)| {
+        let r = *start..*start + p0.len();
+        shape.refresh_range(*start, &x[r.clone()], &y[r], p0);
+    });
 }
 
 /// Shape indices fixed per cell: the same for all (homogeneous scene) or drawn once
@@ -119,6 +153,8 @@ pub struct Fixed;
 impl ShapeIndex for Fixed {
     #[inline(always)]
     fn refresh(&self, _: &[f64], _: &[f64], _: &mut [f64]) {}
+    #[inline(always)]
+    fn refresh_range(&self, _: usize, _: &[f64], _: &[f64], _: &mut [f64]) {}
 }
 
 /// A substrate field: a grid of square-ish tiles covering the box; a cell's shape
@@ -168,7 +204,7 @@ impl<'a> Substrate<'a> {
 
 impl ShapeIndex for Substrate<'_> {
     #[inline]
-    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
+    fn refresh_range(&self, _: usize, x: &[f64], y: &[f64], p0: &mut [f64]) {
         for ((p, &x), &y) in p0.iter_mut().zip(x).zip(y) {
             *p = self.at(x, y);
         }
@@ -246,7 +282,7 @@ impl GaussianTiles {
 
 impl ShapeIndex for GaussianTiles {
     #[inline]
-    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
+    fn refresh_range(&self, _: usize, x: &[f64], y: &[f64], p0: &mut [f64]) {
         for ((p, &x), &y) in p0.iter_mut().zip(x).zip(y) {
             *p = self.at(x, y);
         }
@@ -257,8 +293,9 @@ impl ShapeIndex for GaussianTiles {
 /// only when it crosses a tile edge (every few dozen steps at the study's speeds),
 /// so most refreshes cost a tile index and a comparison, not a tile's computation.
 /// `p0` is written every refresh, as [`GaussianTiles`] writes it, with the same
-/// bits. `last` is one slot per cell, lent by the host; [`RememberedTiles::FORGOTTEN`]
-/// in a slot (how a host starts them) makes its next refresh compute.
+/// bits. `last` is one slot per cell, `[tile, value bits]`, lent by the host;
+/// [`RememberedTiles::FORGOTTEN`] in a slot (how a host starts them) makes its next
+/// refresh compute.
 ///
 /// ```
 /// use confluent_core::PeriodicBox;
@@ -275,36 +312,46 @@ impl ShapeIndex for GaussianTiles {
 #[derive(Clone, Copy, Debug)]
 pub struct RememberedTiles<'a> {
     tiles: GaussianTiles,
-    last: &'a [core::cell::Cell<(u64, f64)>],
+    // Atomics, relaxed (plain loads and stores), so that ranges of cells refresh
+    // from several threads through a shared reference; each slot is one cell's.
+    last: &'a [[AtomicU64; 2]],
 }
+
+const _: () = assert!(core::mem::align_of::<AtomicU64>() == core::mem::align_of::<u64>());
 
 impl<'a> RememberedTiles<'a> {
     /// A slot that remembers no tile.
-    pub const FORGOTTEN: (u64, f64) = (u64::MAX, 0.0);
+    pub const FORGOTTEN: [u64; 2] = [u64::MAX, 0];
 
-    /// The tiles, with `last[i]` holding cell `i`'s last `(tile, value)`.
-    pub fn new(tiles: GaussianTiles, last: &'a mut [(u64, f64)]) -> Self {
-        let last = core::cell::Cell::from_mut(last).as_slice_of_cells();
+    /// The tiles, with `last[i]` holding cell `i`'s last `[tile, value.to_bits()]`.
+    pub fn new(tiles: GaussianTiles, last: &'a mut [[u64; 2]]) -> Self {
+        // SAFETY: AtomicU64 has u64's size and (asserted above) alignment, so the
+        // arrays match; the exclusive borrow for 'a makes the atomics the only
+        // access to `last` meanwhile.
+        let last = unsafe { &*(last as *mut [[u64; 2]] as *const [[AtomicU64; 2]]) };
         Self { tiles, last }
     }
 }
 
 impl ShapeIndex for RememberedTiles<'_> {
     /// # Panics
-    /// If `last` does not have one slot per cell.
+    /// If `last` does not have a slot for every cell of the range.
     #[inline]
-    fn refresh(&self, x: &[f64], y: &[f64], p0: &mut [f64]) {
-        assert_eq!(self.last.len(), p0.len(), "one remembered tile per cell");
+    fn refresh_range(&self, start: usize, x: &[f64], y: &[f64], p0: &mut [f64]) {
+        let last = &self.last[start..start + p0.len()];
         let t = &self.tiles;
-        for (((p, &x), &y), last) in p0.iter_mut().zip(x).zip(y).zip(self.last) {
+        for (((p, &x), &y), slot) in p0.iter_mut().zip(x).zip(y).zip(last) {
             let i = ((x * t.sx) as usize).min(t.nx - 1);
             let j = ((y * t.sy) as usize).min(t.ny - 1);
             let tile = (j * t.nx + i) as u64;
-            let (seen, mut v) = last.get();
-            if seen != tile {
-                v = t.value(i, j);
-                last.set((tile, v));
-            }
+            let v = if slot[0].load(Ordering::Relaxed) == tile {
+                f64::from_bits(slot[1].load(Ordering::Relaxed))
+            } else {
+                let v = t.value(i, j);
+                slot[0].store(tile, Ordering::Relaxed);
+                slot[1].store(v.to_bits(), Ordering::Relaxed);
+                v
+            };
             *p = v;
         }
     }
@@ -398,7 +445,8 @@ pub fn integrate<A: Activity>(
     mobility: f64,
     rng: &mut Stream,
 ) -> Result<f64, MoveError> {
-    integrate_with::<A, false>(
+    integrate_with::<Serial, A, false>(
+        &Serial,
         bx,
         cells,
         motion,
@@ -426,12 +474,19 @@ pub fn integrate_capped<A: Activity>(
     max_move: f64,
     rng: &mut Stream,
 ) -> Result<f64, MoveError> {
-    integrate_with::<A, true>(bx, cells, motion, activity, dt, mobility, max_move, rng)
+    integrate_with::<Serial, A, true>(
+        &Serial, bx, cells, motion, activity, dt, mobility, max_move, rng,
+    )
 }
 
+/// [`integrate`] (or [`integrate_capped`] for a finite `max_move`) with the move
+/// split into `par.parts()` ranges of cells run at once: the same bits, since
+/// each cell's move is its own. The polarities' noise is drawn serially, from the
+/// one stream, as before.
 #[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn integrate_with<A: Activity, const CAPPED: bool>(
+#[inline(never)]
+pub fn integrate_on<P: Parallel, A: Activity>(
+    par: &P,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
     motion: &mut MotionMut<'_>,
@@ -441,31 +496,54 @@ fn integrate_with<A: Activity, const CAPPED: bool>(
     max_move: f64,
     rng: &mut Stream,
 ) -> Result<f64, MoveError> {
-    let n = cells.len()?;
-    for (buffer, found) in [
-        ("theta", motion.theta.len()),
-        ("dx", motion.dx.len()),
-        ("dy", motion.dy.len()),
-    ] {
-        LengthError::check(buffer, n, found)?;
-    }
-    let v0 = activity.speed();
-    let (x, y) = (&mut *cells.x, &mut *cells.y);
-    let (fx, fy) = (&*cells.fx, &*cells.fy);
-    let theta = &mut *motion.theta;
-    let (ux, uy) = (&mut *motion.dx, &mut *motion.dy);
-    let (lx, ly) = (bx.lx(), bx.ly());
-    let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
-    let limit = if CAPPED {
-        f64::INFINITY
+    if max_move.is_finite() {
+        integrate_with::<P, A, true>(
+            par, bx, cells, motion, activity, dt, mobility, max_move, rng,
+        )
     } else {
-        2.0 * libm::sqrt(bx.area() / n.max(1) as f64)
-    };
+        integrate_with::<P, A, false>(
+            par, bx, cells, motion, activity, dt, mobility, max_move, rng,
+        )
+    }
+}
+
+/// The columns one part of the move reads and writes: a range of cells.
+struct MoveCells<'a> {
+    x: &'a mut [f64],
+    y: &'a mut [f64],
+    ux: &'a mut [f64],
+    uy: &'a mut [f64],
+    fx: &'a [f64],
+    fy: &'a [f64],
+    theta: &'a [f64],
+    /// Lanes all-ones while every move was finite and within the limit.
+    ok: f64x4,
+    /// Lane-wise longest squared move.
+    longest: f64x4,
+}
+
+/// The move of `c`'s cells, four at a time (the last block padded): each cell's
+/// arithmetic depends on that cell alone, so any split into ranges gives the same
+/// bits.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn move_cells<const CAPPED: bool>(
+    c: &mut MoveCells<'_>,
+    lx: f64,
+    ly: f64,
+    dt: f64,
+    mobility: f64,
+    v0: f64,
+    limit: f64,
+    max_move: f64,
+) {
+    let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
     let (limit2, cap) = (f64x4::splat(limit * limit), f64x4::splat(max_move));
-    // Lanes stay all-ones while every move is finite and within the limit; a NaN
-    // fails the comparison too.
-    let mut ok = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
-    let mut longest = f64x4::ZERO;
+    // A NaN fails the comparisons too.
+    let mut ok = c.ok;
+    let mut longest = c.longest;
+    let (x, y, ux, uy) = (&mut *c.x, &mut *c.y, &mut *c.ux, &mut *c.uy);
+    let (fx, fy, theta) = (c.fx, c.fy, c.theta);
     for i in (0..x.len()).step_by(4) {
         let len = (x.len() - i).min(4);
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
@@ -503,6 +581,89 @@ fn integrate_with<A: Activity, const CAPPED: bool>(
         store(ux, i, len, load(ux, i, len) + ddx);
         store(uy, i, len, load(uy, i, len) + ddy);
     }
+    c.ok = ok;
+    c.longest = longest;
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
+    par: &P,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+    max_move: f64,
+    rng: &mut Stream,
+) -> Result<f64, MoveError> {
+    let n = cells.len()?;
+    for (buffer, found) in [
+        ("theta", motion.theta.len()),
+        ("dx", motion.dx.len()),
+        ("dy", motion.dy.len()),
+    ] {
+        LengthError::check(buffer, n, found)?;
+    }
+    let v0 = activity.speed();
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let limit = if CAPPED {
+        f64::INFINITY
+    } else {
+        2.0 * libm::sqrt(bx.area() / n.max(1) as f64)
+    };
+    let all = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
+    let (mut ok, mut longest) = (all, f64x4::ZERO);
+    {
+        let mut x = &mut *cells.x;
+        let mut y = &mut *cells.y;
+        let mut ux = &mut *motion.dx;
+        let mut uy = &mut *motion.dy;
+        let (mut fx, mut fy, mut th) = (&*cells.fx, &*cells.fy, &*motion.theta);
+        let mut jobs = heapless::Vec::<MoveCells<'_>, { parallel::MAX_PARTS }>::new();
+        for r in parallel::ranges(n, par.parts(), 4) {
+            let k = r.len();
+            let (a, b) = core::mem::take(&mut x).split_at_mut(k);
+            x = b;
+            let (c, d) = core::mem::take(&mut y).split_at_mut(k);
+            y = d;
+            let (e, f) = core::mem::take(&mut ux).split_at_mut(k);
+            ux = f;
+            let (g, h) = core::mem::take(&mut uy).split_at_mut(k);
+            uy = h;
+            let (i, j) = fx.split_at(k);
+            fx = j;
+            let (l, m) = fy.split_at(k);
+            fy = m;
+            let (o, q) = th.split_at(k);
+            th = q;
+            let _ = jobs.push(MoveCells {
+                x: a,
+                y: c,
+                ux: e,
+                uy: g,
+                fx: i,
+                fy: l,
+                theta: o,
+                ok: all,
+                longest: f64x4::ZERO,
+            });
+        }
+        let run = |c: &mut MoveCells<'_>| {
+            move_cells::<CAPPED>(c, lx, ly, dt, mobility, v0, limit, max_move)
+        };
+        if jobs.len() == 1 {
+            run(&mut jobs[0]);
+        } else {
+            par.each(&mut jobs, run);
+        }
+        for j in &jobs {
+            ok &= j.ok;
+            longest = longest.max(j.longest);
+        }
+    }
+    let (fx, fy, theta) = (&*cells.fx, &*cells.fy, &mut *motion.theta);
     if !ok.all() {
         // The rare path: find the cell, recomputing its move (the polarities are not
         // rotated yet).

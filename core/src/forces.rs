@@ -24,7 +24,9 @@ use crate::error::MeshError;
 use crate::geometry::{check, load_shape};
 use crate::lanes::{Lanes, V2};
 use crate::mesh::{Buffer, Mesh};
+use crate::parallel::{self, Column, Parallel, Split};
 use crate::periodic::PeriodicBox;
+use core::ops::Range;
 use wide::f64x4;
 
 /// Elastic moduli of the SPV energy.
@@ -87,8 +89,8 @@ fn force_block<R: Lanes>(
     perimeter: &[f64],
     sigma: &[[f64; 4]],
     t0: usize,
-    fx: &mut [f64],
-    fy: &mut [f64],
+    unit: f64,
+    mut add: impl FnMut(u32, f64, f64),
 ) {
     let sh = load_shape::<R>(tri, bx, x, y, t0);
     let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
@@ -100,7 +102,7 @@ fn force_block<R: Lanes>(
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = R::splat(moduli.preferred_area);
     // `unit` is 1 in the study's units, where the product is exact: same bits as P0 = p0.
-    let unit = R::splat(moduli.perimeter_unit());
+    let unit = R::splat(unit);
     let alpha: [R; 3] = core::array::from_fn(|k| two_ka * (R::gather(|l| area[v(l, k)]) - a0));
     let beta: [R; 3] = core::array::from_fn(|k| {
         two_kp * (R::gather(|l| perimeter[v(l, k)]) - R::gather(|l| p0[v(l, k)]) * unit)
@@ -139,10 +141,47 @@ fn force_block<R: Lanes>(
     ];
     for l in 0..R::N {
         for (k, fk) in f.iter().enumerate() {
-            let c = v(l, k);
-            fx[c] += fk.x.lane(l);
-            fy[c] += fk.y.lane(l);
+            add(tri[t0 + l][k], fk.x.lane(l), fk.y.lane(l));
         }
+    }
+}
+
+/// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
+/// scalar tail; each corner's force goes to `add(cell, fx, fy)` in ascending
+/// triangle order.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn force_range<R: Lanes>(
+    tri: &[[u32; 3]],
+    adj: &[[u32; 3]],
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    cells: &CellsRef<'_>,
+    sigma: &[[f64; 4]],
+    range: Range<usize>,
+    mut add: impl FnMut(u32, f64, f64),
+) {
+    let CellsRef {
+        x,
+        y,
+        p0,
+        area,
+        perimeter,
+        ..
+    } = *cells;
+    // Once per call, not per block: libm's square root is a legacy-SSE `sqrtsd`,
+    // which between AVX instructions stalled the kernel (perf: 60% of its time).
+    let unit = moduli.perimeter_unit();
+    let full = range.start + (range.end - range.start) / R::N * R::N;
+    for t0 in (range.start..full).step_by(R::N) {
+        force_block::<R>(
+            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
+        );
+    }
+    for t in full..range.end {
+        force_block::<f64>(
+            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
+        );
     }
 }
 
@@ -155,6 +194,27 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let (view, fx, fy) = split_forces(cells);
+    fx.fill(0.0);
+    fy.fill(0.0);
+    force_range::<R>(
+        tri,
+        adj,
+        bx,
+        moduli,
+        &view,
+        sigma,
+        0..tri.len(),
+        move |c, x, y| {
+            fx[c as usize] += x;
+            fy[c as usize] += y;
+        },
+    );
+    Ok(())
+}
+
+/// The inputs of the force kernel, and the force columns apart.
+fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64], &'a mut [f64]) {
     let Cells {
         x,
         y,
@@ -164,19 +224,53 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         fx,
         fy,
     } = cells;
-    let (x, y, p0, area, perimeter) = (&**x, &**y, &**p0, &**area, &**perimeter);
+    let view = Cells {
+        x: &**x,
+        y: &**y,
+        p0: &**p0,
+        area: &**area,
+        perimeter: &**perimeter,
+        fx: &[],
+        fy: &[],
+    };
+    (view, fx, fy)
+}
+
+/// [`forces`] split into `par.parts()` ranges of triangles run at once, with the
+/// same bits (see [`crate::parallel`]); serial for one part, or when a part's
+/// share of `split`'s deferred list overflows.
+pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    cells: &mut CellsMut<'_>,
+    sigma: &[[f64; 4]],
+) -> Result<(), MeshError> {
+    if par.parts() <= 1 {
+        return forces(mesh, bx, moduli, cells, sigma);
+    }
+    check(mesh, cells, sigma)?;
+    let (first, deferred) = split.scratch(mesh)?;
+    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let (view, fx, fy) = split_forces(cells);
     fx.fill(0.0);
     fy.fill(0.0);
-    let full = tri.len() / R::N * R::N;
-    for t0 in (0..full).step_by(R::N) {
-        force_block::<R>(
-            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, fx, fy,
-        );
+    let ranges = parallel::ranges(tri.len(), par.parts(), 4);
+    let mut jobs = parallel::parts(&ranges, deferred, |_| ());
+    {
+        let (cx, cy) = (Column::new(fx), Column::new(fy));
+        par.each(&mut jobs, |job| {
+            let range = job.range.clone();
+            force_range::<f64x4>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
+                job.add(first, &cx, &cy, c, x, y)
+            });
+        });
     }
-    for t in full..tri.len() {
-        force_block::<f64>(
-            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, fx, fy,
-        );
+    if !parallel::finish(&jobs, fx, fy) {
+        drop(jobs);
+        return forces(mesh, bx, moduli, cells, sigma);
     }
     Ok(())
 }

@@ -30,7 +30,9 @@ use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
+use crate::parallel::{self, Column, Parallel, Split};
 use crate::periodic::PeriodicBox;
+use core::ops::Range;
 use wide::f64x4;
 
 /// Shape of one triangle (or four) from its edge vectors `a = r1 - r0`, `b = r2 - r0`.
@@ -175,6 +177,9 @@ pub(crate) fn load_shape<R: Lanes>(
     shape(a, b)
 }
 
+/// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
+/// and handing each corner's perimeter and area terms to `add(cell, dp, da)`, in
+/// ascending triangle order.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_block<R: Lanes>(
@@ -184,17 +189,39 @@ fn measure_block<R: Lanes>(
     y: &[f64],
     t0: usize,
     sigma: &mut [[f64; 4]],
-    area: &mut [f64],
-    perimeter: &mut [f64],
+    base: usize,
+    mut add: impl FnMut(u32, f64, f64),
 ) {
     let c = contribution(&load_shape::<R>(tri, bx, x, y, t0), bx);
     for l in 0..R::N {
         let t = t0 + l;
-        sigma[t] = c.record.map(|r| r.lane(l));
+        sigma[t - base] = c.record.map(|r| r.lane(l));
         for (k, &v) in tri[t].iter().enumerate() {
-            perimeter[v as usize] += c.dp[k].lane(l);
-            area[v as usize] += c.da[k].lane(l);
+            add(v, c.dp[k].lane(l), c.da[k].lane(l));
         }
+    }
+}
+
+/// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
+/// scalar tail.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn measure_range<R: Lanes>(
+    tri: &[[u32; 3]],
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    range: Range<usize>,
+    sigma: &mut [[f64; 4]],
+    mut add: impl FnMut(u32, f64, f64),
+) {
+    let base = range.start;
+    let full = base + (range.end - base) / R::N * R::N;
+    for t0 in (base..full).step_by(R::N) {
+        measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add);
+    }
+    for t in full..range.end {
+        measure_block::<f64>(tri, bx, x, y, t, sigma, base, &mut add);
     }
 }
 
@@ -216,18 +243,65 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (x, y) = (&**x, &**y);
     area.fill(0.0);
     perimeter.fill(0.0);
-    let full = tri.len() / R::N * R::N;
-    for t0 in (0..full).step_by(R::N) {
-        measure_block::<R>(tri, bx, x, y, t0, sigma, area, perimeter);
+    measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| {
+        perimeter[v as usize] += dp;
+        area[v as usize] += da;
+    });
+    Ok(())
+}
+
+/// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
+/// same bits (see [`crate::parallel`]); serial for one part, or when a part's
+/// share of `split`'s deferred list overflows.
+pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    sigma: &mut [[f64; 4]],
+) -> Result<(), MeshError> {
+    if par.parts() <= 1 {
+        return measure(mesh, bx, cells, sigma);
     }
-    for t in full..tri.len() {
-        measure_block::<f64>(tri, bx, x, y, t, sigma, area, perimeter);
+    check(mesh, cells, sigma)?;
+    let (first, deferred) = split.scratch(mesh)?;
+    let tri = mesh.triangles();
+    let Cells {
+        x,
+        y,
+        area,
+        perimeter,
+        ..
+    } = cells;
+    let (x, y) = (&**x, &**y);
+    area.fill(0.0);
+    perimeter.fill(0.0);
+    let ranges = parallel::ranges(tri.len(), par.parts(), 4);
+    let mut rest = &mut *sigma;
+    let mut jobs = parallel::parts(&ranges, deferred, |r| {
+        let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
+        rest = more;
+        mine
+    });
+    {
+        let (pc, ac) = (Column::new(perimeter), Column::new(area));
+        par.each(&mut jobs, |job| {
+            let range = job.range.clone();
+            let sig = core::mem::take(&mut job.extra);
+            measure_range::<f64x4>(tri, bx, x, y, range, sig, |v, dp, da| {
+                job.add(first, &pc, &ac, v, dp, da)
+            });
+            job.extra = sig;
+        });
+    }
+    if !parallel::finish(&jobs, perimeter, area) {
+        drop(jobs);
+        return measure(mesh, bx, cells, sigma);
     }
     Ok(())
 }
 
-/// Refuses an unbuilt mesh, and cell or `sigma` buffers of another length than the
-/// mesh's.
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     cells: &CellsMut<'_>,

@@ -34,9 +34,12 @@ impl Real for f64 {
     fn splat(v: f64) -> Self {
         v
     }
+    // Through wide, not libm: libm's is an inline-asm legacy-SSE `sqrtsd`, which
+    // costs an AVX-SSE transition among the kernels' AVX instructions. Both are
+    // correctly rounded: the same bits.
     #[inline(always)]
     fn sqrt(self) -> Self {
-        libm::sqrt(self)
+        wide::f64x2::splat(self).sqrt().as_array()[0]
     }
     #[inline(always)]
     fn recip(self) -> Self {

@@ -47,6 +47,7 @@
 //! use confluent_core::dynamics::{Fixed, Motion, Passive};
 //! use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 //! use confluent_core::rng::{Purpose, Stream};
+//! use confluent_core::parallel::Split;
 //! use confluent_core::{
 //!     Cells, Dynamics, Integrator, Moduli, PeriodicBox, StepSizes, Stepper, Workspace,
 //! };
@@ -71,6 +72,7 @@
 //!     stack: &mut stack,
 //!     predictor: &mut [],
 //!     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
+//!     split: Split::none(),
 //! };
 //!
 //! let dynamics =
@@ -98,6 +100,7 @@ pub mod geometry;
 mod lanes;
 mod limits;
 pub mod mesh;
+pub mod parallel;
 pub mod periodic;
 pub mod predicates;
 pub mod rigidity;

@@ -17,15 +17,16 @@
 use crate::cells::{CellsMut, CellsRef};
 use crate::dynamics::{
     Activity, MotionMut, MoveError, Predictor, ShapeIndex, heun_correct, heun_predict,
-    heun_restore, integrate, integrate_capped,
+    heun_restore, integrate, integrate_capped, integrate_on, refresh_on,
 };
 use crate::error::MeshError;
 use crate::forces::{self, Moduli};
 use crate::geometry;
 use crate::mesh::{Buffer, BuildSizes, BuildWorkspace, Mesh, MeshLayout};
+use crate::parallel::{Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
 use crate::rng::Stream;
-use crate::update::update;
+use crate::update::update_on;
 use core::fmt;
 
 /// Buffer lengths for a step of `cells` cells: the mesh, the step's scratch and the
@@ -96,6 +97,9 @@ pub struct Workspace<'a> {
     pub predictor: &'a mut [f64],
     /// Scratch for rebuilding the mesh.
     pub build: BuildWorkspace<'a>,
+    /// Scratch for a step split over threads ([`Stepper::step_on`],
+    /// [`crate::parallel::SplitSizes`]); [`Split::none`] for one thread.
+    pub split: Split<'a>,
 }
 
 /// The time-stepping parameters.
@@ -131,7 +135,7 @@ pub enum Integrator {
 /// How the mesh update decides which edges to test.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum MeshFilter {
-    /// The certified filter ([`update`]): exact predicates only where the measured
+    /// The certified filter ([`crate::update::update`]): exact predicates only where the measured
     /// geometry cannot decide.
     #[default]
     Certified,
@@ -220,6 +224,7 @@ impl core::error::Error for StepError {
 /// use confluent_core::dynamics::{Active, Fixed, Motion};
 /// use confluent_core::mesh::{Mesh, PlanarPoint};
 /// use confluent_core::rng::{Purpose, Stream};
+/// use confluent_core::parallel::Split;
 /// use confluent_core::step::{Dynamics, Integrator, StepSizes, Stepper, Workspace};
 /// use confluent_core::mesh::BuildWorkspace;
 /// use confluent_core::{Cells, Moduli, PeriodicBox};
@@ -250,6 +255,7 @@ impl core::error::Error for StepError {
 ///     stack: &mut stack,
 ///     predictor: &mut [],
 ///     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
+///     split: Split::none(),
 /// };
 /// let dynamics =
 ///     Dynamics { dt: 0.01, mobility: 1.0, max_move: f64::INFINITY, integrator: Integrator::Euler };
@@ -347,7 +353,19 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         cells: &mut CellsMut<'_>,
         ws: &mut Workspace<'_>,
     ) -> Result<StepReport, MeshError> {
-        self.shape.refresh(cells.x, cells.y, cells.p0);
+        self.evaluate_on(&Serial, mesh, cells, ws)
+    }
+
+    /// [`Stepper::evaluate`] with its per-triangle kernels split over `par`: the
+    /// same bits for any number of parts ([`crate::parallel`]).
+    pub fn evaluate_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        &self,
+        par: &P,
+        mesh: &mut Mesh<T, C>,
+        cells: &mut CellsMut<'_>,
+        ws: &mut Workspace<'_>,
+    ) -> Result<StepReport, MeshError> {
+        refresh_on(par, &self.shape, cells.x, cells.y, cells.p0);
         if !self.mechanics {
             // No forces; cleared so that a host's hook never adds to last step's.
             cells.fx.fill(0.0);
@@ -355,8 +373,9 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             return Ok(StepReport::default());
         }
         let bx = &self.bx;
-        let report = update_mesh(mesh, bx, cells, ws, self.filter)?;
-        forces::forces(mesh, bx, &self.moduli, cells, ws.sigma)?;
+        let report = update_mesh_on(par, mesh, bx, cells, ws, self.filter)?;
+        let split = &mut ws.split;
+        forces::forces_on(par, split, mesh, bx, &self.moduli, cells, ws.sigma)?;
         Ok(report)
     }
 
@@ -370,6 +389,18 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         motion: &mut MotionMut<'_>,
         rng: &mut Stream,
     ) -> Result<f64, MoveError> {
+        self.advance_on(&Serial, cells, motion, rng)
+    }
+
+    /// [`Stepper::advance`] with the move split over `par` (the noise drawn
+    /// serially): the same bits for any number of parts.
+    pub fn advance_on<P: Parallel>(
+        &self,
+        par: &P,
+        cells: &mut CellsMut<'_>,
+        motion: &mut MotionMut<'_>,
+        rng: &mut Stream,
+    ) -> Result<f64, MoveError> {
         let Dynamics {
             dt,
             mobility,
@@ -377,10 +408,16 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             ..
         } = self.dynamics;
         let (bx, act) = (&self.bx, &self.activity);
-        if max_move.is_finite() {
-            integrate_capped(bx, cells, motion, act, dt, mobility, max_move, rng)
+        if P::SERIAL {
+            // The serial kernels, kept out of line apart: they count fewer
+            // instructions than the split one with one part.
+            if max_move.is_finite() {
+                integrate_capped(bx, cells, motion, act, dt, mobility, max_move, rng)
+            } else {
+                integrate(bx, cells, motion, act, dt, mobility, rng)
+            }
         } else {
-            integrate(bx, cells, motion, act, dt, mobility, rng)
+            integrate_on(par, bx, cells, motion, act, dt, mobility, max_move, rng)
         }
     }
 
@@ -409,20 +446,40 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         motion: &mut MotionMut<'_>,
         ws: &mut Workspace<'_>,
         rng: &mut Stream,
+        hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>, Stage),
+    ) -> Result<StepReport, StepError> {
+        self.step_on(&Serial, mesh, cells, motion, ws, rng, hook)
+    }
+
+    /// [`Stepper::step`] split over the host's threads: the geometry and force
+    /// kernels over ranges of triangles, the move over ranges of cells, each
+    /// cell's sums in the serial order, so the result is the same bit for bit for
+    /// any `par` ([`crate::parallel`]). The shape indices, the mesh's flips and the
+    /// noise stay serial. `ws.split` must be sized by
+    /// [`crate::parallel::SplitSizes`] when `par` has more than one part.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        &self,
+        par: &P,
+        mesh: &mut Mesh<T, C>,
+        cells: &mut CellsMut<'_>,
+        motion: &mut MotionMut<'_>,
+        ws: &mut Workspace<'_>,
+        rng: &mut Stream,
         mut hook: impl FnMut(&mut CellsMut<'_>, &MotionMut<'_>, &Mesh<T, C>, Stage),
     ) -> Result<StepReport, StepError> {
-        let mut report = self.evaluate(mesh, cells, ws)?;
+        let mut report = self.evaluate_on(par, mesh, cells, ws)?;
         hook(cells, motion, mesh, Stage::Start);
         let heun =
             self.dynamics.integrator == Integrator::Heun && !self.dynamics.max_move.is_finite();
         if !heun {
-            report.longest_move = self.advance(cells, motion, rng)?;
+            report.longest_move = self.advance_on(par, cells, motion, rng)?;
             return Ok(report);
         }
         // The scratch is taken out of the workspace for the step, so that the mesh
         // stage can borrow the rest.
         let buffer = core::mem::take(&mut ws.predictor);
-        let result = self.heun(mesh, cells, motion, ws, &mut *buffer, rng, &mut hook);
+        let result = self.heun(par, mesh, cells, motion, ws, &mut *buffer, rng, &mut hook);
         ws.predictor = buffer;
         let predicted = result?;
         report.longest_move = predicted.longest_move;
@@ -435,8 +492,9 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
 
     /// Heun's prediction, second evaluation and correction (see [`Stepper::step`]).
     #[allow(clippy::too_many_arguments)]
-    fn heun<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    fn heun<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &self,
+        par: &P,
         mesh: &mut Mesh<T, C>,
         cells: &mut CellsMut<'_>,
         motion: &mut MotionMut<'_>,
@@ -451,7 +509,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         let before = rng.clone();
         let (bx, act) = (&self.bx, &self.activity);
         heun_predict(bx, cells, motion.theta, &mut saved, act, dt, mobility, rng)?;
-        let mut predicted = match self.evaluate(mesh, cells, ws) {
+        let mut predicted = match self.evaluate_on(par, mesh, cells, ws) {
             Ok(r) => r,
             Err(e) => {
                 // Undone, so that the host can grow its workspace and call again.
@@ -468,12 +526,24 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
 }
 
 /// Makes the mesh Delaunay for the cells' positions and measures `area`, `perimeter`
-/// and `ws.sigma`: the filtered [`update`]. When a move inverted triangles, the
+/// and `ws.sigma`: the filtered [`crate::update::update`]. When a move inverted triangles, the
 /// patches around them are triangulated afresh ([`Mesh::recover`]) and the update
 /// runs again; a fresh build is the last resort (a mesh unbuilt, a patch too large
 /// or wrapping around a small box), after which the update only measures.
 /// The step's mesh stage, for hosts that evaluate the geometry without a step.
 pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    mesh: &mut Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    ws: &mut Workspace<'_>,
+    filter: MeshFilter,
+) -> Result<StepReport, MeshError> {
+    update_mesh_on(&Serial, mesh, bx, cells, ws, filter)
+}
+
+/// [`update_mesh`] with its measures split over `par` (the same mesh and bits).
+pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
@@ -487,10 +557,12 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
     let repair =
         |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>, ws: &mut Workspace<'_>| match filter {
-            MeshFilter::Certified => update(mesh, bx, cells, ws.sigma, ws.stack),
+            MeshFilter::Certified => {
+                update_on(par, &mut ws.split, mesh, bx, cells, ws.sigma, ws.stack)
+            }
             MeshFilter::Exact => {
                 let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
-                geometry::measure(mesh, bx, cells, ws.sigma)?;
+                geometry::measure_on(par, &mut ws.split, mesh, bx, cells, ws.sigma)?;
                 Ok(r)
             }
         };

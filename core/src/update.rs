@@ -22,6 +22,7 @@ use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::geometry::{self, contribution, load_shape};
 use crate::mesh::{Buffer, Mesh, RepairReport};
+use crate::parallel::{self, Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
 
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
@@ -50,8 +51,25 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
+    update_on(&Serial, &mut Split::none(), mesh, bx, cells, sigma, stack)
+}
+
+/// [`update`] with its measures split into `par.parts()` ranges of triangles run at
+/// once ([`geometry::measure_on`]): the same mesh and bits. The certification's
+/// scan and the flips stay serial; they are a small part of the update.
+#[inline(never)]
+pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
+    mesh: &mut Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    sigma: &mut [[f64; 4]],
+    stack: &mut [u32],
+) -> Result<RepairReport, MeshError> {
     mesh.check_positions(bx, cells.x, cells.y)?;
-    geometry::measure(mesh, bx, cells, sigma)?;
+    geometry::measure_on(par, split, mesh, bx, cells, sigma)?;
+    let before = mesh.edits();
     let Cells {
         x,
         y,
@@ -74,25 +92,10 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // own record only, sequentially; twins are gathered for candidates alone.
     let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
     let adj = mesh.adjacency();
-    let mut count = 0;
-    let mut complete = true;
-    for (t, rt) in sigma.iter().enumerate() {
-        if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
-            continue;
-        }
-        for m in 0..3 {
-            if rt[m] > rt[3] {
-                continue;
-            }
-            if count == candidates.len() {
-                complete = false;
-                break;
-            }
-            // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
-            candidates[count] = (3 * t as u32 + m as u32).min(adj[t][m]);
-            count += 1;
-        }
-    }
+    let (count, complete) = match candidates_on(par, sigma, adj, candidates) {
+        Some(found) => found,
+        None => candidates_in(sigma, adj, 0, candidates),
+    };
     let candidates = &mut candidates[..count];
     candidates.sort_unstable();
     // Certain: the Voronoi length exceeds both slacks. NaN slack marks a triangle
@@ -131,16 +134,96 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         return Ok(report);
     }
     let few = report.flips as usize <= mesh.triangles().len() / REFRESH_TRIANGLES_PER_FLIP;
-    let refreshed = !overflow && few && refresh(mesh, bx, x, y, sigma, area, perimeter);
-    if !refreshed {
-        geometry::measure(mesh, bx, cells, sigma)?;
+    let n = mesh.cells();
+    // The refresh sorts each touched cell's fan, so it can keep the split's lowest
+    // triangles current too, if they were before the flips.
+    let first = (par.parts() > 1 && split.was_current(n, before)).then(|| split.first_mut(n));
+    let refreshed = !overflow && few && refresh(mesh, bx, x, y, sigma, area, perimeter, first);
+    if refreshed {
+        split.set_current(mesh);
+    } else {
+        geometry::measure_on(par, split, mesh, bx, cells, sigma)?;
     }
     Ok(report)
 }
 
+/// The half-edges of `sigma`'s triangles (numbered from `base`) that the filter
+/// cannot certify, written to `out`: how many, and whether `out` held them all.
+// Candidates: edges where this side's σ is within its slack. An edge whose two σ
+// both exceed their triangles' slacks is certain (the sum exceeds the sum), so
+// every uncertain edge has a candidate side, and this pass reads each triangle's
+// own record only, sequentially; twins are gathered for candidates alone.
+#[inline(always)]
+fn candidates_in(
+    sigma: &[[f64; 4]],
+    adj: &[[u32; 3]],
+    base: usize,
+    out: &mut [u32],
+) -> (usize, bool) {
+    let mut count = 0;
+    for (i, rt) in sigma.iter().enumerate() {
+        if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
+            continue;
+        }
+        let t = base + i;
+        for m in 0..3 {
+            if rt[m] > rt[3] {
+                continue;
+            }
+            if count == out.len() {
+                return (count, false);
+            }
+            // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
+            out[count] = (3 * t as u32 + m as u32).min(adj[t][m]);
+            count += 1;
+        }
+    }
+    (count, true)
+}
+
+/// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
+/// share of `out`, then packed to the front (the list is sorted next, so its order
+/// does not matter). `None` for one part, or if a share overflowed: the serial
+/// scan then decides, as it would have.
+fn candidates_on<P: Parallel>(
+    par: &P,
+    sigma: &[[f64; 4]],
+    adj: &[[u32; 3]],
+    out: &mut [u32],
+) -> Option<(usize, bool)> {
+    if par.parts() <= 1 {
+        return None;
+    }
+    let ranges = parallel::ranges(sigma.len(), par.parts(), 4);
+    let share = out.len() / ranges.len();
+    let mut jobs = heapless::Vec::<_, { parallel::MAX_PARTS }>::new();
+    let mut rest = &mut *out;
+    for r in ranges {
+        let (mine, more) = core::mem::take(&mut rest).split_at_mut(share);
+        rest = more;
+        let _ = jobs.push((r, mine, 0usize, true));
+    }
+    par.each(&mut jobs, |(r, mine, count, complete)| {
+        (*count, *complete) = candidates_in(&sigma[r.clone()], adj, r.start, mine);
+    });
+    if jobs.iter().any(|j| !j.3) {
+        return None;
+    }
+    let counts: heapless::Vec<usize, { parallel::MAX_PARTS }> = jobs.iter().map(|j| j.2).collect();
+    drop(jobs);
+    let mut total = 0;
+    for (p, &c) in counts.iter().enumerate() {
+        out.copy_within(p * share..p * share + c, total);
+        total += c;
+    }
+    Some((total, true))
+}
+
 /// Re-measures the triangles marked by a NaN slack and every cell they touch, summing
 /// each cell's contributions in ascending triangle order exactly as `measure` does,
-/// so the bits equal a full measure. Returns false if a fan was too large.
+/// so the bits equal a full measure, and sets the `first` (lowest) triangle of each
+/// cell it touches. Returns false if a fan was too large.
+#[allow(clippy::too_many_arguments)]
 fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
@@ -149,6 +232,7 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
     area: &mut [f64],
     perimeter: &mut [f64],
+    mut first: Option<&mut [u32]>,
 ) -> bool {
     let tri = mesh.triangles();
     for t in 0..tri.len() {
@@ -166,6 +250,9 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 }
             }
             fan.sort_unstable();
+            if let (Some(f), Some(&lowest)) = (first.as_deref_mut(), fan.first()) {
+                f[v as usize] = lowest / 4;
+            }
             let (mut a, mut p) = (0.0, 0.0);
             for &e in fan.iter() {
                 let (s, k) = ((e / 4) as usize, (e % 4) as usize);

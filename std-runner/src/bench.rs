@@ -98,11 +98,16 @@ pub struct BenchOptions {
     /// Untimed production steps between the relaxation and the timed steps; `None`:
     /// a tenth of the timed steps, at least 10.
     pub warmup: Option<u64>,
+    /// Threads each step is split over (1: serial; the same trajectory either way).
+    pub threads: usize,
 }
 
 impl BenchOptions {
     /// Refuses what cannot be measured, before any tissue is built.
     pub fn check(&self) -> Result<()> {
+        if !(1..=64).contains(&self.threads) {
+            bail!("{} threads: give 1 to 64", self.threads);
+        }
         if self.steps == Some(0) {
             bail!(
                 "0 timed steps: give at least 1 (rounded up to a multiple of {}: {BLOCKS} blocks, each alternating whole steps and steps timed by stage)",
@@ -154,6 +159,8 @@ pub struct StageTime {
 pub struct BenchRow {
     /// N.
     pub cells: usize,
+    /// Threads each step was split over.
+    pub threads: usize,
     /// Steps timed: half of them whole, half stage by stage.
     pub steps: u64,
     /// Relaxation steps before the warm-up (the scene's `run.relax_steps`).
@@ -192,6 +199,7 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
     let relax = scene.run.relax_steps;
     let start = Instant::now();
     let mut sim = Simulation::new(scene.clone())?;
+    sim.tissue.set_threads(opts.threads)?;
     let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
     sim.run_until(relax + warmup, &mut hook)?;
     let setup_seconds = start.elapsed().as_secs_f64();
@@ -225,6 +233,7 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
         .collect();
     Ok(BenchRow {
         cells: n,
+        threads: opts.threads,
         steps,
         relax_steps: relax,
         warmup_steps: warmup,
@@ -323,8 +332,7 @@ impl StepperTask for Timed {
 
                 let s = sim.step;
                 let t0 = Instant::now();
-                let c = &mut sim.tissue.cells;
-                shape.refresh(&c.x, &c.y, &mut c.p0);
+                sim.tissue.refresh(shape);
                 let t1 = Instant::now();
                 let mut t2 = t1;
                 if self.mechanics {
@@ -339,12 +347,8 @@ impl StepperTask for Timed {
                         .map_err(|e| sim.blew_up(StepError::Mesh(e), s))?;
                 }
                 let t3 = Instant::now();
-                production
-                    .advance(
-                        &mut sim.tissue.cells.view_mut(),
-                        &mut sim.motion.view_mut(),
-                        &mut sim.noise,
-                    )
+                sim.tissue
+                    .advance(&production, &mut sim.motion.view_mut(), &mut sim.noise)
                     .map_err(|e| sim.blew_up(StepError::Move(e), s))?;
                 let t4 = Instant::now();
                 sim.step += 1;
@@ -398,7 +402,7 @@ impl Host {
     }
 
     /// The header lines of the table.
-    pub fn header(&self) -> String {
+    pub fn header(&self, threads: usize) -> String {
         let b = &self.build;
         let commit = self
             .commit
@@ -414,9 +418,14 @@ impl Host {
             .load_average
             .map_or(String::new(), |l| format!(", load average {l:.2}"));
         format!(
-            "confluent {}{commit}, {}, {compiled}; 1 thread\nCPU: {} ({} cores{load})\n",
+            "confluent {}{commit}, {}, {compiled}; {}\nCPU: {} ({} cores{load})\n",
             b.version,
             b.arch,
+            if threads == 1 {
+                "1 thread".to_string()
+            } else {
+                format!("{threads} threads")
+            },
             self.cpu.as_deref().unwrap_or("unknown"),
             self.cores
         )
@@ -467,7 +476,7 @@ fn describe(scene: &Scene) -> String {
 /// ns per cell-step (median block [fastest-slowest]), then each N's timed steps,
 /// flips, rebuilds and start-up.
 pub fn table(host: &Host, scene: &Scene, rows: &[BenchRow]) -> String {
-    let mut o = host.header();
+    let mut o = host.header(rows.first().map_or(1, |r| r.threads));
     let _ = writeln!(o, "scene: {}", describe(scene));
     let _ = writeln!(
         o,
@@ -594,6 +603,7 @@ mod tests {
         let o = |s| BenchOptions {
             steps: Some(s),
             warmup: None,
+            threads: 1,
         };
         assert_eq!(o(1).timed_steps(64), 10);
         assert_eq!(o(10).timed_steps(64), 10);

@@ -54,6 +54,10 @@ enum Command {
         /// Print the resolved scene (with --resume: the checkpoint's) as TOML and exit.
         #[arg(long)]
         print_scene: bool,
+        /// Threads to split each step over: the same results bit for bit with any
+        /// number. Default: every core from 16384 cells, one below.
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
+        threads: Option<u16>,
     },
     /// Runs a sweep: a scene file with a [sweep] table of axes, one run per point
     /// and sample, each in its own folder under --out.
@@ -228,6 +232,9 @@ enum Command {
         /// No progress output.
         #[arg(short, long)]
         quiet: bool,
+        /// Threads each step is split over (the same trajectory with any number).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+        threads: u16,
     },
     /// Voronoi areas, perimeters and SPV forces of the cells in FILE.
     ///
@@ -320,7 +327,16 @@ fn run(cli: Cli) -> Result<()> {
             steps,
             csv,
             quiet,
-        } => bench(scene.as_deref(), &set, &cells, steps, csv.as_deref(), quiet),
+            threads,
+        } => bench(
+            scene.as_deref(),
+            &set,
+            &cells,
+            steps,
+            csv.as_deref(),
+            quiet,
+            threads.into(),
+        ),
         Command::Forces { file, ka, kp, a0 } => forces(&file, ka, kp, a0),
         Command::Movie { run, color, out } => {
             let frames = crate::movie::movie(&run, color, &out)?;
@@ -549,6 +565,7 @@ fn run(cli: Cli) -> Result<()> {
             force,
             quiet,
             print_scene,
+            threads,
         } => {
             if resume && (scene.is_some() || !set.is_empty()) {
                 bail!(
@@ -589,6 +606,7 @@ fn run(cli: Cli) -> Result<()> {
                 resume,
                 force,
                 progress: !quiet,
+                threads: threads.map(usize::from),
             };
             let line = match crate::run::run(scene.unwrap_or_default(), &opts)? {
                 Outcome::Ran(s) => {
@@ -627,6 +645,7 @@ fn bench(
     steps: Option<u64>,
     csv: Option<&Path>,
     quiet: bool,
+    threads: usize,
 ) -> Result<()> {
     if let Some(s) = set
         .iter()
@@ -637,6 +656,7 @@ fn bench(
     let opts = crate::bench::BenchOptions {
         steps,
         warmup: None,
+        threads,
     };
     opts.check().context("--steps")?;
     let text = scene_text(path)?;

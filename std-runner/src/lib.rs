@@ -17,6 +17,7 @@ pub mod run;
 pub mod simulation;
 pub mod substrate;
 pub mod sweep;
+pub mod threads;
 pub mod tissue;
 pub mod trajectory;
 

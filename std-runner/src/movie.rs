@@ -287,6 +287,7 @@ mod tests {
             resume: false,
             force: false,
             progress: false,
+            threads: None,
         };
         run(scene, &opts).unwrap();
         for (color, name) in [

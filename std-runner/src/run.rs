@@ -103,6 +103,10 @@ pub struct RunOptions {
     pub force: bool,
     /// Print progress to stderr.
     pub progress: bool,
+    /// Threads to split each step over (`None`: every core from
+    /// [`crate::threads::AUTO_THREADS_FROM`] cells, else one). Any number gives the
+    /// same results bit for bit; it is not part of the scene.
+    pub threads: Option<usize>,
 }
 
 #[derive(Serialize, serde::Deserialize)]
@@ -343,6 +347,11 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             Simulation::new_reporting(scene, &report).inspect_err(|e| record_failure(out, 0, e))?;
         (sim, 0.0)
     };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| crate::threads::auto_threads(sim.scene.tissue.cells, cores));
+    sim.tissue.set_threads(threads)?;
     // Opened once the run's state is known: a resumed run's file is cut back to the
     // frames its checkpoint follows.
     let mut trajectory = if opts.resume {

@@ -796,6 +796,8 @@ fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
         resume,
         force,
         progress: false,
+        // Sweeps fill the cores with runs, one thread each.
+        threads: Some(1),
     };
     let start = Instant::now();
     log(if resume { "resume" } else { "start" });

@@ -1,15 +1,18 @@
 //! A tissue with its own buffers: the std owner of every slice core borrows.
 
-use confluent_core::dynamics::{Activity, MotionMut, ShapeIndex};
+use confluent_core::dynamics::{Activity, MotionMut, MoveError, ShapeIndex, refresh_on};
 use confluent_core::geometry;
 use confluent_core::mesh::{
     BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport, hilbert_key,
 };
+use confluent_core::parallel::{Deferred, Split, SplitSizes};
 use confluent_core::rng::Stream;
 use confluent_core::step::{
     self, Integrator, MeshFilter, Stage, StepError, StepReport, StepSizes, Stepper, Workspace,
 };
 use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, forces};
+
+use crate::threads::Pool;
 
 /// Growable scratch for mesh builds.
 #[derive(Default)]
@@ -65,6 +68,11 @@ pub struct Tissue {
     pub rebuilds: u64,
     /// Patches of inverted triangles mended locally ([`Mesh::recover`]).
     pub recoveries: u64,
+    /// The pool a step is split over, if more than one thread.
+    pool: Option<Pool>,
+    /// The split step's scratch ([`Split`]), allocated with the pool.
+    first: Vec<u32>,
+    deferred: Vec<Deferred>,
 }
 
 impl Tissue {
@@ -106,10 +114,33 @@ impl Tissue {
             predictor: Vec::new(),
             rebuilds: 0,
             recoveries: 0,
+            pool: None,
+            first: Vec::new(),
+            deferred: Vec::new(),
         };
         t.build.reserve(n, sizes.build.points - 3);
         t.build()?;
         Ok(t)
+    }
+
+    /// Splits every later step over `threads` threads (1: serial), with the same
+    /// bits ([`Stepper::step_on`]).
+    pub fn set_threads(&mut self, threads: usize) -> anyhow::Result<()> {
+        if threads <= 1 {
+            self.pool = None;
+            (self.first, self.deferred) = (Vec::new(), Vec::new());
+            return Ok(());
+        }
+        let sizes = SplitSizes::for_cells(self.len());
+        self.first = vec![u32::MAX; sizes.first];
+        self.deferred = vec![Deferred::default(); sizes.deferred];
+        self.pool = Some(Pool::new(threads)?);
+        Ok(())
+    }
+
+    /// Threads a step is split over.
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or(1, Pool::threads)
     }
 
     /// Number of cells.
@@ -129,6 +160,7 @@ impl Tissue {
             stack: &mut self.stack,
             predictor: &mut self.predictor,
             build: self.build.workspace(),
+            split: Split::new(&mut self.first, &mut self.deferred),
         };
         (&mut self.mesh, self.cells.view_mut(), ws)
     }
@@ -189,8 +221,14 @@ impl Tissue {
     /// [`Tissue::update`] with either mesh filter (the same mesh and bits).
     pub fn update_with(&mut self, filter: MeshFilter) -> Result<StepReport, MeshError> {
         let bx = self.bx;
+        let pool = self.pool.clone();
         let report = self
-            .with_room(|mesh, cells, ws| Ok(step::update_mesh(mesh, &bx, cells, ws, filter)?))
+            .with_room(|mesh, cells, ws| {
+                Ok(match &pool {
+                    Some(p) => step::update_mesh_on(p, mesh, &bx, cells, ws, filter)?,
+                    None => step::update_mesh(mesh, &bx, cells, ws, filter)?,
+                })
+            })
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
         self.recoveries += u64::from(report.recovered);
@@ -199,13 +237,39 @@ impl Tissue {
 
     /// Forces for the geometry last measured by [`Tissue::update`].
     pub fn forces(&mut self) -> Result<(), MeshError> {
-        forces::forces(
-            &self.mesh,
-            &self.bx,
-            &self.moduli,
-            &mut self.cells.view_mut(),
-            &self.sigma,
-        )
+        let cells = &mut self.cells.view_mut();
+        let (mesh, bx, moduli, sigma) = (&self.mesh, &self.bx, &self.moduli, &self.sigma);
+        match &self.pool {
+            Some(p) => {
+                let split = &mut Split::new(&mut self.first, &mut self.deferred);
+                forces::forces_on(p, split, mesh, bx, moduli, cells, sigma)
+            }
+            None => forces::forces(mesh, bx, moduli, cells, sigma),
+        }
+    }
+
+    /// The shape indices of `shape` for the current positions (the first stage of
+    /// a step).
+    pub fn refresh<S: ShapeIndex>(&mut self, shape: &S) {
+        let c = &mut self.cells;
+        match &self.pool {
+            Some(p) => refresh_on(p, shape, &c.x, &c.y, &mut c.p0),
+            None => shape.refresh(&c.x, &c.y, &mut c.p0),
+        }
+    }
+
+    /// The move of `stepper`'s step ([`Stepper::advance`]) by the forces the cells hold.
+    pub fn advance<S: ShapeIndex, A: Activity>(
+        &mut self,
+        stepper: &Stepper<S, A>,
+        motion: &mut MotionMut<'_>,
+        rng: &mut Stream,
+    ) -> Result<f64, MoveError> {
+        let cells = &mut self.cells.view_mut();
+        match &self.pool {
+            Some(p) => stepper.advance_on(p, cells, motion, rng),
+            None => stepper.advance(cells, motion, rng),
+        }
     }
 
     /// The first half of `stepper`'s step ([`Stepper::evaluate`]): shape indices,
@@ -214,8 +278,14 @@ impl Tissue {
         &mut self,
         stepper: &Stepper<S, A>,
     ) -> Result<StepReport, MeshError> {
+        let pool = self.pool.clone();
         let report = self
-            .with_room(|mesh, cells, ws| Ok(stepper.evaluate(mesh, cells, ws)?))
+            .with_room(|mesh, cells, ws| {
+                Ok(match &pool {
+                    Some(p) => stepper.evaluate_on(p, mesh, cells, ws)?,
+                    None => stepper.evaluate(mesh, cells, ws)?,
+                })
+            })
             .map_err(mesh_error)?;
         self.rebuilds += u64::from(report.rebuilt);
         self.recoveries += u64::from(report.recovered);
@@ -237,8 +307,11 @@ impl Tissue {
         if stepper.dynamics().integrator == Integrator::Heun && self.predictor.len() != 5 * n {
             self.predictor = vec![0.0; StepSizes::for_cells(n).predictor];
         }
-        let report = self
-            .with_room(|mesh, cells, ws| stepper.step(mesh, cells, motion, ws, rng, &mut hook))?;
+        let pool = self.pool.clone();
+        let report = self.with_room(|mesh, cells, ws| match &pool {
+            Some(p) => stepper.step_on(p, mesh, cells, motion, ws, rng, &mut hook),
+            None => stepper.step(mesh, cells, motion, ws, rng, &mut hook),
+        })?;
         self.rebuilds += u64::from(report.rebuilt);
         self.recoveries += u64::from(report.recovered);
         Ok(report)

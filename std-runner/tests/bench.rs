@@ -208,6 +208,7 @@ fn measure_reports_the_stages_a_scene_has() {
     let opts = BenchOptions {
         steps: Some(40),
         warmup: Some(5),
+        threads: 1,
     };
     let scene = |sets: &[&str]| {
         let mut all = vec!["tissue.cells=64".to_string(), "run.relax_steps=50".into()];

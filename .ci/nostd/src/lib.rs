@@ -5,6 +5,7 @@
 use confluent_core::dynamics::{Ballistic, Fixed, Motion};
 use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::rng::{Purpose, Stream};
+use confluent_core::parallel::Split;
 use confluent_core::{
     Cells, Dynamics, Integrator, Moduli, PeriodicBox, StepSizes, Stepper, Workspace,
 };
@@ -56,6 +57,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
         stack: &mut stack,
         predictor: &mut [],
         build: BuildWorkspace::new(&mut pts, &mut tri, &mut adj, &mut bstack, &mut edges),
+        split: Split::none(),
     };
     let dynamics = Dynamics {
         dt: 0.01,

@@ -540,6 +540,7 @@ fn run<'py>(
         resume,
         force,
         progress,
+        threads: None,
     };
     let outcome = py
         .detach(|| confluent::run::run(scene, &opts))

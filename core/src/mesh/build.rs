@@ -122,6 +122,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         ws: &mut BuildWorkspace<'_>,
     ) -> Result<BuildReport, MeshError> {
         self.ready = false;
+        self.edited();
         self.check_positions(bx, x, y)?;
         let n = self.cells();
         if ws.edges.len() < 6 * n {
@@ -278,6 +279,26 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         }
         if let Some((a, b)) = long_edge {
             return Err(Attempt::Fail(MeshError::EdgeTooLong { a, b }));
+        }
+        // Slots in the order of each triangle's lowest cell: the planar build's
+        // flips leave its slots scattered over the box, and a kernel over
+        // triangles in slot order then gathers its cells from everywhere. With
+        // cells numbered along a curve, ordered slots touch the cells in order,
+        // and contiguous ranges of slots are compact patches of the tissue (what
+        // a step split over threads needs, `crate::parallel`). Sorted through the
+        // edge scratch, 6N long: keys in its first 2N, the triangles' copies next.
+        let (keys, copies) = edges[..4 * n].split_at_mut(2 * n);
+        for (t, v) in tri.iter().enumerate() {
+            let low = v[0].min(v[1]).min(v[2]);
+            keys[t] = (u64::from(low) << 32 | t as u64, t as u32);
+        }
+        keys.sort_unstable_by_key(|e| e.0);
+        for (k, c) in keys.iter().zip(copies.iter_mut()) {
+            let v = tri[k.1 as usize];
+            *c = (u64::from(v[0]) | u64::from(v[1]) << 32, v[2]);
+        }
+        for (v, c) in tri.iter_mut().zip(copies.iter()) {
+            *v = [c.0 as u32, (c.0 >> 32) as u32, c.1];
         }
         // Twins: sort directed edges by (from, to), then look up (to, from).
         let edges = &mut edges[..6 * n];

@@ -20,6 +20,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// every later sum bit for bit.
     pub fn restore(&mut self) -> Result<(), MeshError> {
         self.ready = true;
+        self.edited();
         let result = self.validate_topology();
         if result.is_err() {
             self.ready = false;

@@ -120,6 +120,7 @@ pub(crate) struct Lawson<'a> {
     adj: &'a mut [[u32; 3]],
     cell_tri: &'a mut [u32],
     ready: &'a mut bool,
+    edits: &'a mut u32,
     stack: &'a mut [u32],
     flips: u32,
     limit: u32,
@@ -149,6 +150,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             adj: self.adj.as_mut(),
             cell_tri: self.cell_tri.as_mut(),
             ready: &mut self.ready,
+            edits: &mut self.edits,
             stack,
             flips: 0,
             limit: 8 * self.cells as u32 + 64,
@@ -287,6 +289,7 @@ impl Lawson<'_> {
             return Err(MeshError::Inverted { triangle: t });
         }
         let u = flip(self.tri, self.adj, t, m);
+        *self.edits = self.edits.wrapping_add(1);
         // t = (a, d, c), u = (d, b, c)
         self.cell_tri[q[0] as usize] = t;
         self.cell_tri[q[1] as usize] = u;

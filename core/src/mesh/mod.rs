@@ -130,6 +130,7 @@ pub struct Mesh<T, C> {
     cell_tri: C,
     cells: usize,
     ready: bool,
+    edits: u32,
 }
 
 impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
@@ -161,6 +162,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             cell_tri: cell_triangle,
             cells,
             ready: false,
+            edits: 0,
         })
     }
 
@@ -174,6 +176,21 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     #[inline]
     pub fn is_ready(&self) -> bool {
         self.ready
+    }
+
+    /// A count of the changes to the triangulation (builds, restores, flips,
+    /// recoveries, writes through [`Mesh::storage_mut`]), wrapping: equal counts
+    /// mean the same triangles in the same slots. What a host caches about the
+    /// topology ([`crate::parallel::Split`] does) is current while it is unchanged.
+    #[inline]
+    pub fn edits(&self) -> u32 {
+        self.edits
+    }
+
+    /// Counts a change to the triangulation.
+    #[inline]
+    pub(crate) fn edited(&mut self) {
+        self.edits = self.edits.wrapping_add(1);
     }
 
     /// An error unless a triangulation has been built.
@@ -249,6 +266,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     /// Writing through it marks the mesh unbuilt until `restore` or `build` succeeds.
     pub fn storage_mut(&mut self) -> (&mut [[u32; 3]], &mut [[u32; 3]], &mut [u32]) {
         self.ready = false;
+        self.edited();
         self.parts_mut()
     }
 

@@ -125,6 +125,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                 continue;
             }
             patches += 1;
+            self.edited();
             if patches > limit || !self.recover_around(bx, x, y, t as u32) {
                 return Err(MeshError::Inverted { triangle: t as u32 });
             }

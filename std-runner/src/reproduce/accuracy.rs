@@ -414,6 +414,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
         let opts = BenchOptions {
             steps: p.bench_steps,
             warmup: None,
+            threads: 1,
         };
         let bench = bench::measure(scene, &opts)?;
         let step = bench

@@ -78,7 +78,7 @@ pub struct Simulation {
     /// Each cell's last substrate tile and its value (unaveraged substrates, whose
     /// tiles are computed: [`RememberedTiles`]); not checkpointed, a resumed run
     /// starts it forgotten.
-    pub last_tiles: Vec<(u64, f64)>,
+    pub last_tiles: Vec<[u64; 2]>,
     /// The noise stream.
     pub noise: Stream,
     /// Steps done, relaxation included.

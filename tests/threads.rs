@@ -1,0 +1,201 @@
+//! A step split over threads gives the one-thread step's bits: every position,
+//! area and force after random starts (inverted triangles mended and rebuilt),
+//! relaxation, flips, both integrators and both mesh filters.
+
+use confluent::config::Scene;
+use confluent::simulation::Simulation;
+use confluent_core::mesh::{BuildWorkspace, Mesh};
+use confluent_core::parallel::{Deferred, Parallel, Split, SplitSizes};
+use confluent_core::{Cells, Moduli, forces, geometry};
+use confluent_suite::{Points, Rng};
+
+fn scene(sets: &[String]) -> Scene {
+    Scene::with_overrides("", sets).unwrap()
+}
+
+/// Runs `sets` with `threads` and returns every per-cell column and the counters.
+fn run(sets: &[String], threads: usize) -> (Vec<Vec<u64>>, u64, u64, u64) {
+    let mut sim = Simulation::new(scene(sets)).unwrap();
+    sim.tissue.set_threads(threads).unwrap();
+    assert_eq!(sim.tissue.threads(), threads);
+    let end = sim.total_steps() + 1;
+    sim.run_until(end, &mut |_: &mut confluent_core::CellsMut<'_>| {})
+        .unwrap();
+    let c = &sim.tissue.cells;
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let cols = vec![
+        bits(&c.x),
+        bits(&c.y),
+        bits(&c.area),
+        bits(&c.perimeter),
+        bits(&c.fx),
+        bits(&c.fy),
+        bits(&sim.motion.theta),
+        bits(&sim.motion.dx),
+    ];
+    let t = &sim.tissue;
+    (cols, t.rebuilds, t.recoveries, sim.counters.flips)
+}
+
+#[test]
+fn split_steps_equal_the_serial_step_bit_for_bit() {
+    let cases: [&[&str]; 4] = [
+        // The default scene from a random start: the capped relaxation mends and
+        // rebuilds inverted triangles, then production flips.
+        &["tissue.cells=3000", "run.relax_steps=150", "run.steps=150"],
+        &[
+            "tissue.cells=2048",
+            "run.relax_steps=100",
+            "run.steps=100",
+            "run.integrator=\"heun\"",
+            "disorder.kind=\"cell\"",
+        ],
+        &[
+            "tissue.cells=1500",
+            "run.relax_steps=60",
+            "run.steps=60",
+            "run.mesh_filter=\"exact\"",
+            "disorder.kind=\"none\"",
+            "tissue.shape_index=3.95",
+        ],
+        // A hot tissue: many flips every step, past the local refresh.
+        &[
+            "tissue.cells=1024",
+            "run.relax_steps=100",
+            "run.steps=200",
+            "tissue.shape_index=4.6",
+            "motility.v0=0.5",
+        ],
+    ];
+    for case in cases {
+        let mut sets: Vec<String> = case.iter().map(|s| s.to_string()).collect();
+        sets.extend(["run.msd_every=10".into(), "run.fit_from_step=0".into()]);
+        let serial = run(&sets, 1);
+        assert!(serial.3 > 0, "{case:?}: the run should flip edges");
+        for threads in [2, 3, 5] {
+            let split = run(&sets, threads);
+            assert_eq!(
+                split.1..=split.3,
+                serial.1..=serial.3,
+                "{case:?}, {threads} threads"
+            );
+            for (k, (a, b)) in split.0.iter().zip(&serial.0).enumerate() {
+                let first = a.iter().zip(b).position(|(a, b)| a != b);
+                assert!(
+                    first.is_none(),
+                    "{case:?}, {threads} threads: column {k} differs at cell {first:?}"
+                );
+            }
+        }
+    }
+}
+
+/// Runs jobs in reverse, with `parts` parts: a split kernel's result may not
+/// depend on the order its parts run in.
+struct Reversed(usize);
+
+impl Parallel for Reversed {
+    fn parts(&self) -> usize {
+        self.0
+    }
+    fn each<J: Send>(&self, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
+        jobs.iter_mut().rev().for_each(f);
+    }
+}
+
+/// The split kernels against the serial ones, for cells numbered along the build's
+/// order and shuffled, with deferred lists that overflow (the serial fallback) and
+/// ones that do not, the parts run in reverse.
+#[test]
+fn split_kernels_equal_the_serial_ones_in_any_order() {
+    let mut rng = Rng::new(11);
+    for (n, shuffled) in [(200, false), (777, true), (4096, false), (4096, true)] {
+        let pts = Points::uniform(n, &mut rng);
+        let (bx, mut x, mut y) = (pts.bx, pts.x, pts.y);
+        if shuffled {
+            // A numbering with no spatial order.
+            let order: Vec<usize> = (0..n).map(|i| (i * 7919) % n).collect();
+            x = order.iter().map(|&i| x[i]).collect();
+            y = order.iter().map(|&i| y[i]).collect();
+        }
+        let sizes = confluent_core::StepSizes::worst_case(n);
+        let mut mesh = Mesh::new(
+            n,
+            vec![[0u32; 3]; sizes.triangles],
+            vec![[0u32; 3]; sizes.triangles],
+            vec![0u32; n],
+        )
+        .unwrap();
+        let b = sizes.build;
+        let (mut p, mut t, mut a, mut s, mut e) = (
+            vec![Default::default(); b.points],
+            vec![[0; 3]; b.triangles],
+            vec![[0; 3]; b.triangles],
+            vec![0; b.stack],
+            vec![(0, 0); b.edges],
+        );
+        let mut ws = BuildWorkspace::new(&mut p, &mut t, &mut a, &mut s, &mut e);
+        mesh.build(&bx, &x, &y, &mut ws).unwrap();
+        let p0: Vec<f64> = (0..n).map(|_| 3.7 + 0.3 * rng.uniform()).collect();
+        let fresh = || Cells {
+            x: x.clone(),
+            y: y.clone(),
+            p0: p0.clone(),
+            area: vec![0.0; n],
+            perimeter: vec![0.0; n],
+            fx: vec![0.0; n],
+            fy: vec![0.0; n],
+        };
+        let moduli = Moduli::default();
+        let mut serial = fresh();
+        let mut sigma = vec![[0.0; 4]; 2 * n];
+        geometry::measure(&mesh, &bx, &mut serial.view_mut(), &mut sigma).unwrap();
+        forces::forces(&mesh, &bx, &moduli, &mut serial.view_mut(), &sigma).unwrap();
+        let split_sizes = SplitSizes::for_cells(n);
+        for deferred in [split_sizes.deferred, 16] {
+            for parts in [2, 3, 4, 7] {
+                let mut first = vec![0u32; split_sizes.first];
+                let mut list = vec![Deferred::default(); deferred];
+                let mut split = Split::new(&mut first, &mut list);
+                let mut cells = fresh();
+                let mut sig = vec![[0.0; 4]; 2 * n];
+                let par = Reversed(parts);
+                geometry::measure_on(
+                    &par,
+                    &mut split,
+                    &mesh,
+                    &bx,
+                    &mut cells.view_mut(),
+                    &mut sig,
+                )
+                .unwrap();
+                forces::forces_on(
+                    &par,
+                    &mut split,
+                    &mesh,
+                    &bx,
+                    &moduli,
+                    &mut cells.view_mut(),
+                    &sig,
+                )
+                .unwrap();
+                let what =
+                    format!("n {n}, shuffled {shuffled}, {parts} parts, {deferred} deferred");
+                assert_eq!(sig, sigma, "{what}");
+                assert_eq!(cells, serial, "{what}");
+            }
+        }
+        // Too short a `first` is refused by name.
+        let (mut first, mut list) = (vec![0u32; n], vec![Deferred::default(); 64]);
+        let e = geometry::measure_on(
+            &Reversed(2),
+            &mut Split::new(&mut first, &mut list),
+            &mesh,
+            &bx,
+            &mut fresh().view_mut(),
+            &mut sigma,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("first triangle"), "{e}");
+    }
+}
