@@ -199,3 +199,103 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
         assert!(e.to_string().contains("first triangle"), "{e}");
     }
 }
+
+/// A serial update through a sized split (a host that mixes serial and split
+/// calls on one workspace) must not mark the split's lowest triangles current
+/// after its flips: the split forces after it equal the serial ones.
+#[test]
+fn a_serial_update_leaves_the_split_scratch_honest() {
+    use confluent_core::parallel::Serial;
+    let mut rng = Rng::new(5);
+    // A perturbed lattice: nearly co-circular quadrilaterals flip under small
+    // moves, and no triangle is thin enough to invert.
+    let pts = Points::hexagonal(40, 50);
+    let (bx, mut x, mut y) = (pts.bx, pts.x, pts.y);
+    let n = x.len();
+    for i in 0..n {
+        (x[i], y[i]) = bx.wrap(
+            x[i] + 0.6 * (rng.uniform() - 0.5),
+            y[i] + 0.6 * (rng.uniform() - 0.5),
+        );
+    }
+    let sizes = confluent_core::StepSizes::worst_case(n);
+    let mut mesh = Mesh::new(
+        n,
+        vec![[0u32; 3]; sizes.triangles],
+        vec![[0u32; 3]; sizes.triangles],
+        vec![0u32; n],
+    )
+    .unwrap();
+    let b = sizes.build;
+    let (mut p, mut t, mut a, mut s, mut e) = (
+        vec![Default::default(); b.points],
+        vec![[0; 3]; b.triangles],
+        vec![[0; 3]; b.triangles],
+        vec![0; b.stack],
+        vec![(0, 0); b.edges],
+    );
+    let mut ws = BuildWorkspace::new(&mut p, &mut t, &mut a, &mut s, &mut e);
+    mesh.build(&bx, &x, &y, &mut ws).unwrap();
+    let sz = SplitSizes::for_cells(n);
+    let (mut first, mut list) = (vec![0u32; sz.first], vec![Deferred::default(); sz.deferred]);
+    let mut split = Split::new(&mut first, &mut list);
+    let par = Reversed(3);
+    let moduli = Moduli::default();
+    let mut sigma = vec![[0.0; 4]; 2 * n];
+    let mut stack = vec![0u32; 3 * n];
+    let mut flips = 0;
+    for round in 0..40 {
+        let mut cells = Cells {
+            x: x.clone(),
+            y: y.clone(),
+            p0: vec![3.8; n],
+            area: vec![0.0; n],
+            perimeter: vec![0.0; n],
+            fx: vec![0.0; n],
+            fy: vec![0.0; n],
+        };
+        // Alternately split and serial updates, each after a small move.
+        let r = if round % 2 == 0 {
+            confluent_core::update::update_on(
+                &par,
+                &mut split,
+                &mut mesh,
+                &bx,
+                &mut cells.view_mut(),
+                &mut sigma,
+                &mut stack,
+            )
+        } else {
+            confluent_core::update::update_on(
+                &Serial,
+                &mut split,
+                &mut mesh,
+                &bx,
+                &mut cells.view_mut(),
+                &mut sigma,
+                &mut stack,
+            )
+        };
+        flips += r.unwrap().flips;
+        let mut serial = cells.clone();
+        forces::forces(&mesh, &bx, &moduli, &mut serial.view_mut(), &sigma).unwrap();
+        forces::forces_on(
+            &par,
+            &mut split,
+            &mesh,
+            &bx,
+            &moduli,
+            &mut cells.view_mut(),
+            &sigma,
+        )
+        .unwrap();
+        assert_eq!(cells, serial, "round {round}");
+        for i in 0..n {
+            (x[i], y[i]) = bx.wrap(
+                x[i] + 0.05 * (rng.uniform() - 0.5),
+                y[i] + 0.05 * (rng.uniform() - 0.5),
+            );
+        }
+    }
+    assert!(flips > 20, "the moves should flip edges: {flips}");
+}

@@ -129,7 +129,9 @@ pub fn refresh_on<P: Parallel, S: ShapeIndex>(
     y: &[f64],
     p0: &mut [f64],
 ) {
-    if par.parts() <= 1 {
+    // Columns of unequal length: the serial refresh zips them, and the step's
+    // kernels report the length.
+    if par.parts() <= 1 || x.len() != p0.len() || y.len() != p0.len() {
         return shape.refresh(x, y, p0);
     }
     let mut jobs = heapless::Vec::<(usize, &mut [f64]), { parallel::MAX_PARTS }>::new();

@@ -17,6 +17,10 @@
 //! stages (the move) split into ranges of cells; the draws of the noise stay in
 //! one stream, serial.
 //!
+//! The split kernels share their output columns as relaxed `AtomicU64`s (plain
+//! loads and stores), so core needs a target with 64-bit atomics and 8-byte
+//! aligned `f64` (x86-64, aarch64).
+//!
 //! [`Split`] is the scratch of a split step: each cell's lowest triangle
 //! (kept up to date through [`crate::mesh::Mesh::edits`]) and the
 //! deferred lists.

@@ -138,9 +138,14 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // The refresh sorts each touched cell's fan, so it can keep the split's lowest
     // triangles current too, if they were before the flips.
     let first = (par.parts() > 1 && split.was_current(n, before)).then(|| split.first_mut(n));
+    let kept = first.is_some();
     let refreshed = !overflow && few && refresh(mesh, bx, x, y, sigma, area, perimeter, first);
     if refreshed {
-        split.set_current(mesh);
+        // Stamped only if kept: a serial update through a sized split must leave
+        // its lowest triangles stale, not marked current.
+        if kept {
+            split.set_current(mesh);
+        }
     } else {
         geometry::measure_on(par, split, mesh, bx, cells, sigma)?;
     }

@@ -30,7 +30,7 @@ const SPIN: Duration = Duration::from_millis(2);
 /// machine with `cores` cores.
 pub fn auto_threads(cells: usize, cores: usize) -> usize {
     if cells >= AUTO_THREADS_FROM {
-        cores.max(1)
+        cores.clamp(1, confluent_core::parallel::MAX_PARTS)
     } else {
         1
     }
@@ -91,7 +91,13 @@ impl Shared {
             let result = catch_unwind(AssertUnwindSafe(|| unsafe { (task.run)(task.ctx, i) }));
             let mut s = self.lock();
             if let Err(p) = result {
-                s.panic.get_or_insert(p);
+                if s.panic.is_none() {
+                    s.panic = Some(p);
+                } else {
+                    // Not dropped here: a payload whose drop panicked would unwind
+                    // past the count below, and the caller would wait forever.
+                    std::mem::forget(p);
+                }
             }
             s.done += 1;
             if s.done == task.count {
@@ -164,16 +170,21 @@ impl Pool {
             finished: Condvar::new(),
             call: AtomicU64::new(0),
         });
-        let mut handles = Vec::new();
+        // Built first, so that the workers started before a failed spawn are
+        // stopped by its drop.
+        let mut workers = Workers {
+            shared,
+            handles: Vec::new(),
+        };
         for i in 1..threads.max(2) {
-            let s = Arc::clone(&shared);
+            let s = Arc::clone(&workers.shared);
             let h = std::thread::Builder::new()
                 .name(format!("confluent-step-{i}"))
                 .spawn(move || worker(s))?;
-            handles.push(h);
+            workers.handles.push(h);
         }
         Ok(Self {
-            workers: Arc::new(Workers { shared, handles }),
+            workers: Arc::new(workers),
             threads: threads.max(2),
         })
     }
@@ -218,6 +229,9 @@ impl Parallel for Pool {
             return;
         }
         let shared = &self.workers.shared;
+        // Read before the jobs are lent: the wait below must not touch the slice
+        // while workers hold its elements.
+        let count = jobs.len();
         let ctx = Ctx {
             jobs: jobs.as_mut_ptr(),
             f,
@@ -230,7 +244,7 @@ impl Parallel for Pool {
             s.task = Some(Task {
                 run: runner(&ctx),
                 ctx: &ctx as *const Ctx<J, _> as *const (),
-                count: jobs.len(),
+                count,
             });
             s.next = 0;
             s.done = 0;
@@ -244,7 +258,7 @@ impl Parallel for Pool {
         // call, so that no worker can claim from `ctx` after this frame is gone.
         let panic = {
             let mut s = shared.lock();
-            while s.done < jobs.len() {
+            while s.done < count {
                 s = shared.finished.wait(s).unwrap_or_else(|e| e.into_inner());
             }
             s.task = None;
