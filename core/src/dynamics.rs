@@ -524,28 +524,38 @@ struct MoveCells<'a> {
     longest: f64x4,
 }
 
-/// The move of `c`'s cells, four at a time (the last block padded): each cell's
-/// arithmetic depends on that cell alone, so any split into ranges gives the same
-/// bits.
+/// The move of a range of cells, four at a time (the last block padded):
+/// the lanes' `ok` and longest squared move.
+// Out of line, each column its own argument: the compiler then knows they do not
+// overlap (inlined, reading them from the job's struct cost 7 more instructions
+// per cell-step, callgrind).
 #[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn move_cells<const CAPPED: bool>(
-    c: &mut MoveCells<'_>,
-    lx: f64,
-    ly: f64,
-    dt: f64,
-    mobility: f64,
-    v0: f64,
-    limit: f64,
-    max_move: f64,
-) {
+#[inline(never)]
+fn move_range<const CAPPED: bool>(
+    x: &mut [f64],
+    y: &mut [f64],
+    ux: &mut [f64],
+    uy: &mut [f64],
+    fx: &[f64],
+    fy: &[f64],
+    theta: &[f64],
+    k: &MoveConstants,
+) -> (f64x4, f64x4) {
+    let MoveConstants {
+        lx,
+        ly,
+        dt,
+        mobility,
+        v0,
+        limit,
+        max_move,
+    } = *k;
     let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
     let (limit2, cap) = (f64x4::splat(limit * limit), f64x4::splat(max_move));
-    // A NaN fails the comparisons too.
-    let mut ok = c.ok;
-    let mut longest = c.longest;
-    let (x, y, ux, uy) = (&mut *c.x, &mut *c.y, &mut *c.ux, &mut *c.uy);
-    let (fx, fy, theta) = (c.fx, c.fy, c.theta);
+    // Lanes all-ones while every move is finite and within the limit; a NaN
+    // fails the comparisons too.
+    let mut ok = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
+    let mut longest = f64x4::ZERO;
     for i in (0..x.len()).step_by(4) {
         let len = (x.len() - i).min(4);
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
@@ -583,8 +593,27 @@ fn move_cells<const CAPPED: bool>(
         store(ux, i, len, load(ux, i, len) + ddx);
         store(uy, i, len, load(uy, i, len) + ddy);
     }
-    c.ok = ok;
-    c.longest = longest;
+    (ok, longest)
+}
+
+/// The move's parameters, shared by its parts.
+#[derive(Clone, Copy)]
+struct MoveConstants {
+    lx: f64,
+    ly: f64,
+    dt: f64,
+    mobility: f64,
+    v0: f64,
+    limit: f64,
+    max_move: f64,
+}
+
+/// The move of `c`'s cells, four at a time (the last block padded): each cell's
+/// arithmetic depends on that cell alone, so any split into ranges gives the same
+/// bits.
+#[inline(always)]
+fn move_cells<const CAPPED: bool>(c: &mut MoveCells<'_>, k: &MoveConstants) {
+    (c.ok, c.longest) = move_range::<CAPPED>(c.x, c.y, c.ux, c.uy, c.fx, c.fy, c.theta, k);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -652,9 +681,16 @@ fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
                 longest: f64x4::ZERO,
             });
         }
-        let run = |c: &mut MoveCells<'_>| {
-            move_cells::<CAPPED>(c, lx, ly, dt, mobility, v0, limit, max_move)
+        let k = MoveConstants {
+            lx,
+            ly,
+            dt,
+            mobility,
+            v0,
+            limit,
+            max_move,
         };
+        let run = |c: &mut MoveCells<'_>| move_cells::<CAPPED>(c, &k);
         if jobs.len() == 1 {
             run(&mut jobs[0]);
         } else {

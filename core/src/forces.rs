@@ -92,10 +92,13 @@ fn force_block<R: Lanes>(
     unit: f64,
     mut add: impl FnMut(u32, f64, f64),
 ) {
-    let sh = load_shape::<R>(tri, bx, x, y, t0);
-    let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
+    // The block's own records, bounds-checked once: its lanes then index them
+    // unchecked.
+    let (tri, adj) = (&tri[t0..t0 + R::N], &adj[t0..t0 + R::N]);
+    let sh = load_shape::<R>(tri, bx, x, y, 0);
+    let v = |l: usize, k: usize| tri[l][k] as usize;
     let twin = |l: usize, m: usize| {
-        let h = adj[t0 + l][m];
+        let h = adj[l][m];
         sigma[(h / 3) as usize][(h % 3) as usize]
     };
     let two_ka = R::splat(2.0 * moduli.area);
@@ -139,9 +142,9 @@ fn force_block<R: Lanes>(
         V2::new(-g1.x, -g1.y),
         V2::new(-g2.x, -g2.y),
     ];
-    for l in 0..R::N {
-        for (k, fk) in f.iter().enumerate() {
-            add(tri[t0 + l][k], fk.x.lane(l), fk.y.lane(l));
+    for (l, cells) in tri.iter().enumerate() {
+        for (&c, fk) in cells.iter().zip(&f) {
+            add(c, fk.x.lane(l), fk.y.lane(l));
         }
     }
 }

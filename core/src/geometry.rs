@@ -192,11 +192,13 @@ fn measure_block<R: Lanes>(
     base: usize,
     mut add: impl FnMut(u32, f64, f64),
 ) {
-    let c = contribution(&load_shape::<R>(tri, bx, x, y, t0), bx);
+    // The block's own records, bounds-checked once (as in the force kernel).
+    let tri = &tri[t0..t0 + R::N];
+    let sigma = &mut sigma[t0 - base..t0 - base + R::N];
+    let c = contribution(&load_shape::<R>(tri, bx, x, y, 0), bx);
     for l in 0..R::N {
-        let t = t0 + l;
-        sigma[t - base] = c.record.map(|r| r.lane(l));
-        for (k, &v) in tri[t].iter().enumerate() {
+        sigma[l] = c.record.map(|r| r.lane(l));
+        for (k, &v) in tri[l].iter().enumerate() {
             add(v, c.dp[k].lane(l), c.da[k].lane(l));
         }
     }
