@@ -601,6 +601,9 @@ fn run(cli: Cli) -> Result<()> {
                     say(&format!("confluent: warning: {w}"));
                 }
             }
+            if let Some(w) = threads.and_then(|t| too_many_threads(t.into())) {
+                say(&w);
+            }
             let opts = RunOptions {
                 out: out.clone(),
                 resume,
@@ -636,6 +639,18 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// A warning when `--threads` asks for more threads than cores: the step's
+/// workers spin between calls, and spinning on a shared core slows it down (3
+/// threads on 2 cores took twice one thread's time).
+fn too_many_threads(threads: usize) -> Option<String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (threads > cores).then(|| {
+        format!(
+            "confluent: warning: --threads {threads} is more than this machine's {cores} cores: the threads will wait on each other; give at most {cores}"
+        )
+    })
+}
+
 /// `confluent bench`: every N's scene is built and checked before the first is
 /// measured, so a bad value fails at once rather than after minutes of measuring.
 fn bench(
@@ -652,6 +667,9 @@ fn bench(
         .find(|s| s.split('=').next().map(str::trim) == Some("tissue.cells"))
     {
         bail!("--set `{s}`: the bench takes N from --cells (e.g. --cells 256,1024)");
+    }
+    if let Some(w) = too_many_threads(threads) {
+        say(&w);
     }
     let opts = crate::bench::BenchOptions {
         steps,
