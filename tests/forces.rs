@@ -177,6 +177,66 @@ fn simd_kernels_match_reference_bit_for_bit() {
     }
 }
 
+/// The f32 kernels (SIMD over eight triangles, split into parts) against their
+/// scalar f32 reference, bit for bit, and against the f64 kernels: areas and
+/// perimeters to a few f32 roundings, forces to a few roundings of their terms.
+#[test]
+fn f32_kernels_match_their_reference_and_f64_to_rounding() {
+    use confluent_core::parallel::{Serial, Split};
+    use confluent_core::{Precision, forces, geometry};
+    let (mut geometry_err, mut force_err) = (0.0f64, 0.0f64);
+    for seed in 400..430 {
+        let n = [64, 65, 67, 256, 1001][seed as usize % 5];
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let f64_cells = t.cells.clone();
+        let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
+        let mut reference = t.cells.clone();
+        let mut sigma_ref = t.sigma.clone();
+        geometry::reference::measure_f32(mesh, bx, &mut reference.view_mut(), &mut sigma_ref)
+            .unwrap();
+        forces::reference::forces_f32(mesh, bx, moduli, &mut reference.view_mut(), &sigma_ref)
+            .unwrap();
+        let mut fast = t.cells.clone();
+        let mut sigma = t.sigma.clone();
+        let (view, none) = (&mut fast.view_mut(), &mut Split::none());
+        geometry::measure_on(&Serial, none, Precision::F32, mesh, bx, view, &mut sigma).unwrap();
+        forces::forces_on(
+            &Serial,
+            none,
+            Precision::F32,
+            mesh,
+            bx,
+            moduli,
+            view,
+            &sigma,
+        )
+        .unwrap();
+        assert_eq!(fast, reference, "seed {seed}");
+        assert_eq!(sigma, sigma_ref, "seed {seed}");
+        // The force scale: the largest force term a cell's triangles add, about
+        // |α| + |β| per unit length of edge.
+        let scale = (0..n)
+            .map(|i| {
+                let da = f64_cells.area[i] - moduli.preferred_area;
+                let dp = f64_cells.perimeter[i] - f64_cells.p0[i] * moduli.preferred_area.sqrt();
+                2.0 * (moduli.area * da.abs() + moduli.perimeter * dp.abs())
+            })
+            .fold(0.0, f64::max);
+        for i in 0..n {
+            let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+            geometry_err = geometry_err
+                .max(rel(fast.area[i], f64_cells.area[i]))
+                .max(rel(fast.perimeter[i], f64_cells.perimeter[i]));
+            let df = (fast.fx[i] - f64_cells.fx[i]).hypot(fast.fy[i] - f64_cells.fy[i]);
+            force_err = force_err.max(df / scale);
+        }
+    }
+    eprintln!("f32 against f64: geometry {geometry_err:.2e}, forces {force_err:.2e} of the scale");
+    assert!(geometry_err < 1e-5, "geometry {geometry_err:.2e}");
+    assert!(force_err < 1e-4, "forces {force_err:.2e}");
+}
+
 #[test]
 fn hexagonal_lattice_is_regular_and_force_free() {
     for (nx, ny) in [(8, 8), (16, 12), (32, 32)] {

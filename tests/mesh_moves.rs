@@ -4,7 +4,7 @@
 
 use confluent::Tissue;
 use confluent_core::step::MeshFilter;
-use confluent_core::{MeshError, Moduli};
+use confluent_core::{MeshError, Moduli, Precision};
 use confluent_suite::{Points, Rng, mesh_triangles, rebuilt};
 
 fn fresh(t: &Tissue) -> Tissue {
@@ -122,7 +122,7 @@ fn filtered_update_equals_exact_repair_and_measure() {
             shift(&mut a, &moves);
             shift(&mut b, &moves);
             flips += a.update().unwrap().flips;
-            b.update_with(MeshFilter::Exact).unwrap();
+            b.update_with(MeshFilter::Exact, Precision::F64).unwrap();
             assert_eq!(a.mesh.triangles(), b.mesh.triangles());
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);
@@ -250,41 +250,63 @@ fn small_systems_repair_to_the_fresh_build() {
 /// The filtered update on small systems: the same mesh and bits as an exact repair
 /// followed by a full measure, including the steps whose moves inverted triangles
 /// and were mended locally (the same patches, in the same order, on both sides).
+/// The f32 kernels' wider error bounds keep the mesh exactly the f64 one's.
 #[test]
 fn small_systems_update_equals_repair_and_measure() {
     let mut rng = Rng::new(26);
     let (mut flips, mut recovered) = (0, 0);
+    let mut worst = 0.0f64;
     for case in 0..40 {
         let n = [32, 48, 64, 64][case % 4];
         let mut a = small_tissue(n, &mut rng);
-        let mut b = fresh(&a);
+        let (mut b, mut c, mut d) = (fresh(&a), fresh(&a), fresh(&a));
         for _ in 0..60 {
             let amp = [0.01, 0.05, 0.2][case % 3];
             let moves: Vec<(f64, f64)> = (0..a.len())
                 .map(|_| (amp * rng.normal(), amp * rng.normal()))
                 .collect();
-            shift(&mut a, &moves);
-            shift(&mut b, &moves);
-            let (ra, rb) = (a.update(), b.update_with(MeshFilter::Exact));
+            for t in [&mut a, &mut b, &mut c, &mut d] {
+                shift(t, &moves);
+            }
+            let (ra, rb) = (a.update(), b.update_with(MeshFilter::Exact, Precision::F64));
+            let rc = c.update_with(MeshFilter::Certified, Precision::F32);
+            let rd = d.update_with(MeshFilter::Exact, Precision::F32);
             match (ra, rb) {
                 (Ok(r), Ok(_)) => {
                     flips += r.flips;
                     recovered += r.recovered;
+                    rc.unwrap();
+                    rd.unwrap();
                 }
-                (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => break,
+                (Err(MeshError::EdgeTooLong { .. }), Err(MeshError::EdgeTooLong { .. })) => {
+                    assert!(matches!(rc, Err(MeshError::EdgeTooLong { .. })), "{rc:?}");
+                    break;
+                }
                 (ra, rb) => panic!("case {case}: update {ra:?}, repair {rb:?}"),
             }
             assert_eq!(a.mesh.triangles(), b.mesh.triangles(), "case {case}");
             assert_eq!(a.cells.area, b.cells.area);
             assert_eq!(a.cells.perimeter, b.cells.perimeter);
             assert_eq!(a.sigma, b.sigma);
+            assert_eq!(mesh_triangles(&a), mesh_triangles(&c), "case {case}, f32");
+            assert_eq!(c.mesh.triangles(), d.mesh.triangles(), "case {case}, f32");
+            assert_eq!(c.cells.area, d.cells.area);
+            assert_eq!(c.cells.perimeter, d.cells.perimeter);
+            assert_eq!(c.sigma, d.sigma);
+            for i in 0..a.len() {
+                let e = (c.cells.area[i] - a.cells.area[i]).abs() / a.cells.area[i];
+                worst = worst.max(e);
+            }
         }
     }
-    eprintln!("flips {flips}, patches recovered {recovered}");
+    eprintln!("flips {flips}, patches recovered {recovered}, f32 area error {worst:.2e}");
     assert!(
         flips > 2000 && recovered > 20,
         "flips {flips}, recovered {recovered}"
     );
+    // Random moves of up to 0.2 spacings make thin triangles, whose σ = ℓ dot / D
+    // amplify the f32 roundings (2e-5 seen, against 1e-7 for round cells).
+    assert!(worst < 1e-4, "f32 areas off by {worst:.2e} (relative)");
 }
 
 /// Asserts that `t` has the mesh of a fresh build for its positions and, to
@@ -334,7 +356,7 @@ fn inverted_patches_recover_to_the_fresh_build() {
                 }
             }
             shift(&mut t, &moves);
-            let r = t.update_with(filter).unwrap();
+            let r = t.update_with(filter, Precision::F64).unwrap();
             patches += r.recovered;
             let count = if together { &mut shifted } else { &mut lone };
             count.0 += u32::from(r.rebuilt || r.recovered > 0);

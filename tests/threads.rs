@@ -1,12 +1,12 @@
 //! A step split over threads gives the one-thread step's bits: every position,
 //! area and force after random starts (inverted triangles mended and rebuilt),
-//! relaxation, flips, both integrators and both mesh filters.
+//! relaxation, flips, both integrators, both mesh filters and both precisions.
 
 use confluent::config::Scene;
 use confluent::simulation::Simulation;
 use confluent_core::mesh::{BuildWorkspace, Mesh};
-use confluent_core::parallel::{Deferred, Parallel, Split, SplitSizes};
-use confluent_core::{Cells, Moduli, forces, geometry};
+use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
+use confluent_core::{Cells, Moduli, Precision, forces, geometry};
 use confluent_suite::{Points, Rng};
 
 fn scene(sets: &[String]) -> Scene {
@@ -49,6 +49,7 @@ fn split_steps_equal_the_serial_step_bit_for_bit() {
             "run.steps=100",
             "run.integrator=\"heun\"",
             "disorder.kind=\"cell\"",
+            "run.precision=\"f32\"",
         ],
         &[
             "tissue.cells=1500",
@@ -147,49 +148,76 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
             fy: vec![0.0; n],
         };
         let moduli = Moduli::default();
-        let mut serial = fresh();
-        let mut sigma = vec![[0.0; 4]; 2 * n];
-        geometry::measure(&mesh, &bx, &mut serial.view_mut(), &mut sigma).unwrap();
-        forces::forces(&mesh, &bx, &moduli, &mut serial.view_mut(), &sigma).unwrap();
-        let split_sizes = SplitSizes::for_cells(n);
-        for deferred in [split_sizes.deferred, 16] {
-            for parts in [2, 3, 4, 7] {
-                let mut first = vec![0u32; split_sizes.first];
-                let mut list = vec![Deferred::default(); deferred];
-                let mut split = Split::new(&mut first, &mut list);
-                let mut cells = fresh();
-                let mut sig = vec![[0.0; 4]; 2 * n];
-                let par = Reversed(parts);
-                geometry::measure_on(
-                    &par,
-                    &mut split,
-                    &mesh,
-                    &bx,
-                    &mut cells.view_mut(),
-                    &mut sig,
-                )
-                .unwrap();
-                forces::forces_on(
-                    &par,
-                    &mut split,
-                    &mesh,
-                    &bx,
-                    &moduli,
-                    &mut cells.view_mut(),
-                    &sig,
-                )
-                .unwrap();
-                let what =
-                    format!("n {n}, shuffled {shuffled}, {parts} parts, {deferred} deferred");
-                assert_eq!(sig, sigma, "{what}");
-                assert_eq!(cells, serial, "{what}");
+        for precision in [Precision::F64, Precision::F32] {
+            let mut serial = fresh();
+            let mut sigma = vec![[0.0; 4]; 2 * n];
+            let none = &mut Split::none();
+            geometry::measure_on(
+                &Serial,
+                none,
+                precision,
+                &mesh,
+                &bx,
+                &mut serial.view_mut(),
+                &mut sigma,
+            )
+            .unwrap();
+            forces::forces_on(
+                &Serial,
+                none,
+                precision,
+                &mesh,
+                &bx,
+                &moduli,
+                &mut serial.view_mut(),
+                &sigma,
+            )
+            .unwrap();
+            let split_sizes = SplitSizes::for_cells(n);
+            for deferred in [split_sizes.deferred, 16] {
+                for parts in [2, 3, 4, 7] {
+                    let mut first = vec![0u32; split_sizes.first];
+                    let mut list = vec![Deferred::default(); deferred];
+                    let mut split = Split::new(&mut first, &mut list);
+                    let mut cells = fresh();
+                    let mut sig = vec![[0.0; 4]; 2 * n];
+                    let par = Reversed(parts);
+                    geometry::measure_on(
+                        &par,
+                        &mut split,
+                        precision,
+                        &mesh,
+                        &bx,
+                        &mut cells.view_mut(),
+                        &mut sig,
+                    )
+                    .unwrap();
+                    forces::forces_on(
+                        &par,
+                        &mut split,
+                        precision,
+                        &mesh,
+                        &bx,
+                        &moduli,
+                        &mut cells.view_mut(),
+                        &sig,
+                    )
+                    .unwrap();
+                    let what = format!(
+                        "{precision:?}, n {n}, shuffled {shuffled}, {parts} parts, {deferred} deferred"
+                    );
+                    assert_eq!(sig, sigma, "{what}");
+                    assert_eq!(cells, serial, "{what}");
+                }
             }
         }
         // Too short a `first` is refused by name.
         let (mut first, mut list) = (vec![0u32; n], vec![Deferred::default(); 64]);
+        let mut sigma = vec![[0.0; 4]; 2 * n];
         let e = geometry::measure_on(
             &Reversed(2),
             &mut Split::new(&mut first, &mut list),
+            Precision::F64,
             &mesh,
             &bx,
             &mut fresh().view_mut(),
@@ -205,7 +233,6 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
 /// after its flips: the split forces after it equal the serial ones.
 #[test]
 fn a_serial_update_leaves_the_split_scratch_honest() {
-    use confluent_core::parallel::Serial;
     let mut rng = Rng::new(5);
     // A perturbed lattice: nearly co-circular quadrilaterals flip under small
     // moves, and no triangle is thin enough to invert.
@@ -259,6 +286,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             confluent_core::update::update_on(
                 &par,
                 &mut split,
+                Precision::F64,
                 &mut mesh,
                 &bx,
                 &mut cells.view_mut(),
@@ -269,6 +297,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             confluent_core::update::update_on(
                 &Serial,
                 &mut split,
+                Precision::F64,
                 &mut mesh,
                 &bx,
                 &mut cells.view_mut(),
@@ -282,6 +311,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
         forces::forces_on(
             &par,
             &mut split,
+            Precision::F64,
             &mesh,
             &bx,
             &moduli,

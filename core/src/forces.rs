@@ -21,13 +21,13 @@
 
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
-use crate::geometry::{check, load_shape};
+use crate::geometry::{Precision, check, load_shape};
 use crate::lanes::{Lanes, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
-use wide::f64x4;
+use wide::{f32x8, f64x4};
 
 /// Elastic moduli of the SPV energy.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,9 +142,10 @@ fn force_block<R: Lanes>(
         V2::new(-g1.x, -g1.y),
         V2::new(-g2.x, -g2.y),
     ];
+    let f = f.map(|fk| (fk.x.widen(), fk.y.widen()));
     for (l, cells) in tri.iter().enumerate() {
         for (&c, fk) in cells.iter().zip(&f) {
-            add(c, fk.x.lane(l), fk.y.lane(l));
+            add(c, fk.0[l], fk.1[l]);
         }
     }
 }
@@ -182,7 +183,7 @@ fn force_range<R: Lanes>(
         );
     }
     for t in full..range.end {
-        force_block::<f64>(
+        force_block::<R::Scalar>(
             tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
         );
     }
@@ -241,8 +242,30 @@ fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64]
 
 /// [`forces`] split into `par.parts()` ranges of triangles run at once, with the
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
-/// share of `split`'s deferred list overflows.
+/// share of `split`'s deferred list overflows. `precision` picks the kernel's
+/// arithmetic: [`Precision::F64`] is [`forces`].
+#[allow(clippy::too_many_arguments)]
 pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
+    precision: Precision,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    moduli: &Moduli,
+    cells: &mut CellsMut<'_>,
+    sigma: &[[f64; 4]],
+) -> Result<(), MeshError> {
+    match precision {
+        Precision::F64 => {
+            forces_split::<f64x4, P, T, C>(par, split, mesh, bx, moduli, cells, sigma)
+        }
+        Precision::F32 => {
+            forces_split::<f32x8, P, T, C>(par, split, mesh, bx, moduli, cells, sigma)
+        }
+    }
+}
+
+fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     split: &mut Split<'_>,
     mesh: &Mesh<T, C>,
@@ -252,7 +275,7 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
-        return forces(mesh, bx, moduli, cells, sigma);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
     }
     check(mesh, cells, sigma)?;
     let (first, deferred) = split.scratch(mesh)?;
@@ -266,14 +289,14 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let (cx, cy) = (Column::new(fx), Column::new(fy));
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
-            force_range::<f64x4>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
+            force_range::<R>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
                 job.add(first, &cx, &cy, c, x, y)
             });
         });
     }
     if !parallel::finish(&jobs, fx, fy) {
         drop(jobs);
-        return forces(mesh, bx, moduli, cells, sigma);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
     }
     Ok(())
 }
@@ -307,5 +330,17 @@ pub mod reference {
         sigma: &[[f64; 4]],
     ) -> Result<(), MeshError> {
         forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma)
+    }
+
+    /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
+    /// kernel ([`super::forces_on`]), bit for bit.
+    pub fn forces_f32<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        mesh: &Mesh<T, C>,
+        bx: &PeriodicBox,
+        moduli: &Moduli,
+        cells: &mut CellsMut<'_>,
+        sigma: &[[f64; 4]],
+    ) -> Result<(), MeshError> {
+        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma)
     }
 }

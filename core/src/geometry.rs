@@ -33,7 +33,23 @@ use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
-use wide::f64x4;
+use wide::{f32x8, f64x4};
+
+/// The arithmetic of the geometry and force kernels.
+///
+/// Positions, the exact predicates and every per-cell sum stay f64 at either
+/// precision; only each triangle's own terms change.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// f64 throughout, four triangles per SIMD call: the reference.
+    #[default]
+    F64,
+    /// f32 edge vectors (taken in f64 from each triangle's first vertex, then
+    /// rounded), geometry and forces, eight triangles per SIMD call. The filter's
+    /// error bounds grow to match, so the mesh stays exactly Delaunay; areas,
+    /// perimeters and forces carry relative errors of about `1e-7`.
+    F32,
+}
 
 /// Shape of one triangle (or four) from its edge vectors `a = r1 - r0`, `b = r2 - r0`.
 #[derive(Clone, Copy)]
@@ -117,9 +133,21 @@ fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
     let l = bx.lx().max(bx.ly());
     let m = s.len[0].max(s.len[1]).max(s.len[2]);
     let q = m * m * s.inv_d;
-    let bound = R::splat(512.0 * eps * l) * q * (R::splat(1.0) + R::splat(2.0) * q);
+    // f32 lanes round each edge vector coordinate once more (by `ε₃₂ M / 2` at
+    // most), which moves σ by `2 ε₃₂ M q (1 + 2q)` and `D` by `4 ε₃₂ M²`; the
+    // formula's own f32 roundings add under `3 ε₃₂ M q (1 + 2q)` and `2 ε₃₂ M²`.
+    // `64 ε₃₂ M` covers both over ten times. (512 would be as safe and certify
+    // eight times fewer edges: `f32_slack_covers_its_roundings`.)
+    let (scale, flat) = if R::ROUNDING > 0.0 {
+        let e = R::splat(512.0 * eps * l) + R::splat(64.0 * R::ROUNDING) * m;
+        let f = R::splat(256.0 * eps * l) + R::splat(64.0 * R::ROUNDING) * m;
+        (e, f)
+    } else {
+        (R::splat(512.0 * eps * l), R::splat(256.0 * eps * l))
+    };
+    let bound = scale * q * (R::splat(1.0) + R::splat(2.0) * q);
     let inf = R::splat(f64::INFINITY);
-    let bound = s.d.select_gt(R::splat(256.0 * eps * l) * m, bound, inf);
+    let bound = s.d.select_gt(flat * m, bound, inf);
     let (a, b) = (s.a, s.b);
     let span_x = a.x.abs().max(b.x.abs()).max((b.x - a.x).abs());
     let span_y = a.y.abs().max(b.y.abs()).max((b.y - a.y).abs());
@@ -159,22 +187,11 @@ pub(crate) fn load_shape<R: Lanes>(
     t0: usize,
 ) -> Shape<R> {
     let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
-    let (hx, hy) = (0.5 * bx.lx(), 0.5 * bx.ly());
-    let x0 = R::gather(|l| x[v(l, 0)]);
-    let y0 = R::gather(|l| y[v(l, 0)]);
-    let x1 = R::gather(|l| x[v(l, 1)]);
-    let y1 = R::gather(|l| y[v(l, 1)]);
-    let x2 = R::gather(|l| x[v(l, 2)]);
-    let y2 = R::gather(|l| y[v(l, 2)]);
-    let a = V2::new(
-        (x1 - x0).min_image(bx.lx(), hx),
-        (y1 - y0).min_image(bx.ly(), hy),
-    );
-    let b = V2::new(
-        (x2 - x0).min_image(bx.lx(), hx),
-        (y2 - y0).min_image(bx.ly(), hy),
-    );
-    shape(a, b)
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let (hx, hy) = (0.5 * lx, 0.5 * ly);
+    let dx = |k: usize| R::difference(|l| x[v(l, k)], |l| x[v(l, 0)], lx, hx);
+    let dy = |k: usize| R::difference(|l| y[v(l, k)], |l| y[v(l, 0)], ly, hy);
+    shape(V2::new(dx(1), dy(1)), V2::new(dx(2), dy(2)))
 }
 
 /// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
@@ -196,10 +213,15 @@ fn measure_block<R: Lanes>(
     let tri = &tri[t0..t0 + R::N];
     let sigma = &mut sigma[t0 - base..t0 - base + R::N];
     let c = contribution(&load_shape::<R>(tri, bx, x, y, 0), bx);
+    let (record, dp, da) = (
+        c.record.map(R::widen),
+        c.dp.map(R::widen),
+        c.da.map(R::widen),
+    );
     for l in 0..R::N {
-        sigma[l] = c.record.map(|r| r.lane(l));
+        sigma[l] = record.map(|r| r[l]);
         for (k, &v) in tri[l].iter().enumerate() {
-            add(v, c.dp[k].lane(l), c.da[k].lane(l));
+            add(v, dp[k][l], da[k][l]);
         }
     }
 }
@@ -223,7 +245,7 @@ fn measure_range<R: Lanes>(
         measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add);
     }
     for t in full..range.end {
-        measure_block::<f64>(tri, bx, x, y, t, sigma, base, &mut add);
+        measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add);
     }
 }
 
@@ -254,8 +276,24 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
-/// share of `split`'s deferred list overflows.
+/// share of `split`'s deferred list overflows. `precision` picks the kernels'
+/// arithmetic: [`Precision::F64`] is [`measure`].
 pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
+    precision: Precision,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    sigma: &mut [[f64; 4]],
+) -> Result<(), MeshError> {
+    match precision {
+        Precision::F64 => measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma),
+        Precision::F32 => measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma),
+    }
+}
+
+fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     split: &mut Split<'_>,
     mesh: &Mesh<T, C>,
@@ -264,7 +302,7 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
-        return measure(mesh, bx, cells, sigma);
+        return measure_with::<R, T, C>(mesh, bx, cells, sigma);
     }
     check(mesh, cells, sigma)?;
     let (first, deferred) = split.scratch(mesh)?;
@@ -291,7 +329,7 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
-            measure_range::<f64x4>(tri, bx, x, y, range, sig, |v, dp, da| {
+            measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| {
                 job.add(first, &pc, &ac, v, dp, da)
             });
             job.extra = sig;
@@ -299,7 +337,7 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
-        return measure(mesh, bx, cells, sigma);
+        return measure_with::<R, T, C>(mesh, bx, cells, sigma);
     }
     Ok(())
 }
@@ -356,6 +394,17 @@ pub mod reference {
     ) -> Result<(), MeshError> {
         measure_with::<f64, T, C>(mesh, bx, cells, sigma)
     }
+
+    /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
+    /// kernels ([`super::measure_on`]), bit for bit.
+    pub fn measure_f32<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        mesh: &Mesh<T, C>,
+        bx: &PeriodicBox,
+        cells: &mut CellsMut<'_>,
+        sigma: &mut [[f64; 4]],
+    ) -> Result<(), MeshError> {
+        measure_with::<f32, T, C>(mesh, bx, cells, sigma)
+    }
 }
 
 #[cfg(test)]
@@ -383,15 +432,30 @@ mod tests {
     #[test]
     fn slack_covers_rounding_across_the_boundary() {
         for l in [32.0, (1u64 << 20) as f64] {
-            let (certified, wrong) = certify_near_circles(l, 20000);
+            let (certified, wrong) = certify_near_circles::<f64>(l, 20000, -3.0);
             assert_eq!(wrong, 0, "L = {l}: certified {certified}");
             // Above the slack: from eta ~ 1e-11 at L = 32, ~ 1e-6 at 2^20.
             assert!(certified > 2500, "L = {l}: certified {certified}");
         }
     }
 
-    /// Certifications by the filter, and wrong ones, over `trials` quadrilaterals.
-    fn certify_near_circles(l: f64, trials: usize) -> (usize, usize) {
+    /// The same for the f32 kernels, whose roundings (`ε₃₂ M`, far above `ε L`
+    /// at both sizes) the slack must cover too; the vector lanes give the scalar
+    /// lanes' records bit for bit.
+    #[test]
+    fn f32_slack_covers_its_roundings() {
+        for l in [32.0, (1u64 << 20) as f64] {
+            let (certified, wrong) = certify_near_circles::<f32>(l, 20000, -1.0);
+            assert_eq!(wrong, 0, "L = {l}: certified {certified}");
+            // Above the slack: from eta ~ 1e-4.
+            assert!(certified > 2500, "L = {l}: certified {certified}");
+        }
+    }
+
+    /// Certifications by the filter, and wrong ones, over `trials` quadrilaterals
+    /// whose fourth corner is off the circle by up to `10^top` (log-uniform from
+    /// `10^(top - 9)`).
+    fn certify_near_circles<R: Lanes>(l: f64, trials: usize, top: f64) -> (usize, usize) {
         let bx = PeriodicBox::new(l, l).unwrap();
         let mut rng = Lcg(7);
         let (mut certified, mut wrong) = (0, 0);
@@ -409,7 +473,7 @@ mod tests {
                 rng.uniform() - 0.5,
                 0.5 + rng.uniform(),
             );
-            let eta = (2.0 * rng.uniform() - 1.0) * 10f64.powf(-12.0 + 9.0 * rng.uniform());
+            let eta = (2.0 * rng.uniform() - 1.0) * 10f64.powf(top - 9.0 + 9.0 * rng.uniform());
             let mut corner = [(0.0, 0.0); 4];
             for (k, g) in gaps.iter().enumerate() {
                 let radius = if k == 1 { r * (1.0 + eta) } else { r };
@@ -432,8 +496,11 @@ mod tests {
                 y[cell[k] as usize] = p.1.rem_euclid(l);
             }
             let tri = [[a, b, c], [b, a, d]];
-            let rt = contribution(&load_shape::<f64>(&tri, &bx, &x, &y, 0), &bx).record;
-            let ru = contribution(&load_shape::<f64>(&tri, &bx, &x, &y, 1), &bx).record;
+            let record = |t: usize| {
+                let r = contribution(&load_shape::<R>(&tri, &bx, &x, &y, t), &bx).record;
+                r.map(|v| v.widen()[0])
+            };
+            let (rt, ru) = (record(0), record(1));
             if rt[0] + ru[0] > rt[3] + ru[3] {
                 certified += 1;
                 if edge_flips(&bx, &x, &y, [a, b, c, d]) {

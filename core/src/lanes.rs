@@ -1,26 +1,29 @@
 //! One arithmetic vocabulary for scalar and SIMD kernels.
 //!
 //! Every per-triangle kernel is written once, generic over [`Real`], and instantiated
-//! for `f64` (the scalar reference) and `wide::f64x4` (four triangles per call). Both
-//! evaluate the same expression tree with correctly rounded operations and no fused
-//! multiply-add, so the SIMD path reproduces the reference bit for bit; the tests
-//! check that.
+//! for `f64` (the scalar reference) and `wide::f64x4` (four triangles per call), and
+//! for `f32` and `wide::f32x8` (eight), the f32 kernels of [`crate::Precision::F32`].
+//! Each pair evaluates the same expression tree with correctly rounded operations and
+//! no fused multiply-add, so the SIMD path reproduces its scalar reference bit for
+//! bit; the tests check that. Positions are always f64: an f32 kernel rounds each
+//! triangle's edge vectors, taken in f64 from its first vertex, and nothing before.
 
 use core::ops::{Add, Mul, Neg, Sub};
-use wide::f64x4;
+use wide::{f32x4, f32x8, f64x2, f64x4};
 
 /// A float or a vector of floats.
 pub trait Real:
     Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
 {
-    /// Every lane set to `v`.
+    /// The unit roundoff of the lanes' arithmetic beyond f64's: 0 for f64, and
+    /// `f32::EPSILON` for f32 (the error bounds of [`crate::geometry`] add it).
+    const ROUNDING: f64;
+    /// Every lane set to `v` (rounded to the lanes' precision).
     fn splat(v: f64) -> Self;
     /// Lane-wise square root, correctly rounded.
     fn sqrt(self) -> Self;
     /// Lane-wise reciprocal `1 / self`, correctly rounded.
     fn recip(self) -> Self;
-    /// The periodic shift of [`crate::PeriodicBox::min_image`], lane-wise.
-    fn min_image(self, l: f64, half: f64) -> Self;
     /// Lane-wise `if self > o { self } else { o }`.
     fn max(self, o: Self) -> Self;
     /// Lane-wise absolute value.
@@ -30,6 +33,7 @@ pub trait Real:
 }
 
 impl Real for f64 {
+    const ROUNDING: f64 = 0.0;
     #[inline(always)]
     fn splat(v: f64) -> Self {
         v
@@ -39,21 +43,11 @@ impl Real for f64 {
     // correctly rounded: the same bits.
     #[inline(always)]
     fn sqrt(self) -> Self {
-        wide::f64x2::splat(self).sqrt().as_array()[0]
+        f64x2::splat(self).sqrt().as_array()[0]
     }
     #[inline(always)]
     fn recip(self) -> Self {
         1.0 / self
-    }
-    #[inline(always)]
-    fn min_image(self, l: f64, half: f64) -> Self {
-        if self > half {
-            self - l
-        } else if self < -half {
-            self + l
-        } else {
-            self
-        }
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {
@@ -70,6 +64,7 @@ impl Real for f64 {
 }
 
 impl Real for f64x4 {
+    const ROUNDING: f64 = 0.0;
     #[inline(always)]
     fn splat(v: f64) -> Self {
         f64x4::splat(v)
@@ -81,13 +76,6 @@ impl Real for f64x4 {
     #[inline(always)]
     fn recip(self) -> Self {
         f64x4::ONE / self
-    }
-    #[inline(always)]
-    fn min_image(self, l: f64, half: f64) -> Self {
-        let hi = self.simd_gt(f64x4::splat(half));
-        let lo = self.simd_lt(f64x4::splat(-half));
-        let l = f64x4::splat(l);
-        hi.select(self - l, lo.select(self + l, self))
     }
     #[inline(always)]
     fn max(self, o: Self) -> Self {
@@ -103,34 +91,227 @@ impl Real for f64x4 {
     }
 }
 
+impl Real for f32 {
+    const ROUNDING: f64 = f32::EPSILON as f64;
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v as f32
+    }
+    // Through wide, as f64's: the same correctly rounded bits as the vector lanes.
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32x4::splat(self).sqrt().as_array()[0]
+    }
+    #[inline(always)]
+    fn recip(self) -> Self {
+        1.0 / self
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        if self > o { self } else { o }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
+        if self > limit { above } else { otherwise }
+    }
+}
+
+impl Real for f32x8 {
+    const ROUNDING: f64 = f32::EPSILON as f64;
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        f32x8::splat(v as f32)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32x8::sqrt(self)
+    }
+    // A division, not `f32x8::recip`: that is an approximation (`rcpps`).
+    #[inline(always)]
+    fn recip(self) -> Self {
+        f32x8::ONE / self
+    }
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        self.simd_gt(o).select(self, o)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32x8::abs(self)
+    }
+    #[inline(always)]
+    fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
+        self.simd_gt(limit).select(above, otherwise)
+    }
+}
+
+/// The periodic shift of [`crate::PeriodicBox::min_image`], on f64.
+#[inline(always)]
+fn min_image(d: f64, l: f64, half: f64) -> f64 {
+    if d > half {
+        d - l
+    } else if d < -half {
+        d + l
+    } else {
+        d
+    }
+}
+
+/// [`min_image`] on four lanes.
+#[inline(always)]
+fn min_image4(d: f64x4, l: f64, half: f64) -> f64x4 {
+    let hi = d.simd_gt(f64x4::splat(half));
+    let lo = d.simd_lt(f64x4::splat(-half));
+    let l = f64x4::splat(l);
+    hi.select(d - l, lo.select(d + l, d))
+}
+
+/// Eight f64 rounded to f32, in two vector conversions.
+#[inline(always)]
+fn narrow(lo: [f64; 4], hi: [f64; 4]) -> f32x8 {
+    f32x8::new([
+        lo[0] as f32,
+        lo[1] as f32,
+        lo[2] as f32,
+        lo[3] as f32,
+        hi[0] as f32,
+        hi[1] as f32,
+        hi[2] as f32,
+        hi[3] as f32,
+    ])
+}
+
 /// A number type that can be loaded from and stored to `N` scalar lanes.
 pub(crate) trait Lanes: Real {
     const N: usize;
+    /// The one-lane type of the same arithmetic, for a range's tail.
+    type Scalar: Lanes<Scalar = Self::Scalar>;
+    /// The lanes as f64, indexed by lane.
+    type Wide: Copy + core::ops::Index<usize, Output = f64>;
     fn gather(f: impl Fn(usize) -> f64) -> Self;
-    fn lane(self, i: usize) -> f64;
+    /// Every lane as f64, at once (for f32, two vector conversions rather than
+    /// one per lane).
+    fn widen(self) -> Self::Wide;
+    /// `to - from` per lane, shifted to its minimum image in f64, then rounded to
+    /// the lanes' precision.
+    fn difference(
+        to: impl Fn(usize) -> f64,
+        from: impl Fn(usize) -> f64,
+        l: f64,
+        half: f64,
+    ) -> Self;
 }
 
 impl Lanes for f64 {
     const N: usize = 1;
+    type Scalar = f64;
+    type Wide = [f64; 1];
     #[inline(always)]
     fn gather(f: impl Fn(usize) -> f64) -> Self {
         f(0)
     }
     #[inline(always)]
-    fn lane(self, _: usize) -> f64 {
-        self
+    fn widen(self) -> [f64; 1] {
+        [self]
+    }
+    #[inline(always)]
+    fn difference(
+        to: impl Fn(usize) -> f64,
+        from: impl Fn(usize) -> f64,
+        l: f64,
+        half: f64,
+    ) -> Self {
+        min_image(to(0) - from(0), l, half)
     }
 }
 
 impl Lanes for f64x4 {
     const N: usize = 4;
+    type Scalar = f64;
+    type Wide = [f64; 4];
     #[inline(always)]
     fn gather(f: impl Fn(usize) -> f64) -> Self {
         f64x4::new([f(0), f(1), f(2), f(3)])
     }
     #[inline(always)]
-    fn lane(self, i: usize) -> f64 {
-        self.as_array()[i]
+    fn widen(self) -> [f64; 4] {
+        self.to_array()
+    }
+    #[inline(always)]
+    fn difference(
+        to: impl Fn(usize) -> f64,
+        from: impl Fn(usize) -> f64,
+        l: f64,
+        half: f64,
+    ) -> Self {
+        min_image4(Self::gather(to) - Self::gather(from), l, half)
+    }
+}
+
+impl Lanes for f32 {
+    const N: usize = 1;
+    type Scalar = f32;
+    type Wide = [f64; 1];
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        f(0) as f32
+    }
+    #[inline(always)]
+    fn widen(self) -> [f64; 1] {
+        [self as f64]
+    }
+    #[inline(always)]
+    fn difference(
+        to: impl Fn(usize) -> f64,
+        from: impl Fn(usize) -> f64,
+        l: f64,
+        half: f64,
+    ) -> Self {
+        min_image(to(0) - from(0), l, half) as f32
+    }
+}
+
+impl Lanes for f32x8 {
+    const N: usize = 8;
+    type Scalar = f32;
+    type Wide = [f64; 8];
+    #[inline(always)]
+    fn gather(f: impl Fn(usize) -> f64) -> Self {
+        narrow([f(0), f(1), f(2), f(3)], [f(4), f(5), f(6), f(7)])
+    }
+    #[inline(always)]
+    fn widen(self) -> [f64; 8] {
+        let a = self.to_array();
+        [
+            a[0] as f64,
+            a[1] as f64,
+            a[2] as f64,
+            a[3] as f64,
+            a[4] as f64,
+            a[5] as f64,
+            a[6] as f64,
+            a[7] as f64,
+        ]
+    }
+    // In two f64 halves, as f64x4's, rounded only at the end. Written out: as a
+    // closure the halves were not inlined (perf: 30% of the f32 step).
+    #[inline(always)]
+    fn difference(
+        to: impl Fn(usize) -> f64,
+        from: impl Fn(usize) -> f64,
+        l: f64,
+        half: f64,
+    ) -> Self {
+        let lo = f64x4::new([to(0), to(1), to(2), to(3)])
+            - f64x4::new([from(0), from(1), from(2), from(3)]);
+        let hi = f64x4::new([to(4), to(5), to(6), to(7)])
+            - f64x4::new([from(4), from(5), from(6), from(7)]);
+        let (lo, hi) = (min_image4(lo, l, half), min_image4(hi, l, half));
+        narrow(lo.to_array(), hi.to_array())
     }
 }
 

@@ -15,7 +15,8 @@
 //! [`Dynamics::integrator`] picks Euler-Maruyama or stochastic Heun ([`Integrator`]:
 //! Heun evaluates the forces a second time, at the predicted positions, and the
 //! hook sees which evaluation it is in, [`Stage`]); [`Stepper::with_mesh_filter`]
-//! the certified or the all-exact mesh update ([`MeshFilter`]: the same bits).
+//! the certified or the all-exact mesh update ([`MeshFilter`]: the same bits), and
+//! [`Stepper::with_precision`] the kernels' arithmetic ([`Precision`]: f64 or f32).
 //! [`StepSizes`] gives every buffer's length (`const`, for static arrays);
 //! [`Workspace`] holds the step's scratch. The effects are types, so a step is
 //! compiled for exactly the effects a scene has:
@@ -111,6 +112,7 @@ pub mod update;
 pub use cells::{Cells, CellsMut, CellsRef};
 pub use error::{LengthError, MeshError};
 pub use forces::Moduli;
+pub use geometry::Precision;
 pub use periodic::{BoxError, PeriodicBox};
 pub use step::{
     Dynamics, Integrator, MeshFilter, Stage, StepError, StepReport, StepSizes, Stepper, Workspace,

@@ -21,7 +21,7 @@ use crate::dynamics::{
 };
 use crate::error::MeshError;
 use crate::forces::{self, Moduli};
-use crate::geometry;
+use crate::geometry::{self, Precision};
 use crate::mesh::{Buffer, BuildSizes, BuildWorkspace, Mesh, MeshLayout};
 use crate::parallel::{Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
@@ -281,6 +281,7 @@ pub struct Stepper<S, A> {
     activity: A,
     mechanics: bool,
     filter: MeshFilter,
+    precision: Precision,
 }
 
 impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
@@ -295,12 +296,18 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             activity,
             mechanics: moduli.area != 0.0 || moduli.perimeter != 0.0,
             filter: MeshFilter::Certified,
+            precision: Precision::F64,
         }
     }
 
     /// The same step with another mesh filter.
     pub fn with_mesh_filter(self, filter: MeshFilter) -> Self {
         Self { filter, ..self }
+    }
+
+    /// The same step with the geometry and force kernels in another precision.
+    pub fn with_precision(self, precision: Precision) -> Self {
+        Self { precision, ..self }
     }
 
     /// The same step with another longest move (see [`Dynamics::max_move`]).
@@ -338,6 +345,11 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         self.filter
     }
 
+    /// The kernels' precision.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
     /// The energy of the geometry last measured (by [`Stepper::evaluate`] or a step).
     pub fn energy(&self, cells: &CellsRef<'_>) -> f64 {
         forces::energy(cells, &self.moduli)
@@ -373,9 +385,10 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             return Ok(StepReport::default());
         }
         let bx = &self.bx;
-        let report = update_mesh_on(par, mesh, bx, cells, ws, self.filter)?;
-        let split = &mut ws.split;
-        forces::forces_on(par, split, mesh, bx, &self.moduli, cells, ws.sigma)?;
+        let precision = self.precision;
+        let report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
+        let (split, moduli) = (&mut ws.split, &self.moduli);
+        forces::forces_on(par, split, precision, mesh, bx, moduli, cells, ws.sigma)?;
         Ok(report)
     }
 
@@ -538,10 +551,11 @@ pub fn update_mesh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     ws: &mut Workspace<'_>,
     filter: MeshFilter,
 ) -> Result<StepReport, MeshError> {
-    update_mesh_on(&Serial, mesh, bx, cells, ws, filter)
+    update_mesh_on(&Serial, mesh, bx, cells, ws, filter, Precision::F64)
 }
 
-/// [`update_mesh`] with its measures split over `par` (the same mesh and bits).
+/// [`update_mesh`] with its measures split over `par` (the same mesh and bits),
+/// in the kernels' `precision` (the same mesh).
 pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     mesh: &mut Mesh<T, C>,
@@ -549,6 +563,7 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     ws: &mut Workspace<'_>,
     filter: MeshFilter,
+    precision: Precision,
 ) -> Result<StepReport, MeshError> {
     let mut report = StepReport::default();
     if !mesh.is_ready() {
@@ -558,11 +573,13 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let repair =
         |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>, ws: &mut Workspace<'_>| match filter {
             MeshFilter::Certified => {
-                update_on(par, &mut ws.split, mesh, bx, cells, ws.sigma, ws.stack)
+                let split = &mut ws.split;
+                update_on(par, split, precision, mesh, bx, cells, ws.sigma, ws.stack)
             }
             MeshFilter::Exact => {
                 let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
-                geometry::measure_on(par, &mut ws.split, mesh, bx, cells, ws.sigma)?;
+                let split = &mut ws.split;
+                geometry::measure_on(par, split, precision, mesh, bx, cells, ws.sigma)?;
                 Ok(r)
             }
         };

@@ -20,7 +20,8 @@
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
-use crate::geometry::{self, contribution, load_shape};
+use crate::geometry::{self, Precision, contribution, load_shape};
+use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport};
 use crate::parallel::{self, Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
@@ -51,16 +52,29 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
-    update_on(&Serial, &mut Split::none(), mesh, bx, cells, sigma, stack)
+    let f64 = Precision::F64;
+    update_on(
+        &Serial,
+        &mut Split::none(),
+        f64,
+        mesh,
+        bx,
+        cells,
+        sigma,
+        stack,
+    )
 }
 
 /// [`update`] with its measures split into `par.parts()` ranges of triangles run at
 /// once ([`geometry::measure_on`]): the same mesh and bits. The certification's
 /// scan and the flips stay serial; they are a small part of the update.
+/// `precision` picks the geometry kernels' arithmetic (the mesh is the same).
 #[inline(never)]
+#[allow(clippy::too_many_arguments)]
 pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     split: &mut Split<'_>,
+    precision: Precision,
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
@@ -68,7 +82,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
     mesh.check_positions(bx, cells.x, cells.y)?;
-    geometry::measure_on(par, split, mesh, bx, cells, sigma)?;
+    geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
     let before = mesh.edits();
     let Cells {
         x,
@@ -139,7 +153,12 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // triangles current too, if they were before the flips.
     let first = (par.parts() > 1 && split.was_current(n, before)).then(|| split.first_mut(n));
     let kept = first.is_some();
-    let refreshed = !overflow && few && refresh(mesh, bx, x, y, sigma, area, perimeter, first);
+    let refreshed = !overflow
+        && few
+        && match precision {
+            Precision::F64 => refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first),
+            Precision::F32 => refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first),
+        };
     if refreshed {
         // Stamped only if kept: a serial update through a sized split must leave
         // its lowest triangles stale, not marked current.
@@ -147,7 +166,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             split.set_current(mesh);
         }
     } else {
-        geometry::measure_on(par, split, mesh, bx, cells, sigma)?;
+        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
     }
     Ok(report)
 }
@@ -229,7 +248,7 @@ fn candidates_on<P: Parallel>(
 /// so the bits equal a full measure, and sets the `first` (lowest) triangle of each
 /// cell it touches. Returns false if a fan was too large.
 #[allow(clippy::too_many_arguments)]
-fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     x: &[f64],
@@ -244,7 +263,8 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         if !sigma[t][3].is_nan() {
             continue;
         }
-        sigma[t] = contribution(&load_shape::<f64>(tri, bx, x, y, t), bx).record;
+        let record = contribution(&load_shape::<R>(tri, bx, x, y, t), bx).record;
+        sigma[t] = record.map(|r| r.widen()[0]);
         for &v in &tri[t] {
             // Triangle and corner packed as `4 t + k` (triangles number under 2^30),
             // so that sorting orders by triangle and the corner needs no search.
@@ -261,9 +281,9 @@ fn refresh<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let (mut a, mut p) = (0.0, 0.0);
             for &e in fan.iter() {
                 let (s, k) = ((e / 4) as usize, (e % 4) as usize);
-                let c = contribution(&load_shape::<f64>(tri, bx, x, y, s), bx);
-                p += c.dp[k];
-                a += c.da[k];
+                let c = contribution(&load_shape::<R>(tri, bx, x, y, s), bx);
+                p += c.dp[k].widen()[0];
+                a += c.da[k].widen()[0];
             }
             area[v as usize] = a;
             perimeter[v as usize] = p;

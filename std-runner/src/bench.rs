@@ -338,12 +338,12 @@ impl StepperTask for Timed {
                 if self.mechanics {
                     let report = sim
                         .tissue
-                        .update_with(production.mesh_filter())
+                        .update_with(production.mesh_filter(), production.precision())
                         .map_err(|e| sim.blew_up(StepError::Mesh(e), s))?;
                     t2 = Instant::now();
                     w.count(&report);
                     sim.tissue
-                        .forces()
+                        .forces_with(production.precision())
                         .map_err(|e| sim.blew_up(StepError::Mesh(e), s))?;
                 }
                 let t3 = Instant::now();

@@ -171,6 +171,20 @@ pub struct RunConfig {
     /// How the mesh update decides which edges to test exactly ("certified" or
     /// "exact": the same mesh and bits, the exact one several times slower).
     pub mesh_filter: MeshFilter,
+    /// The arithmetic of the geometry and force kernels ("f64" or "f32": f32
+    /// edge vectors, geometry and forces on f64 positions, the same Delaunay mesh).
+    pub precision: Precision,
+}
+
+/// `run.precision`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f64 throughout.
+    #[default]
+    F64,
+    /// f32 kernels: relative errors of about 1e-7 in areas, perimeters and forces.
+    F32,
 }
 
 /// `run.integrator`.
@@ -243,6 +257,7 @@ impl Default for RunConfig {
             relax_max_move: 0.05,
             integrator: Integrator::Euler,
             mesh_filter: MeshFilter::Certified,
+            precision: Precision::F64,
         }
     }
 }

@@ -5,12 +5,12 @@ use confluent_core::geometry;
 use confluent_core::mesh::{
     BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport, hilbert_key,
 };
-use confluent_core::parallel::{Deferred, Split, SplitSizes};
+use confluent_core::parallel::{Deferred, Serial, Split, SplitSizes};
 use confluent_core::rng::Stream;
 use confluent_core::step::{
     self, Integrator, MeshFilter, Stage, StepError, StepReport, StepSizes, Stepper, Workspace,
 };
-use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, forces};
+use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, Precision, forces};
 
 use crate::threads::Pool;
 
@@ -215,18 +215,23 @@ impl Tissue {
     /// in one filtered pass (core's [`step::update_mesh`]), mending triangles a move
     /// inverted locally, or rebuilding the mesh when that fails.
     pub fn update(&mut self) -> Result<StepReport, MeshError> {
-        self.update_with(MeshFilter::Certified)
+        self.update_with(MeshFilter::Certified, Precision::F64)
     }
 
-    /// [`Tissue::update`] with either mesh filter (the same mesh and bits).
-    pub fn update_with(&mut self, filter: MeshFilter) -> Result<StepReport, MeshError> {
+    /// [`Tissue::update`] with either mesh filter (the same mesh and bits) and the
+    /// geometry kernels in `precision`.
+    pub fn update_with(
+        &mut self,
+        filter: MeshFilter,
+        precision: Precision,
+    ) -> Result<StepReport, MeshError> {
         let bx = self.bx;
         let pool = self.pool.clone();
         let report = self
             .with_room(|mesh, cells, ws| {
                 Ok(match &pool {
-                    Some(p) => step::update_mesh_on(p, mesh, &bx, cells, ws, filter)?,
-                    None => step::update_mesh(mesh, &bx, cells, ws, filter)?,
+                    Some(p) => step::update_mesh_on(p, mesh, &bx, cells, ws, filter, precision)?,
+                    None => step::update_mesh_on(&Serial, mesh, &bx, cells, ws, filter, precision)?,
                 })
             })
             .map_err(mesh_error)?;
@@ -237,14 +242,22 @@ impl Tissue {
 
     /// Forces for the geometry last measured by [`Tissue::update`].
     pub fn forces(&mut self) -> Result<(), MeshError> {
+        self.forces_with(Precision::F64)
+    }
+
+    /// [`Tissue::forces`] with the kernel in `precision`.
+    pub fn forces_with(&mut self, precision: Precision) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
         let (mesh, bx, moduli, sigma) = (&self.mesh, &self.bx, &self.moduli, &self.sigma);
         match &self.pool {
             Some(p) => {
                 let split = &mut Split::new(&mut self.first, &mut self.deferred);
-                forces::forces_on(p, split, mesh, bx, moduli, cells, sigma)
+                forces::forces_on(p, split, precision, mesh, bx, moduli, cells, sigma)
             }
-            None => forces::forces(mesh, bx, moduli, cells, sigma),
+            None => {
+                let split = &mut Split::none();
+                forces::forces_on(&Serial, split, precision, mesh, bx, moduli, cells, sigma)
+            }
         }
     }
 

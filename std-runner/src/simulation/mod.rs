@@ -276,6 +276,10 @@ impl Simulation {
             crate::config::MeshFilter::Certified => MeshFilter::Certified,
             crate::config::MeshFilter::Exact => MeshFilter::Exact,
         };
+        let precision = match run.precision {
+            crate::config::Precision::F64 => confluent_core::Precision::F64,
+            crate::config::Precision::F32 => confluent_core::Precision::F32,
+        };
         Stepper::new(
             self.tissue.bx,
             self.tissue.moduli,
@@ -284,6 +288,7 @@ impl Simulation {
             activity,
         )
         .with_mesh_filter(filter)
+        .with_precision(precision)
     }
 
     /// The step loop: core's step, with a sample between its forces and its move.
