@@ -242,7 +242,9 @@ fn shards_merge_to_the_unsharded_table() {
 #[test]
 fn a_killed_sweep_finishes_with_nothing_lost_or_done_twice() {
     let d = tmp("kill");
-    let f = write(&d, "s.toml", &SMALL.replace("steps = 300", "steps = 3000"));
+    // Long enough that the first two launches cannot finish on a fast machine
+    // (at 3000 steps the whole sweep took 0.3 s, under the first two waits).
+    let f = write(&d, "s.toml", &SMALL.replace("steps = 300", "steps = 30000"));
     let whole = d.join("whole");
     ok(bin()
         .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])

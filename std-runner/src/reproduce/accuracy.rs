@@ -3,21 +3,23 @@
 //! protocol.
 //!
 //! The knobs: the time step `run.dt`, the integrator `run.integrator` (Euler or
-//! Heun) and the mesh filter `run.mesh_filter` (certified or exact). Each variant
+//! Heun), the mesh filter `run.mesh_filter` (certified or exact) and the kernels'
+//! precision `run.precision` (f64 or f32). Each variant
 //! runs the same two scenes near their transitions (H at p0 = 3.82, S at the
 //! default substrate) for the same physical time, with the same seeds, and is
 //! compared with the reference, Euler at dt = 0.0025: D, q and the steady-state
 //! energy, each with its standard error over samples, so that a difference below
-//! the noise reads as such; the energy's drift over production; and the cost of a
+//! the noise reads as such; the energy's drift over production; the error of the
+//! variant's forces against the f64 kernels' on its own final states; and the cost of a
 //! step from [`crate::bench::measure`] (a benchmark, not a timed run), per
 //! cell-step and per cell and unit of simulated time (what a study pays).
 
 use super::{ReproduceOptions, Reproduced, Scale, run_sweep};
 use crate::analyze::stats::{least_squares, mean_se};
 use crate::bench::{self, BenchOptions, Stage};
-use crate::config::{Integrator, MeshFilter, Scene};
+use crate::config::{Integrator, MeshFilter, Precision, Scene};
 use crate::io::fmt_f64;
-use crate::output::write_atomic;
+use crate::output::{read_npy_f64, write_atomic};
 use crate::plot::{Axis, Chart, Corner, Point, Series, save};
 use crate::sweep::Sweep;
 use anyhow::{Context, Result, bail};
@@ -30,7 +32,8 @@ pub const STUDY: &str = "accuracy-vs-time";
 /// The time steps compared; the first is the reference's.
 pub const TIME_STEPS: [f64; 5] = [0.0025, 0.005, 0.01, 0.02, 0.04];
 
-/// The time step at which the mesh filters are compared (both integrators).
+/// The time step at which the mesh filters and the precisions are compared (both
+/// integrators).
 const FILTER_DT: f64 = 0.01;
 
 /// A scene of the study: its name and the keys that make it.
@@ -126,6 +129,7 @@ struct Variant {
     dt: f64,
     integrator: Integrator,
     filter: MeshFilter,
+    precision: Precision,
 }
 
 impl Variant {
@@ -134,21 +138,32 @@ impl Variant {
             dt: scene.run.dt,
             integrator: scene.run.integrator,
             filter: scene.run.mesh_filter,
+            precision: scene.run.precision,
+        }
+    }
+
+    /// At `dt`, the certified filter and f64.
+    fn plain(dt: f64, integrator: Integrator) -> Self {
+        Self {
+            dt,
+            integrator,
+            filter: MeshFilter::Certified,
+            precision: Precision::F64,
         }
     }
 
     fn is_reference(&self) -> bool {
-        self.dt == TIME_STEPS[0]
-            && self.integrator == Integrator::Euler
-            && self.filter == MeshFilter::Certified
+        *self == Self::plain(TIME_STEPS[0], Integrator::Euler)
     }
 
-    /// The integrator's and the filter's names as a scene writes them.
-    fn names(&self) -> (String, String) {
+    /// The integrator's, the filter's and the precision's names as a scene writes
+    /// them.
+    fn names(&self) -> (String, String, String) {
         let name = |v: toml::Value| v.as_str().unwrap_or("?").to_string();
         (
             name(toml::Value::try_from(self.integrator).expect("an enum serialises")),
             name(toml::Value::try_from(self.filter).expect("an enum serialises")),
+            name(toml::Value::try_from(self.precision).expect("an enum serialises")),
         )
     }
 }
@@ -185,6 +200,9 @@ struct Sample {
     q: f64,
     energy: f64,
     drift: f64,
+    /// The rms of the difference between the run's kernels' forces and the f64
+    /// kernels', over the rms f64 force, at the run's final state.
+    force_error: f64,
 }
 
 /// The errors of `runs` against `reference`, paired by `run.index`: a variant's run
@@ -225,6 +243,7 @@ struct Row {
     q: Estimate,
     energy: Estimate,
     drift: Estimate,
+    force_error: Estimate,
     /// The finished runs, by index.
     samples: Vec<Sample>,
 }
@@ -243,7 +262,7 @@ fn sweeps(p: &Protocol) -> Result<Vec<(String, &'static Case, f64, Sweep)>> {
     for case in &CASES {
         for dt in TIME_STEPS {
             let filters = if dt == FILTER_DT {
-                "\"run.mesh_filter\" = [\"certified\", \"exact\"]\n"
+                "\"run.mesh_filter\" = [\"certified\", \"exact\"]\n\"run.precision\" = [\"f64\", \"f32\"]\n"
             } else {
                 ""
             };
@@ -303,6 +322,41 @@ fn energy_of(run: &Path, from: f64) -> Result<(f64, f64)> {
     Ok((mean, c[1]))
 }
 
+/// How far the forces of the kernels in `precision` are from the f64 kernels' at
+/// a finished run's final state: the rms of the difference over the rms force.
+fn force_error_of(run: &Path, scene: &Scene, precision: Precision) -> Result<f64> {
+    let side = scene.box_side();
+    let bx = confluent_core::PeriodicBox::new(side, side).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (_, pos) = read_npy_f64(&run.join("positions.npy"))?;
+    let (_, p0) = read_npy_f64(&run.join("p0.npy"))?;
+    let x = pos.iter().step_by(2).copied().collect();
+    let y = pos.iter().skip(1).step_by(2).copied().collect();
+    let moduli = crate::simulation::moduli(scene);
+    let mut t = crate::tissue::Tissue::new(bx, x, y, p0, moduli)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", run.display()))?;
+    let kernels = match precision {
+        Precision::F64 => confluent_core::Precision::F64,
+        Precision::F32 => confluent_core::Precision::F32,
+    };
+    let at = |t: &mut crate::tissue::Tissue, p| -> Result<(Vec<f64>, Vec<f64>)> {
+        t.update_with(confluent_core::MeshFilter::Certified, p)?;
+        t.forces_with(p)?;
+        Ok((t.cells.fx.clone(), t.cells.fy.clone()))
+    };
+    let (fx, fy) = at(&mut t, confluent_core::Precision::F64)?;
+    let (gx, gy) = at(&mut t, kernels)?;
+    let (mut diff, mut norm) = (0.0, 0.0);
+    for i in 0..fx.len() {
+        diff += (gx[i] - fx[i]).powi(2) + (gy[i] - fy[i]).powi(2);
+        norm += fx[i] * fx[i] + fy[i] * fy[i];
+    }
+    Ok(if norm > 0.0 {
+        (diff / norm).sqrt()
+    } else {
+        0.0
+    })
+}
+
 /// A run's D and q from its `summary.json`.
 fn summary_of(run: &Path) -> Result<(f64, f64)> {
     let path = run.join("summary.json");
@@ -360,6 +414,14 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
         }
         let from = Protocol::steps(p.production_time, *dt) / 4;
         for (variant, runs) in groups {
+            let (integrator, filter, precision) = variant.names();
+            let mut sets = p.sets(case, *dt);
+            sets.extend([
+                format!("run.integrator={integrator}"),
+                format!("run.mesh_filter={filter}"),
+                format!("run.precision={precision}"),
+            ]);
+            let scene = Scene::with_overrides("", &sets)?;
             let mut samples = Vec::new();
             for (index, run) in &runs {
                 if !run.join("summary.json").exists() {
@@ -373,12 +435,12 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
                     q,
                     energy,
                     drift,
+                    force_error: force_error_of(run, &scene, variant.precision)?,
                 });
             }
-            let (integrator, filter) = variant.names();
             if samples.len() < 2 {
                 notes.push(format!(
-                    "{} dt = {dt} {integrator} {filter}: {} of {} runs finished (see {}/failed.json in the failed runs); left out",
+                    "{} dt = {dt} {integrator} {filter} {precision}: {} of {} runs finished (see {}/failed.json in the failed runs); left out",
                     case.name,
                     samples.len(),
                     runs.len(),
@@ -387,12 +449,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
                 continue;
             }
             let col = |f: fn(&Sample) -> f64| samples.iter().map(f).collect::<Vec<f64>>();
-            let mut sets = p.sets(case, *dt);
-            sets.extend([
-                format!("run.integrator={integrator}"),
-                format!("run.mesh_filter={filter}"),
-            ]);
-            measured.push((Scene::with_overrides("", &sets)?, case.name));
+            measured.push((scene, case.name));
             rows.push(Row {
                 case: case.name,
                 variant,
@@ -401,14 +458,15 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
                 q: Estimate::of(&col(|s| s.q)),
                 energy: Estimate::of(&col(|s| s.energy)),
                 drift: Estimate::of(&col(|s| s.drift)),
+                force_error: Estimate::of(&col(|s| s.force_error)),
                 samples,
             });
         }
     }
     for (row, (scene, case)) in rows.iter_mut().zip(&measured) {
-        let (integrator, filter) = row.variant.names();
+        let (integrator, filter, precision) = row.variant.names();
         say(&format!(
-            "accuracy-vs-time: timing {case} dt = {} {integrator} {filter}",
+            "accuracy-vs-time: timing {case} dt = {} {integrator} {filter} {precision}",
             row.variant.dt
         ));
         let opts = BenchOptions {
@@ -467,7 +525,7 @@ fn errors(rows: &[Row], r: &Row) -> Result<[Estimate; 3]> {
 
 fn table_csv(rows: &[Row]) -> Result<String> {
     let mut s = String::from(
-        "scene,dt,integrator,mesh_filter,ns_per_cell_step,ns_low,ns_high,ns_per_cell_per_time,D,D_se,D_rel_error,D_rel_error_se,q,q_se,q_error,q_error_se,energy,energy_se,energy_error,energy_error_se,energy_drift,energy_drift_se,samples\n",
+        "scene,dt,integrator,mesh_filter,precision,ns_per_cell_step,ns_low,ns_high,ns_per_cell_per_time,D,D_se,D_rel_error,D_rel_error_se,q,q_se,q_error,q_error_se,energy,energy_se,energy_error,energy_error_se,energy_drift,energy_drift_se,force_rel_error,force_rel_error_se,samples\n",
     );
     for r in rows {
         let [d, q, e] = errors(rows, r)?;
@@ -491,12 +549,14 @@ fn table_csv(rows: &[Row]) -> Result<String> {
             e.se,
             r.drift.mean,
             r.drift.se,
+            r.force_error.mean,
+            r.force_error.se,
         ];
         let nums: Vec<String> = nums.iter().map(|x| fmt_f64(*x)).collect();
-        let (integrator, filter) = v.names();
+        let (integrator, filter, precision) = v.names();
         writeln!(
             s,
-            "{},{},{integrator},{filter},{},{}",
+            "{},{},{integrator},{filter},{precision},{},{}",
             r.case,
             v.dt,
             nums.join(","),
@@ -525,20 +585,25 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
     )?;
     writeln!(
         s,
-        "| scene | dt | integrator | mesh filter | ns / cell-step | ns / cell / time unit | D (1e-4) | D / D_ref - 1 (%) | q - q_ref (1e-3) | e - e_ref (1e-5) | energy drift (1e-7 / time unit) |"
+        "| scene | dt | integrator | mesh filter | precision | ns / cell-step | ns / cell / time unit | D (1e-4) | D / D_ref - 1 (%) | q - q_ref (1e-3) | e - e_ref (1e-5) | energy drift (1e-7 / time unit) | force error (rms, relative) |"
     )?;
     writeln!(
         s,
-        "| --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+        "| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
     )?;
     for r in rows {
         let [d, q, e] = errors(rows, r)?;
         let v = &r.variant;
-        let (integrator, filter) = v.names();
+        let (integrator, filter, precision) = v.names();
         let flag = |x: Estimate| if x.consistent_with_zero() { "" } else { " *" };
+        let force = if r.force_error.mean == 0.0 {
+            "0".to_string()
+        } else {
+            format!("{:.1e} ± {:.1e}", r.force_error.mean, r.force_error.se)
+        };
         writeln!(
             s,
-            "| {} | {} | {integrator} | {filter} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} |",
+            "| {} | {} | {integrator} | {filter} | {precision} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} | {force} |",
             r.case,
             v.dt,
             r.ns.0,
@@ -560,28 +625,47 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
         s,
         "\n`*`: more than two standard errors from the reference.\n"
     )?;
-    // The mesh filters: the same bits, at a price.
+    // The mesh filters: the same bits, at a price; and what f32 kernels change.
     for case in CASES.iter().map(|c| c.name) {
         for integrator in [Integrator::Euler, Integrator::Heun] {
-            let pick = |filter| {
+            let pick = |filter, precision| {
                 let v = Variant {
-                    dt: FILTER_DT,
-                    integrator,
                     filter,
+                    precision,
+                    ..Variant::plain(FILTER_DT, integrator)
                 };
                 rows.iter().find(|r| r.case == case && r.variant == v)
             };
-            if let (Some(c), Some(x)) = (pick(MeshFilter::Certified), pick(MeshFilter::Exact)) {
+            let name = Variant::plain(FILTER_DT, integrator).names().0;
+            for precision in [Precision::F64, Precision::F32] {
+                let (c, x) = (
+                    pick(MeshFilter::Certified, precision),
+                    pick(MeshFilter::Exact, precision),
+                );
+                if let (Some(c), Some(x)) = (c, x) {
+                    writeln!(
+                        s,
+                        "- {case}, {name}, {}, dt = {FILTER_DT}: the exact filter's runs are {} the certified ones' (D, q and energy of every sample), at {:.2} times the time per step.",
+                        c.variant.names().2,
+                        if c.samples == x.samples {
+                            "bit for bit"
+                        } else {
+                            "NOT bit for bit"
+                        },
+                        x.ns.0 / c.ns.0
+                    )?;
+                }
+            }
+            let (f64_row, f32_row) = (
+                pick(MeshFilter::Certified, Precision::F64),
+                pick(MeshFilter::Certified, Precision::F32),
+            );
+            if let (Some(a), Some(b)) = (f64_row, f32_row) {
                 writeln!(
                     s,
-                    "- {case}, {}, dt = {FILTER_DT}: the exact filter's runs are {} the certified ones' (D, q and energy of every sample), at {:.2} times the time per step.",
-                    c.variant.names().0,
-                    if c.samples == x.samples {
-                        "bit for bit"
-                    } else {
-                        "NOT bit for bit"
-                    },
-                    x.ns.0 / c.ns.0
+                    "- {case}, {name}, dt = {FILTER_DT}: the f32 kernels take {:.2} times the f64 kernels' time per step, with forces off by {:.1e} (rms, relative) on their own final states.",
+                    b.ns.0 / a.ns.0,
+                    b.force_error.mean
                 )?;
             }
         }
@@ -601,7 +685,10 @@ fn recommendations(rows: &[Row]) -> Result<String> {
     let mut variants: Vec<Variant> = Vec::new();
     for r in rows {
         let v = r.variant;
-        if v.filter == MeshFilter::Certified && !v.is_reference() && !variants.contains(&v) {
+        // f32 is left out: its cost is f64's within the timings' noise
+        // (docs/benchmarks.md), which would pick it by chance; the table reports it.
+        let plain = v.filter == MeshFilter::Certified && v.precision == Precision::F64;
+        if plain && !v.is_reference() && !variants.contains(&v) {
             variants.push(v);
         }
     }
@@ -631,11 +718,7 @@ fn recommendations(rows: &[Row]) -> Result<String> {
     // far as this protocol can tell.
     let mut heun = Vec::new();
     for case in CASES.iter().map(|c| c.name) {
-        let v = Variant {
-            dt: TIME_STEPS[0],
-            integrator: Integrator::Heun,
-            filter: MeshFilter::Certified,
-        };
+        let v = Variant::plain(TIME_STEPS[0], Integrator::Heun);
         if let Some(r) = rows.iter().find(|r| r.case == case && r.variant == v) {
             let [d, q, e] = errors(rows, r)?;
             heun.push(format!(
@@ -672,35 +755,44 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
         Axis::linear(label),
     )
     .legend(Some(Corner::UpperRight));
-    let mut color = 0;
-    for case in CASES.iter().map(|c| c.name) {
-        for integ in [Integrator::Euler, Integrator::Heun] {
-            let mut points = Vec::new();
-            let name = Variant {
-                dt: 0.0,
-                integrator: integ,
-                filter: MeshFilter::Certified,
-            }
-            .names()
-            .0;
-            for r in rows.iter().filter(|r| {
-                r.case == case
-                    && r.variant.integrator == integ
-                    && r.variant.filter == MeshFilter::Certified
-            }) {
-                let [d, q, e] = errors(rows, r)?;
-                let y = match what {
-                    "D" => d,
-                    "q" => q,
-                    _ => e,
-                };
-                points.push(Point::new(r.cost(), y.mean).y_err(y.se));
-            }
+    let point = |r: &Row| -> Result<Point> {
+        let [d, q, e] = errors(rows, r)?;
+        let y = match what {
+            "D" => d,
+            "q" => q,
+            _ => e,
+        };
+        Ok(Point::new(r.cost(), y.mean).y_err(y.se))
+    };
+    let certified = |r: &&Row| r.variant.filter == MeshFilter::Certified;
+    for (k, case) in CASES.iter().map(|c| c.name).enumerate() {
+        for (j, integ) in [Integrator::Euler, Integrator::Heun]
+            .into_iter()
+            .enumerate()
+        {
+            let name = Variant::plain(0.0, integ).names().0;
+            let points = rows
+                .iter()
+                .filter(certified)
+                .filter(|r| r.case == case && r.variant.precision == Precision::F64)
+                .filter(|r| r.variant.integrator == integ)
+                .map(point)
+                .collect::<Result<Vec<Point>>>()?;
             if !points.is_empty() {
-                chart = chart
-                    .series(Series::line_markers(&format!("{case}, {name}"), points).color(color));
+                let label = format!("{case}, {name}");
+                chart = chart.series(Series::line_markers(&label, points).color(2 * k + j));
             }
-            color += 1;
+        }
+        // The f32 kernels, at one dt: a point per integrator beside f64's lines.
+        let points = rows
+            .iter()
+            .filter(certified)
+            .filter(|r| r.case == case && r.variant.precision == Precision::F32)
+            .map(point)
+            .collect::<Result<Vec<Point>>>()?;
+        if !points.is_empty() {
+            let label = format!("{case}, f32 (dt = {FILTER_DT})");
+            chart = chart.series(Series::markers(&label, points).color(4 + k));
         }
     }
     Ok(chart)
@@ -745,7 +837,8 @@ mod tests {
                     let steps = Protocol::steps(t, *dt);
                     assert!((steps as f64 * dt - t).abs() < 1e-9, "{t} / {dt}");
                 }
-                let per = if *dt == FILTER_DT { 4 } else { 2 };
+                // Integrators, times filters and precisions at FILTER_DT.
+                let per = if *dt == FILTER_DT { 8 } else { 2 };
                 assert_eq!(s.runs.len() as u64, per * p.samples);
             }
         }
@@ -761,6 +854,7 @@ mod tests {
             q,
             energy: q,
             drift: 0.0,
+            force_error: 0.0,
         };
         // Samples scatter by +-50% about 1; the variant is 10% above, +-1%.
         let reference = [run(0, 0.5, 3.8), run(1, 1.5, 3.9), run(2, 1.0, 3.85)];

@@ -97,7 +97,7 @@ pub struct Simulation {
 }
 
 /// The scene's elastic moduli.
-fn moduli(scene: &Scene) -> Moduli {
+pub fn moduli(scene: &Scene) -> Moduli {
     Moduli {
         area: scene.tissue.area_modulus,
         perimeter: scene.tissue.perimeter_modulus,
