@@ -233,6 +233,40 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
         }
     }
     eprintln!("f32 against f64: geometry {geometry_err:.2e}, forces {force_err:.2e} of the scale");
+    // Outside the f32 kernels' lengths and moduli, they refuse rather than round
+    // into subnormals or infinities.
+    use confluent_core::{MeshError, step::MeshFilter};
+    let p = Points::uniform(256, &mut Rng::new(9));
+    let side = p.bx.lx();
+    let tiny = PeriodicBox::new(side * 1e-4, side * 1e-4).unwrap();
+    let (x, y) = (
+        p.x.iter().map(|v| v * 1e-4).collect(),
+        p.y.iter().map(|v| v * 1e-4).collect(),
+    );
+    let mut t = Tissue::new(tiny, x, y, vec![3.8; 256], Moduli::default()).unwrap();
+    t.update().unwrap();
+    let e = t
+        .update_with(MeshFilter::Certified, Precision::F32)
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            MeshError::F32Range {
+                what: "mean cell spacing",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let stiff = Moduli {
+        area: 1e6,
+        ..Moduli::default()
+    };
+    let mut t = Tissue::new(p.bx, p.x, p.y, vec![3.8; 256], stiff).unwrap();
+    t.update_with(MeshFilter::Certified, Precision::F32)
+        .unwrap();
+    let e = t.forces_with(Precision::F32).unwrap_err();
+    assert!(e.to_string().contains("K_A 1e6 is outside"), "{e}");
     assert!(geometry_err < 1e-5, "geometry {geometry_err:.2e}");
     assert!(force_err < 1e-4, "forces {force_err:.2e}");
 }

@@ -2,11 +2,12 @@
 //! area and force after random starts (inverted triangles mended and rebuilt),
 //! relaxation, flips, both integrators, both mesh filters and both precisions.
 
+use confluent::Tissue;
 use confluent::config::Scene;
 use confluent::simulation::Simulation;
-use confluent_core::mesh::{BuildWorkspace, Mesh};
+use confluent::tissue::OwnedMesh;
 use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
-use confluent_core::{Cells, Moduli, Precision, forces, geometry};
+use confluent_core::{Cells, Moduli, PeriodicBox, Precision, forces, geometry};
 use confluent_suite::{Points, Rng};
 
 fn scene(sets: &[String]) -> Scene {
@@ -91,6 +92,14 @@ fn split_steps_equal_the_serial_step_bit_for_bit() {
     }
 }
 
+/// The mesh of a fresh build for these positions (cells in the given order).
+fn built(bx: PeriodicBox, x: &[f64], y: &[f64]) -> OwnedMesh {
+    let p0 = vec![3.8; x.len()];
+    Tissue::new(bx, x.to_vec(), y.to_vec(), p0, Moduli::default())
+        .unwrap()
+        .mesh
+}
+
 /// Runs jobs in reverse, with `parts` parts: a split kernel's result may not
 /// depend on the order its parts run in.
 struct Reversed(usize);
@@ -119,24 +128,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
             x = order.iter().map(|&i| x[i]).collect();
             y = order.iter().map(|&i| y[i]).collect();
         }
-        let sizes = confluent_core::StepSizes::worst_case(n);
-        let mut mesh = Mesh::new(
-            n,
-            vec![[0u32; 3]; sizes.triangles],
-            vec![[0u32; 3]; sizes.triangles],
-            vec![0u32; n],
-        )
-        .unwrap();
-        let b = sizes.build;
-        let (mut p, mut t, mut a, mut s, mut e) = (
-            vec![Default::default(); b.points],
-            vec![[0; 3]; b.triangles],
-            vec![[0; 3]; b.triangles],
-            vec![0; b.stack],
-            vec![(0, 0); b.edges],
-        );
-        let mut ws = BuildWorkspace::new(&mut p, &mut t, &mut a, &mut s, &mut e);
-        mesh.build(&bx, &x, &y, &mut ws).unwrap();
+        let mesh = built(bx, &x, &y);
         let p0: Vec<f64> = (0..n).map(|_| 3.7 + 0.3 * rng.uniform()).collect();
         let fresh = || Cells {
             x: x.clone(),
@@ -245,24 +237,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             y[i] + 0.6 * (rng.uniform() - 0.5),
         );
     }
-    let sizes = confluent_core::StepSizes::worst_case(n);
-    let mut mesh = Mesh::new(
-        n,
-        vec![[0u32; 3]; sizes.triangles],
-        vec![[0u32; 3]; sizes.triangles],
-        vec![0u32; n],
-    )
-    .unwrap();
-    let b = sizes.build;
-    let (mut p, mut t, mut a, mut s, mut e) = (
-        vec![Default::default(); b.points],
-        vec![[0; 3]; b.triangles],
-        vec![[0; 3]; b.triangles],
-        vec![0; b.stack],
-        vec![(0, 0); b.edges],
-    );
-    let mut ws = BuildWorkspace::new(&mut p, &mut t, &mut a, &mut s, &mut e);
-    mesh.build(&bx, &x, &y, &mut ws).unwrap();
+    let mut mesh = built(bx, &x, &y);
     let sz = SplitSizes::for_cells(n);
     let (mut first, mut list) = (vec![0u32; sz.first], vec![Deferred::default(); sz.deferred]);
     let mut split = Split::new(&mut first, &mut list);

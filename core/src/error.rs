@@ -128,6 +128,17 @@ pub enum MeshError {
         /// The mean cell spacing.
         spacing: f64,
     },
+    /// A length or modulus outside the range the f32 kernels
+    /// ([`crate::Precision::F32`]) keep accurate in (see
+    /// [`crate::mesh::F32_SPACING_MIN`]): use [`crate::Precision::F64`], or rescale.
+    F32Range {
+        /// What is out of range ("mean cell spacing", "box side", "K_A", "K_P", "A_0").
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The range accepted.
+        range: (f64, f64),
+    },
     /// The empty-circumcircle search did not converge within its flip budget (the
     /// mesh is left unbuilt).
     FlipLimit {
@@ -206,6 +217,11 @@ impl fmt::Display for MeshError {
                     )
                 }
             }
+            MeshError::F32Range { what, value, range } => write!(
+                f,
+                "{what} {value:e} is outside [{:e}, {:e}], where the f32 kernels would under- or overflow: use f64, or rescale",
+                range.0, range.1
+            ),
             MeshError::FlipLimit { flips } => {
                 write!(f, "Delaunay repair did not converge after {flips} flips")
             }

@@ -21,8 +21,8 @@
 
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
-use crate::geometry::{Precision, check, load_shape};
-use crate::lanes::{Lanes, V2};
+use crate::geometry::{Precision, check, check_lanes, load_shape};
+use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Split};
 use crate::periodic::PeriodicBox;
@@ -103,13 +103,12 @@ fn force_block<R: Lanes>(
     };
     let two_ka = R::splat(2.0 * moduli.area);
     let two_kp = R::splat(2.0 * moduli.perimeter);
-    let a0 = R::splat(moduli.preferred_area);
+    let a0 = moduli.preferred_area;
     // `unit` is 1 in the study's units, where the product is exact: same bits as P0 = p0.
-    let unit = R::splat(unit);
-    let alpha: [R; 3] = core::array::from_fn(|k| two_ka * (R::gather(|l| area[v(l, k)]) - a0));
-    let beta: [R; 3] = core::array::from_fn(|k| {
-        two_kp * (R::gather(|l| perimeter[v(l, k)]) - R::gather(|l| p0[v(l, k)]) * unit)
-    });
+    let alpha: [R; 3] =
+        core::array::from_fn(|k| two_ka * R::excess(|l| area[v(l, k)], |_| a0, 1.0));
+    let beta: [R; 3] =
+        core::array::from_fn(|k| two_kp * R::excess(|l| perimeter[v(l, k)], |l| p0[v(l, k)], unit));
     let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
     let (a, b) = (sh.a, sh.b);
     let edge = [a, b.sub(a), V2::new(-b.x, -b.y)];
@@ -189,6 +188,27 @@ fn force_range<R: Lanes>(
     }
 }
 
+/// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
+fn check_moduli<R: Real>(moduli: &Moduli) -> Result<(), MeshError> {
+    if R::ROUNDING == 0.0 {
+        return Ok(());
+    }
+    let (range, area_range) = (
+        crate::limits::F32_MODULUS_RANGE,
+        crate::limits::F32_AREA_RANGE,
+    );
+    for (what, value, range, zero) in [
+        ("K_A", moduli.area, range, true),
+        ("K_P", moduli.perimeter, range, true),
+        ("A_0", moduli.preferred_area, area_range, false),
+    ] {
+        if !((range.0..=range.1).contains(&value) || zero && value == 0.0) {
+            return Err(MeshError::F32Range { what, value, range });
+        }
+    }
+    Ok(())
+}
+
 fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
@@ -197,6 +217,8 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &[[f64; 4]],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
+    check_lanes::<R>(bx, mesh.cells())?;
+    check_moduli::<R>(moduli)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
     fx.fill(0.0);
@@ -278,6 +300,8 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
     }
     check(mesh, cells, sigma)?;
+    check_lanes::<R>(bx, mesh.cells())?;
+    check_moduli::<R>(moduli)?;
     let (first, deferred) = split.scratch(mesh)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);

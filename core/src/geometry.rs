@@ -135,9 +135,11 @@ fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
     let q = m * m * s.inv_d;
     // f32 lanes round each edge vector coordinate once more (by `ε₃₂ M / 2` at
     // most), which moves σ by `2 ε₃₂ M q (1 + 2q)` and `D` by `4 ε₃₂ M²`; the
-    // formula's own f32 roundings add under `3 ε₃₂ M q (1 + 2q)` and `2 ε₃₂ M²`.
-    // `64 ε₃₂ M` covers both over ten times. (512 would be as safe and certify
-    // eight times fewer edges: `f32_slack_covers_its_roundings`.)
+    // formula's own f32 roundings add about `8.5 ε₃₂ M q + ε₃₂ M q²` (`bb - ab`
+    // reaches `2 M²`) and `2 ε₃₂ M²`. `64 ε₃₂ M` covers both about five times. (512
+    // would be as safe and certify eight times fewer edges:
+    // `f32_slack_covers_its_roundings`.) The lengths stay where no term under- or
+    // overflows ([`check_lanes`]); a non-finite σ is never certified all the same.
     let (scale, flat) = if R::ROUNDING > 0.0 {
         let e = R::splat(512.0 * eps * l) + R::splat(64.0 * R::ROUNDING) * m;
         let f = R::splat(256.0 * eps * l) + R::splat(64.0 * R::ROUNDING) * m;
@@ -148,11 +150,22 @@ fn slack<R: Real>(s: &Shape<R>, bx: &PeriodicBox) -> R {
     let bound = scale * q * (R::splat(1.0) + R::splat(2.0) * q);
     let inf = R::splat(f64::INFINITY);
     let bound = s.d.select_gt(flat * m, bound, inf);
+    let bound = if R::ROUNDING > 0.0 {
+        let sigma = s.sigma[0].abs().max(s.sigma[1].abs()).max(s.sigma[2].abs());
+        // NaN and infinite σ compare false: infinite slack.
+        R::splat(f32::MAX as f64).select_gt(sigma, bound, inf)
+    } else {
+        bound
+    };
     let (a, b) = (s.a, s.b);
     let span_x = a.x.abs().max(b.x.abs()).max((b.x - a.x).abs());
     let span_y = a.y.abs().max(b.y.abs()).max((b.y - a.y).abs());
-    let limit_x = R::splat(crate::mesh::EDGE_LIMIT * bx.lx());
-    let limit_y = R::splat(crate::mesh::EDGE_LIMIT * bx.ly());
+    // The spans of f32 lanes are rounded twice (the edge vectors, the difference
+    // `b - a`), and the limit once: shrunk by their error, an edge the f64 check
+    // would send to the exact test is never certified. (1 for f64: the same bits.)
+    let shrink = 1.0 - 8.0 * R::ROUNDING;
+    let limit_x = R::splat(crate::mesh::EDGE_LIMIT * shrink * bx.lx());
+    let limit_y = R::splat(crate::mesh::EDGE_LIMIT * shrink * bx.ly());
     let bound = limit_x.select_gt(span_x, bound, inf);
     limit_y.select_gt(span_y, bound, inf)
 }
@@ -256,6 +269,7 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma)?;
+    check_lanes::<R>(bx, mesh.cells())?;
     let tri = mesh.triangles();
     let Cells {
         x,
@@ -305,6 +319,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         return measure_with::<R, T, C>(mesh, bx, cells, sigma);
     }
     check(mesh, cells, sigma)?;
+    check_lanes::<R>(bx, mesh.cells())?;
     let (first, deferred) = split.scratch(mesh)?;
     let tri = mesh.triangles();
     let Cells {
@@ -338,6 +353,36 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
         return measure_with::<R, T, C>(mesh, bx, cells, sigma);
+    }
+    Ok(())
+}
+
+/// Refuses lengths the f32 kernels cannot keep accurate (`R` f32 lanes only; a
+/// no-op for f64, which [`check`]'s mesh has already passed the exact
+/// predicates' wider range for).
+pub(crate) fn check_lanes<R: Real>(bx: &PeriodicBox, cells: usize) -> Result<(), MeshError> {
+    if R::ROUNDING == 0.0 {
+        return Ok(());
+    }
+    use crate::limits::{F32_SIDE_MAX, F32_SPACING_MAX, F32_SPACING_MIN};
+    let spacing = libm::sqrt(bx.lx() / cells as f64) * libm::sqrt(bx.ly());
+    let range = (F32_SPACING_MIN, F32_SPACING_MAX);
+    if !(range.0..=range.1).contains(&spacing) {
+        let what = "mean cell spacing";
+        return Err(MeshError::F32Range {
+            what,
+            value: spacing,
+            range,
+        });
+    }
+    let side = bx.lx().max(bx.ly());
+    if side > F32_SIDE_MAX {
+        let range = (0.0, F32_SIDE_MAX);
+        return Err(MeshError::F32Range {
+            what: "box side",
+            value: side,
+            range,
+        });
     }
     Ok(())
 }
@@ -450,12 +495,35 @@ mod tests {
             // Above the slack: from eta ~ 1e-4.
             assert!(certified > 2500, "L = {l}: certified {certified}");
         }
+        // Lengths of 2^43, outside the kernels' range (`check_lanes` refuses them):
+        // σ overflows, and an infinite σ must never be certified.
+        let (certified, wrong) = certify_scaled::<f32>(32.0, 4000, -1.0, 2f64.powi(43));
+        assert_eq!(wrong, 0, "at 2^43: certified {certified}");
+    }
+
+    /// The f32 kernels refuse the lengths where their terms would under- or
+    /// overflow, and accept the study's.
+    #[test]
+    fn f32_lengths_out_of_range_are_refused() {
+        let bx = |l: f64| PeriodicBox::new(l, l).unwrap();
+        assert!(check_lanes::<f32>(&bx(32.0), 1024).is_ok());
+        assert!(check_lanes::<f64>(&bx(1e-20), 1024).is_ok());
+        for (l, n) in [(32e-4, 1024), (32e4, 1024), (2e6, 4_000_000)] {
+            let e = check_lanes::<f32x8>(&bx(l), n).unwrap_err();
+            assert!(matches!(e, MeshError::F32Range { .. }), "{l}: {e}");
+        }
     }
 
     /// Certifications by the filter, and wrong ones, over `trials` quadrilaterals
     /// whose fourth corner is off the circle by up to `10^top` (log-uniform from
     /// `10^(top - 9)`).
     fn certify_near_circles<R: Lanes>(l: f64, trials: usize, top: f64) -> (usize, usize) {
+        certify_scaled::<R>(l, trials, top, 1.0)
+    }
+
+    /// [`certify_near_circles`] with every length times `scale`.
+    fn certify_scaled<R: Lanes>(l: f64, trials: usize, top: f64, scale: f64) -> (usize, usize) {
+        let l = l * scale;
         let bx = PeriodicBox::new(l, l).unwrap();
         let mut rng = Lcg(7);
         let (mut certified, mut wrong) = (0, 0);
@@ -478,8 +546,8 @@ mod tests {
             for (k, g) in gaps.iter().enumerate() {
                 let radius = if k == 1 { r * (1.0 + eta) } else { r };
                 corner[k] = (
-                    cx + radius * libm::cos(angle),
-                    cy + radius * libm::sin(angle),
+                    scale * (cx + radius * libm::cos(angle)),
+                    scale * (cy + radius * libm::sin(angle)),
                 );
                 angle += 2.0 * core::f64::consts::PI * g / total;
             }

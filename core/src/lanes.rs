@@ -204,6 +204,9 @@ pub(crate) trait Lanes: Real {
         l: f64,
         half: f64,
     ) -> Self;
+    /// `value - base * unit` per lane in f64, then rounded to the lanes'
+    /// precision: a small excess (a relaxed cell's `A - A_0`) keeps f64's digits.
+    fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self;
 }
 
 impl Lanes for f64 {
@@ -226,6 +229,10 @@ impl Lanes for f64 {
         half: f64,
     ) -> Self {
         min_image(to(0) - from(0), l, half)
+    }
+    #[inline(always)]
+    fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
+        value(0) - base(0) * unit
     }
 }
 
@@ -250,6 +257,10 @@ impl Lanes for f64x4 {
     ) -> Self {
         min_image4(Self::gather(to) - Self::gather(from), l, half)
     }
+    #[inline(always)]
+    fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
+        Self::gather(value) - Self::gather(base) * f64x4::splat(unit)
+    }
 }
 
 impl Lanes for f32 {
@@ -272,6 +283,10 @@ impl Lanes for f32 {
         half: f64,
     ) -> Self {
         min_image(to(0) - from(0), l, half) as f32
+    }
+    #[inline(always)]
+    fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
+        (value(0) - base(0) * unit) as f32
     }
 }
 
@@ -311,6 +326,15 @@ impl Lanes for f32x8 {
         let hi = f64x4::new([to(4), to(5), to(6), to(7)])
             - f64x4::new([from(4), from(5), from(6), from(7)]);
         let (lo, hi) = (min_image4(lo, l, half), min_image4(hi, l, half));
+        narrow(lo.to_array(), hi.to_array())
+    }
+    #[inline(always)]
+    fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
+        let unit = f64x4::splat(unit);
+        let lo = f64x4::new([value(0), value(1), value(2), value(3)])
+            - f64x4::new([base(0), base(1), base(2), base(3)]) * unit;
+        let hi = f64x4::new([value(4), value(5), value(6), value(7)])
+            - f64x4::new([base(4), base(5), base(6), base(7)]) * unit;
         narrow(lo.to_array(), hi.to_array())
     }
 }

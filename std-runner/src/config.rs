@@ -433,6 +433,41 @@ impl Scene {
             "from 1e-50 to 1e50 (the mesh's exact predicates need cell spacings within 2^±100)",
             show(t.preferred_area),
         )?;
+        if self.run.precision == Precision::F32 {
+            // The f32 kernels' own limits (core::mesh::F32_*), named by the key
+            // that breaks them.
+            use confluent_core::mesh::{F32_AREA_RANGE, F32_MODULUS_RANGE, F32_SIDE_MAX};
+            let (lo, hi) = F32_MODULUS_RANGE;
+            for (key, k) in [
+                ("tissue.area_modulus", t.area_modulus),
+                ("tissue.perimeter_modulus", t.perimeter_modulus),
+            ] {
+                c.check(
+                    k == 0.0 || (lo..=hi).contains(&k),
+                    key,
+                    &format!(
+                        "0 or from 2^-16 to 2^16 with run.precision = \"f32\" ({lo:e} to {hi:e})"
+                    ),
+                    show(k),
+                )?;
+            }
+            let (lo, hi) = F32_AREA_RANGE;
+            c.check(
+                (lo..=hi).contains(&t.preferred_area),
+                "tissue.preferred_area",
+                &format!("from 2^-20 to 2^20 with run.precision = \"f32\" ({lo:e} to {hi:e})"),
+                show(t.preferred_area),
+            )?;
+            let side = (t.cells as f64 * t.preferred_area).sqrt();
+            c.check(
+                side <= F32_SIDE_MAX,
+                "tissue.cells",
+                &format!(
+                    "at most {F32_SIDE_MAX:e} / tissue.preferred_area with run.precision = \"f32\" (a box side of at most 2^20)"
+                ),
+                show(t.cells as f64),
+            )?;
+        }
         let m = &self.motility;
         c.check(
             finite(m.v0) && m.v0 >= 0.0,

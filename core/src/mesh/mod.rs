@@ -53,7 +53,10 @@ pub use planar::{PlanarPoint, hilbert_key};
 pub use repair::RepairReport;
 
 use crate::error::MeshError;
-pub use crate::limits::{EDGE_LIMIT, MIN_CELLS, SPACING_MAX, SPACING_MIN};
+pub use crate::limits::{
+    EDGE_LIMIT, F32_AREA_RANGE, F32_MODULUS_RANGE, F32_SIDE_MAX, F32_SPACING_MAX, F32_SPACING_MIN,
+    MIN_CELLS, SPACING_MAX, SPACING_MIN,
+};
 use crate::periodic::PeriodicBox;
 
 /// Marks a missing neighbour inside the planar build, and the end of a walk.

@@ -783,16 +783,23 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
                 chart = chart.series(Series::line_markers(&label, points).color(2 * k + j));
             }
         }
-        // The f32 kernels, at one dt: a point per integrator beside f64's lines.
+    }
+    // The f32 kernels, at one dt: a series per integrator, a point per scene
+    // beside f64's lines.
+    for (j, integ) in [Integrator::Euler, Integrator::Heun]
+        .into_iter()
+        .enumerate()
+    {
         let points = rows
             .iter()
             .filter(certified)
-            .filter(|r| r.case == case && r.variant.precision == Precision::F32)
+            .filter(|r| r.variant.precision == Precision::F32 && r.variant.integrator == integ)
             .map(point)
             .collect::<Result<Vec<Point>>>()?;
         if !points.is_empty() {
-            let label = format!("{case}, f32 (dt = {FILTER_DT})");
-            chart = chart.series(Series::markers(&label, points).color(4 + k));
+            let name = Variant::plain(0.0, integ).names().0;
+            let label = format!("f32, {name} (dt = {FILTER_DT}, H and S)");
+            chart = chart.series(Series::markers(&label, points).color(4 + j));
         }
     }
     Ok(chart)
