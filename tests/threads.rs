@@ -14,8 +14,9 @@ fn scene(sets: &[String]) -> Scene {
     Scene::with_overrides("", sets).unwrap()
 }
 
-/// Runs `sets` with `threads` and returns every per-cell column and the counters.
-fn run(sets: &[String], threads: usize) -> (Vec<Vec<u64>>, u64, u64, u64) {
+/// Runs `sets` with `threads` and returns every per-cell column, the mesh's
+/// counters (rebuilds, recoveries, flips) and the serial fallbacks.
+fn run(sets: &[String], threads: usize) -> (Vec<Vec<u64>>, [u64; 3], u64) {
     let mut sim = Simulation::new(scene(sets)).unwrap();
     sim.tissue.set_threads(threads).unwrap();
     assert_eq!(sim.tissue.threads(), threads);
@@ -34,8 +35,9 @@ fn run(sets: &[String], threads: usize) -> (Vec<Vec<u64>>, u64, u64, u64) {
         bits(&sim.motion.theta),
         bits(&sim.motion.dx),
     ];
-    let t = &sim.tissue;
-    (cols, t.rebuilds, t.recoveries, sim.counters.flips)
+    let (t, c) = (&sim.tissue, &sim.counters);
+    let counters = [t.rebuilds, t.recoveries, c.flips];
+    (cols, counters, c.serial_fallbacks)
 }
 
 #[test]
@@ -73,14 +75,13 @@ fn split_steps_equal_the_serial_step_bit_for_bit() {
         let mut sets: Vec<String> = case.iter().map(|s| s.to_string()).collect();
         sets.extend(["run.msd_every=10".into(), "run.fit_from_step=0".into()]);
         let serial = run(&sets, 1);
-        assert!(serial.3 > 0, "{case:?}: the run should flip edges");
+        assert!(serial.1[2] > 0, "{case:?}: the run should flip edges");
+        assert_eq!(serial.2, 0, "{case:?}: one thread never falls back");
+        let mut fallbacks = 0;
         for threads in [2, 3, 5] {
             let split = run(&sets, threads);
-            assert_eq!(
-                split.1..=split.3,
-                serial.1..=serial.3,
-                "{case:?}, {threads} threads"
-            );
+            assert_eq!(split.1, serial.1, "{case:?}, {threads} threads");
+            fallbacks += split.2;
             for (k, (a, b)) in split.0.iter().zip(&serial.0).enumerate() {
                 let first = a.iter().zip(b).position(|(a, b)| a != b);
                 assert!(
@@ -89,6 +90,10 @@ fn split_steps_equal_the_serial_step_bit_for_bit() {
                 );
             }
         }
+        // The hot tissue's cells leave their Hilbert neighbourhoods: its deferred
+        // lists overflow, and the reports count the serial reruns.
+        let hot = case.contains(&"motility.v0=0.5");
+        assert_eq!(hot, fallbacks > 0, "{case:?}: {fallbacks} serial fallbacks");
     }
 }
 
@@ -195,6 +200,12 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &sig,
                     )
                     .unwrap();
+                    if deferred == 16 {
+                        assert!(
+                            split.fallbacks() > 0,
+                            "16 deferred terms cannot hold a seam"
+                        );
+                    }
                     let what = format!(
                         "{precision:?}, n {n}, shuffled {shuffled}, {parts} parts, {deferred} deferred"
                     );

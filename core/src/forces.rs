@@ -320,6 +320,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
     if !parallel::finish(&jobs, fx, fy) {
         drop(jobs);
+        split.fell_back();
         return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
     }
     Ok(())

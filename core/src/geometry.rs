@@ -46,8 +46,12 @@ pub enum Precision {
     F64,
     /// f32 edge vectors (taken in f64 from each triangle's first vertex, then
     /// rounded), geometry and forces, eight triangles per SIMD call. The filter's
-    /// error bounds grow to match, so the mesh stays exactly Delaunay; areas,
-    /// perimeters and forces carry relative errors of about `1e-7`.
+    /// error bounds grow to match, so the mesh stays exactly Delaunay; areas
+    /// and perimeters carry relative errors of about `1e-6`, forces about `1e-6` to
+    /// `1e-5` of the rms force on relaxed tissues (a relaxed cell's force is a
+    /// small difference of large terms). Lengths and moduli must stay where no
+    /// f32 term under- or overflows ([`crate::mesh::F32_SPACING_MIN`] and the
+    /// limits beside it), or the kernels return [`MeshError::F32Range`].
     F32,
 }
 
@@ -352,6 +356,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
+        split.fell_back();
         return measure_with::<R, T, C>(mesh, bx, cells, sigma);
     }
     Ok(())

@@ -112,21 +112,36 @@ impl SplitSizes {
 pub struct Split<'a> {
     first: &'a mut [u32],
     deferred: &'a mut [Deferred],
+    fallbacks: u32,
 }
 
 impl<'a> Split<'a> {
     /// Scratch over the host's buffers, of any length (too short for a mesh, a
     /// split kernel reports it; see [`SplitSizes`]).
     pub fn new(first: &'a mut [u32], deferred: &'a mut [Deferred]) -> Self {
-        Self { first, deferred }
+        Self {
+            first,
+            deferred,
+            fallbacks: 0,
+        }
     }
 
     /// No scratch: enough for [`Serial`].
     pub fn none() -> Self {
-        Self {
-            first: &mut [],
-            deferred: &mut [],
-        }
+        Self::new(&mut [], &mut [])
+    }
+
+    /// How many split passes through this scratch ran serially instead: a kernel
+    /// whose part overflowed its share of the deferred list, or a candidate scan
+    /// whose part overflowed its share of the stack. The same bits, more time; a
+    /// tissue whose cells have strayed far from their Hilbert neighbours' numbers
+    /// overflows more.
+    pub fn fallbacks(&self) -> u32 {
+        self.fallbacks
+    }
+
+    pub(crate) fn fell_back(&mut self) {
+        self.fallbacks += 1;
     }
 
     /// Each cell's lowest triangle for `mesh` as it is now (recomputed if the mesh

@@ -175,6 +175,9 @@ pub struct StepReport {
     pub rebuilt: bool,
     /// The longest move of any cell (0 if the step did not move).
     pub longest_move: f64,
+    /// Split passes that ran serially instead ([`crate::parallel::Split::fallbacks`]):
+    /// 0 for one thread.
+    pub serial_fallbacks: u32,
 }
 
 /// Why a step failed.
@@ -386,9 +389,11 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         }
         let bx = &self.bx;
         let precision = self.precision;
-        let report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
+        let mut report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
         let (split, moduli) = (&mut ws.split, &self.moduli);
+        let before = split.fallbacks();
         forces::forces_on(par, split, precision, mesh, bx, moduli, cells, ws.sigma)?;
+        report.serial_fallbacks += ws.split.fallbacks() - before;
         Ok(report)
     }
 
@@ -500,6 +505,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         report.exact_tests += predicted.exact_tests;
         report.recovered += predicted.recovered;
         report.rebuilt |= predicted.rebuilt;
+        report.serial_fallbacks += predicted.serial_fallbacks;
         Ok(report)
     }
 
@@ -566,6 +572,7 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     precision: Precision,
 ) -> Result<StepReport, MeshError> {
     let mut report = StepReport::default();
+    let before = ws.split.fallbacks();
     if !mesh.is_ready() {
         mesh.build(bx, cells.x, cells.y, &mut ws.build)?;
         report.rebuilt = true;
@@ -614,6 +621,7 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     report.flips = repaired.flips;
     report.exact_tests = repaired.exact_tests;
+    report.serial_fallbacks = ws.split.fallbacks() - before;
     Ok(report)
 }
 

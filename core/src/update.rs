@@ -108,7 +108,12 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let adj = mesh.adjacency();
     let (count, complete) = match candidates_on(par, sigma, adj, candidates) {
         Some(found) => found,
-        None => candidates_in(sigma, adj, 0, candidates),
+        None => {
+            if par.parts() > 1 {
+                split.fell_back();
+            }
+            candidates_in(sigma, adj, 0, candidates)
+        }
     };
     let candidates = &mut candidates[..count];
     candidates.sort_unstable();

@@ -176,6 +176,9 @@ pub struct BenchRow {
     pub rebuilds: u64,
     /// Patches of inverted triangles mended locally during the timed steps.
     pub recoveries: u64,
+    /// Split passes that ran serially instead during the timed steps (a part's
+    /// deferred list overflowed; 0 for one thread).
+    pub serial_fallbacks: u64,
     /// Wall time of the untimed start-up: building the tissue, relaxing and warming
     /// up.
     pub setup_seconds: f64,
@@ -241,6 +244,7 @@ pub fn measure(scene: &Scene, opts: &BenchOptions) -> Result<BenchRow> {
         flips_per_step: window.flips as f64 / steps as f64,
         rebuilds: window.rebuilds,
         recoveries: window.recoveries,
+        serial_fallbacks: window.serial_fallbacks,
         setup_seconds,
     })
 }
@@ -271,6 +275,7 @@ struct Window {
     flips: u64,
     rebuilds: u64,
     recoveries: u64,
+    serial_fallbacks: u64,
 }
 
 impl Window {
@@ -278,6 +283,7 @@ impl Window {
         self.flips += u64::from(r.flips);
         self.rebuilds += u64::from(r.rebuilt);
         self.recoveries += u64::from(r.recovered);
+        self.serial_fallbacks += u64::from(r.serial_fallbacks);
     }
 }
 
@@ -298,6 +304,7 @@ impl StepperTask for Timed {
             flips: 0,
             rebuilds: 0,
             recoveries: 0,
+            serial_fallbacks: 0,
         };
         for _ in 0..BLOCKS {
             let mut t = [Duration::ZERO; 5];
@@ -511,6 +518,9 @@ pub fn table(host: &Host, scene: &Scene, rows: &[BenchRow]) -> String {
     row("flips/step", &|r| format!("{:.2}", r.flips_per_step));
     row("rebuilds", &|r| r.rebuilds.to_string());
     row("recoveries", &|r| r.recoveries.to_string());
+    if rows.iter().any(|r| r.threads > 1) {
+        row("serial fallbacks", &|r| r.serial_fallbacks.to_string());
+    }
     row("start-up s", &|r| format!("{:.1}", r.setup_seconds));
     let relax: Vec<String> = rows.iter().map(|r| r.relax_steps.to_string()).collect();
     let warm: Vec<String> = rows.iter().map(|r| r.warmup_steps.to_string()).collect();
@@ -544,7 +554,7 @@ fn dedup(v: &[String]) -> String {
 }
 
 /// The CSV columns, in order.
-pub const CSV_COLUMNS: [&str; 9] = [
+pub const CSV_COLUMNS: [&str; 10] = [
     "cells",
     "stage",
     "ns_per_cell_step",
@@ -554,11 +564,12 @@ pub const CSV_COLUMNS: [&str; 9] = [
     "flips_per_step",
     "rebuilds",
     "recoveries",
+    "serial_fallbacks",
 ];
 
 /// The rows as CSV, one line per N and stage (`low` and `high`: the fastest and the
-/// slowest block; `steps`, `flips_per_step`, `rebuilds`, `recoveries`: the N's, on each of its
-/// lines), for pandas.
+/// slowest block; `steps`, `flips_per_step`, `rebuilds`, `recoveries`,
+/// `serial_fallbacks`: the N's, on each of its lines), for pandas.
 pub fn csv(rows: &[BenchRow]) -> String {
     let mut o = CSV_COLUMNS.join(",");
     o.push('\n');
@@ -566,7 +577,7 @@ pub fn csv(rows: &[BenchRow]) -> String {
         for t in &r.stages {
             let _ = writeln!(
                 o,
-                "{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{}",
                 r.cells,
                 t.stage.name(),
                 fmt_f64(t.median),
@@ -575,7 +586,8 @@ pub fn csv(rows: &[BenchRow]) -> String {
                 r.steps,
                 fmt_f64(r.flips_per_step),
                 r.rebuilds,
-                r.recoveries
+                r.recoveries,
+                r.serial_fallbacks
             );
         }
     }

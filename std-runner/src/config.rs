@@ -183,7 +183,8 @@ pub enum Precision {
     /// f64 throughout.
     #[default]
     F64,
-    /// f32 kernels: relative errors of about 1e-7 in areas, perimeters and forces.
+    /// f32 kernels: areas and perimeters off by about 1e-6, forces by 1e-6 to 1e-5
+    /// of the rms force (docs/accuracy-vs-time.md).
     F32,
 }
 

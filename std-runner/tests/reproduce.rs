@@ -87,16 +87,29 @@ fn every_figure_reproduces_at_smoke_scale() {
         assert!(caption.contains("Scale: smoke"), "{caption}");
         if *name == "accuracy-vs-time" {
             let md = std::fs::read_to_string(folder.join("accuracy.md")).unwrap();
-            // Every variant has its row, the filters agree bit for bit, and the
-            // recommendations name variants.
-            assert_eq!(md.matches("\n| H |").count(), 12, "{md}");
-            assert_eq!(md.matches("\n| S |").count(), 12, "{md}");
-            assert_eq!(md.matches("bit for bit the certified").count(), 4, "{md}");
+            // Every variant has its row (at dt = 0.01 both filters at both
+            // precisions), the filters agree bit for bit at either precision, the
+            // f32 rows have a force error, and the recommendations name variants.
+            assert_eq!(md.matches("\n| H |").count(), 16, "{md}");
+            assert_eq!(md.matches("\n| S |").count(), 16, "{md}");
+            assert_eq!(md.matches("bit for bit the certified").count(), 8, "{md}");
+            assert_eq!(md.matches("the f32 kernels take").count(), 4, "{md}");
             assert!(md.contains("- the study's protocol"), "{md}");
             let csv = std::fs::read_to_string(folder.join("accuracy.csv")).unwrap();
-            assert_eq!(csv.lines().count(), 25);
+            assert_eq!(csv.lines().count(), 33);
+            let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+            let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+            let (ns_col, precision_col) = (col("ns_per_cell_step"), col("precision"));
+            let force_col = col("force_rel_error");
             for line in csv.lines().skip(1) {
-                let ns: f64 = line.split(',').nth(4).unwrap().parse().unwrap();
+                let fields: Vec<&str> = line.split(',').collect();
+                let force: f64 = fields[force_col].parse().unwrap();
+                if fields[precision_col] == "f32" {
+                    assert!(force > 1e-9 && force < 1e-3, "{line}");
+                } else {
+                    assert_eq!(force, 0.0, "{line}");
+                }
+                let ns: f64 = fields[ns_col].parse().unwrap();
                 assert!(ns > 0.0 && ns.is_finite(), "{line}");
             }
         } else if *name != "substrate-stats" {

@@ -58,6 +58,7 @@ fn minus(a: MeshCounters, b: MeshCounters) -> MeshCounters {
         recoveries: a.recoveries - b.recoveries,
         production_inversions: a.production_inversions - b.production_inversions,
         exact_tests: a.exact_tests - b.exact_tests,
+        serial_fallbacks: a.serial_fallbacks - b.serial_fallbacks,
         coarse_steps: a.coarse_steps - b.coarse_steps,
         longest_move: a.longest_move,
     }

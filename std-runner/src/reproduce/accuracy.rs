@@ -820,7 +820,7 @@ fn caption(p: &Protocol, scale: Scale) -> String {
     }
     let _ = writeln!(
         s,
-        "\nVariants: dt in {:?} with Euler and Heun; at dt = {FILTER_DT} also the exact mesh filter. Times: `confluent bench`'s whole-step median over {} blocks at N = {} (a benchmark on this machine, one thread). accuracy.csv and accuracy.md hold the numbers; pareto_D, pareto_q and pareto_energy plot error against cost.",
+        "\nVariants: dt in {:?} with Euler and Heun; at dt = {FILTER_DT} also the exact mesh filter and the f32 kernels (each with either filter). Force errors: the f32 kernels against the f64 kernels at each run's final state. Times: `confluent bench`'s whole-step median over {} blocks at N = {} (a benchmark on this machine, one thread). accuracy.csv and accuracy.md hold the numbers; pareto_D, pareto_q and pareto_energy plot error against cost.",
         TIME_STEPS,
         bench::BLOCKS,
         p.cells

@@ -112,7 +112,7 @@ pub fn figures() -> Vec<Figure> {
         },
         Figure {
             name: accuracy::STUDY,
-            title: "what accuracy costs in time: dt, the integrator and the mesh filter against a reference",
+            title: "what accuracy costs in time: dt, the integrator, the mesh filter and f32 kernels against a reference",
             sweeps: vec![],
         },
         Figure {

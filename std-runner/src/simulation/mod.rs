@@ -54,6 +54,10 @@ pub struct MeshCounters {
     pub production_inversions: u64,
     /// Edges and triangles sent to the exact predicates by the filter.
     pub exact_tests: u64,
+    /// Split kernels that ran serially instead, their part's deferred list full
+    /// (`--threads` above 1 only; the same bits, more time).
+    #[serde(default)]
+    pub serial_fallbacks: u64,
     /// Production steps whose longest move exceeded half a cell spacing: steps too
     /// coarse for the forces there (the run warns).
     #[serde(default)]
@@ -404,6 +408,7 @@ impl Simulation {
             c.exact_tests += u64::from(report.exact_tests);
             c.rebuilds += u64::from(report.rebuilt);
             c.recoveries += u64::from(report.recovered);
+            c.serial_fallbacks += u64::from(report.serial_fallbacks);
             if s > relax {
                 c.production_rebuilds += u64::from(report.rebuilt);
                 c.production_inversions += u64::from(report.rebuilt || report.recovered > 0);
