@@ -7,7 +7,9 @@
 //!         target/release/examples/step_cost 1024 100 disorder.kind=cell
 //!
 //! The difference between two step counts, divided by the extra steps and N, is the
-//! instructions per cell-step (see docs/benchmarks.md).
+//! instructions per cell-step (see docs/benchmarks.md). `THREADS=T` splits the step
+//! over T threads (valgrind runs them one at a time, and counts each function's
+//! instructions: what stays serial shows in the functions outside the parts).
 
 use confluent::config::Scene;
 use confluent::simulation::Simulation;
@@ -32,6 +34,9 @@ fn main() -> anyhow::Result<()> {
     sets.retain(|s| !given.contains(&s.split('=').next().unwrap_or("")));
     sets.extend(args.iter().skip(2).cloned());
     let mut sim = Simulation::new(Scene::with_overrides("", &sets)?)?;
+    if let Ok(t) = std::env::var("THREADS") {
+        sim.tissue.set_threads(t.parse()?)?;
+    }
     let mut hook = |_: &mut confluent_core::CellsMut<'_>| {};
     sim.run_until(500 + steps, &mut hook)?;
     println!(
