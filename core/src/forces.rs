@@ -24,7 +24,7 @@ use crate::error::MeshError;
 use crate::geometry::{Precision, check, check_lanes, load_shape};
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
-use crate::parallel::{self, Column, Parallel, Split};
+use crate::parallel::{self, Column, Parallel, Scatter, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
 use wide::{f32x8, f64x4};
@@ -172,6 +172,10 @@ fn force_range<R: Lanes>(
         perimeter,
         ..
     } = *cells;
+    // One length for every cell column (they are equal, `check`): a single bound
+    // for the compiler to keep in a register, not five.
+    let n = x.len();
+    let (y, p0, area, perimeter) = (&y[..n], &p0[..n], &area[..n], &perimeter[..n]);
     // Once per call, not per block: libm's square root is a legacy-SSE `sqrtsd`,
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
@@ -313,9 +317,11 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let (cx, cy) = (Column::new(fx), Column::new(fy));
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
+            let mut s = Scatter::new(range.start, first, &cx, &cy, job.deferred);
             force_range::<R>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
-                job.add(first, &cx, &cy, c, x, y)
+                s.add(c, x, y)
             });
+            (job.count, job.overflow) = (s.count, s.overflow);
         });
     }
     if !parallel::finish(&jobs, fx, fy) {

@@ -30,7 +30,7 @@ use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
-use crate::parallel::{self, Column, Parallel, Split};
+use crate::parallel::{self, Column, Parallel, Scatter, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
 use wide::{f32x8, f64x4};
@@ -256,6 +256,8 @@ fn measure_range<R: Lanes>(
     sigma: &mut [[f64; 4]],
     mut add: impl FnMut(u32, f64, f64),
 ) {
+    // One length for both columns (see `forces::force_range`).
+    let y = &y[..x.len()];
     let base = range.start;
     let full = base + (range.end - base) / R::N * R::N;
     for t0 in (base..full).step_by(R::N) {
@@ -348,9 +350,9 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
-            measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| {
-                job.add(first, &pc, &ac, v, dp, da)
-            });
+            let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
+            measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| s.add(v, dp, da));
+            (job.count, job.overflow) = (s.count, s.overflow);
             job.extra = sig;
         });
     }

@@ -220,13 +220,6 @@ impl<'a> Column<'a> {
         // 'a makes these atomics its only access meanwhile.
         Self(unsafe { &*(s as *mut [f64] as *const [AtomicU64]) })
     }
-
-    #[inline(always)]
-    pub(crate) fn add(&self, i: usize, v: f64) {
-        let c = &self.0[i];
-        let old = f64::from_bits(c.load(Ordering::Relaxed));
-        c.store((old + v).to_bits(), Ordering::Relaxed);
-    }
 }
 
 /// One part of a split per-triangle kernel: its triangles, its share of the
@@ -239,22 +232,51 @@ pub(crate) struct Part<'a, X> {
     pub overflow: bool,
 }
 
-impl<X> Part<'_, X> {
+/// A part's writes while its kernel runs: the part's invariants copied out of it
+/// and every cell column cut to one length, so that the compiler keeps one bound
+/// in a register for all of them (read through the part, with a length each, they
+/// were reloaded at every corner: the split kernels counted 1.3 to 1.9 times the
+/// serial ones' instructions).
+pub(crate) struct Scatter<'s> {
+    start: usize,
+    first: &'s [u32],
+    a: &'s [AtomicU64],
+    b: &'s [AtomicU64],
+    deferred: &'s mut [Deferred],
+    pub count: usize,
+    pub overflow: bool,
+}
+
+impl<'s> Scatter<'s> {
+    pub(crate) fn new(
+        start: usize,
+        first: &'s [u32],
+        a: &'s Column<'s>,
+        b: &'s Column<'s>,
+        deferred: &'s mut [Deferred],
+    ) -> Self {
+        let n = first.len();
+        Self {
+            start,
+            first,
+            a: &a.0[..n],
+            b: &b.0[..n],
+            deferred,
+            count: 0,
+            overflow: false,
+        }
+    }
+
     /// Adds `(a, b)` to `cell` now if this part owns it, else defers it.
     #[inline(always)]
-    pub(crate) fn add(
-        &mut self,
-        first: &[u32],
-        a_col: &Column,
-        b_col: &Column,
-        cell: u32,
-        a: f64,
-        b: f64,
-    ) {
+    pub(crate) fn add(&mut self, cell: u32, a: f64, b: f64) {
         let c = cell as usize;
-        if first[c] as usize >= self.range.start {
-            a_col.add(c, a);
-            b_col.add(c, b);
+        if self.first[c] as usize >= self.start {
+            for (col, v) in [(self.a, a), (self.b, b)] {
+                let x = &col[c];
+                let old = f64::from_bits(x.load(Ordering::Relaxed));
+                x.store((old + v).to_bits(), Ordering::Relaxed);
+            }
         } else if let Some(d) = self.deferred.get_mut(self.count) {
             *d = Deferred { cell, a, b };
             self.count += 1;
