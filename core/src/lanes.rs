@@ -8,6 +8,7 @@
 //! bit; the tests check that. Positions are always f64: an f32 kernel rounds each
 //! triangle's edge vectors, taken in f64 from its first vertex, and nothing before.
 
+use crate::periodic::shift;
 use core::ops::{Add, Mul, Neg, Sub};
 use wide::{f32x4, f32x8, f64x2, f64x4};
 
@@ -149,19 +150,8 @@ impl Real for f32x8 {
     }
 }
 
-/// The periodic shift of [`crate::PeriodicBox::min_image`], on f64.
-#[inline(always)]
-fn min_image(d: f64, l: f64, half: f64) -> f64 {
-    if d > half {
-        d - l
-    } else if d < -half {
-        d + l
-    } else {
-        d
-    }
-}
-
-/// [`min_image`] on four lanes.
+/// [`shift`] (the periodic shift of [`crate::PeriodicBox::min_image`]) on four
+/// lanes.
 #[inline(always)]
 fn min_image4(d: f64x4, l: f64, half: f64) -> f64x4 {
     let hi = d.simd_gt(f64x4::splat(half));
@@ -228,7 +218,7 @@ impl Lanes for f64 {
         l: f64,
         half: f64,
     ) -> Self {
-        min_image(to(0) - from(0), l, half)
+        shift(to(0) - from(0), l, half)
     }
     #[inline(always)]
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
@@ -282,7 +272,7 @@ impl Lanes for f32 {
         l: f64,
         half: f64,
     ) -> Self {
-        min_image(to(0) - from(0), l, half) as f32
+        shift(to(0) - from(0), l, half) as f32
     }
     #[inline(always)]
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {

@@ -97,8 +97,10 @@ impl PeriodicBox {
     }
 }
 
-#[inline]
-fn shift(d: f64, l: f64, half: f64) -> f64 {
+/// `d` shifted by `±l` to within `half` (the minimum image of one coordinate);
+/// the kernels' lanes use it too, so that both give the same bits.
+#[inline(always)]
+pub(crate) fn shift(d: f64, l: f64, half: f64) -> f64 {
     if d > half {
         d - l
     } else if d < -half {
