@@ -311,6 +311,7 @@ impl StepperTask for Timed {
             for _ in 0..self.pairs {
                 let s = sim.step;
                 let t0 = Instant::now();
+                sim.renumber_if_due()?;
                 let report = sim
                     .tissue
                     .step(
@@ -326,6 +327,7 @@ impl StepperTask for Timed {
                 if !self.by_stage {
                     let s = sim.step;
                     let t0 = Instant::now();
+                    sim.renumber_if_due()?;
                     let m = &mut sim.motion.view_mut();
                     let report = sim
                         .tissue
@@ -338,6 +340,10 @@ impl StepperTask for Timed {
                 }
 
                 let s = sim.step;
+                // A renumbering (`run.resort_every`) builds a mesh: the mesh stage's.
+                let t0 = Instant::now();
+                sim.renumber_if_due()?;
+                let tr = t0.elapsed();
                 let t0 = Instant::now();
                 sim.tissue.refresh(shape);
                 let t1 = Instant::now();
@@ -360,7 +366,7 @@ impl StepperTask for Timed {
                 let t4 = Instant::now();
                 sim.step += 1;
                 t[Stage::Shape.index()] += t1 - t0;
-                t[Stage::Mesh.index()] += t2 - t1;
+                t[Stage::Mesh.index()] += t2 - t1 + tr;
                 t[Stage::Forces.index()] += t3 - t2;
                 t[Stage::Move.index()] += t4 - t3;
             }

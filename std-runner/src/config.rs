@@ -174,6 +174,11 @@ pub struct RunConfig {
     /// The arithmetic of the geometry and force kernels ("f64" or "f32": f32
     /// edge vectors, geometry and forces on f64 positions, the same Delaunay mesh).
     pub precision: Precision,
+    /// Steps between renumberings of the cells along the Hilbert curve of their
+    /// positions, with a fresh mesh build (0: never, the cells keep the numbers of
+    /// the start). Neighbours then sit close in memory again after cells diffused;
+    /// outputs keep the scene's numbering.
+    pub resort_every: u64,
 }
 
 /// `run.precision`.
@@ -259,6 +264,7 @@ impl Default for RunConfig {
             integrator: Integrator::Euler,
             mesh_filter: MeshFilter::Certified,
             precision: Precision::F64,
+            resort_every: 0,
         }
     }
 }

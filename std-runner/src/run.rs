@@ -603,16 +603,19 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
         csv.push_str(&format!("{},{},{q},{}\n", s.t, s.msd, s.energy));
     }
     write_atomic(&out.join("msd.csv"), csv.as_bytes())?;
+    // Per-cell outputs in the scene's numbering (run.resort_every renumbers).
     let c = &sim.tissue.cells;
     let n = c.x.len();
-    let positions: Vec<f64> = c.x.iter().zip(&c.y).flat_map(|(&x, &y)| [x, y]).collect();
+    let column = |col: &[f64]| npy_f64(&[n], &sim.in_scene_order(col));
+    let (x, y) = (sim.in_scene_order(&c.x), sim.in_scene_order(&c.y));
+    let positions: Vec<f64> = x.iter().zip(y.iter()).flat_map(|(&x, &y)| [x, y]).collect();
     write_atomic(&out.join("positions.npy"), &npy_f64(&[n, 2], &positions)?)?;
-    write_atomic(&out.join("p0.npy"), &npy_f64(&[n], &c.p0)?)?;
+    write_atomic(&out.join("p0.npy"), &column(&c.p0)?)?;
     if mechanics {
-        write_atomic(&out.join("area.npy"), &npy_f64(&[n], &c.area)?)?;
-        write_atomic(&out.join("perimeter.npy"), &npy_f64(&[n], &c.perimeter)?)?;
+        write_atomic(&out.join("area.npy"), &column(&c.area)?)?;
+        write_atomic(&out.join("perimeter.npy"), &column(&c.perimeter)?)?;
     }
-    write_atomic(&out.join("theta.npy"), &npy_f64(&[n], &sim.motion.theta)?)?;
+    write_atomic(&out.join("theta.npy"), &column(&sim.motion.theta)?)?;
     if let Some(obs) = &sim.observers {
         let mut csv = String::from(crate::simulation::Row::HEADER);
         csv.push('\n');
@@ -621,8 +624,9 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
             csv.push('\n');
         }
         write_atomic(&out.join("observables.csv"), csv.as_bytes())?;
-        write_atomic(&out.join("cluster_pref.npy"), &npy_i32(&obs.labels[0])?)?;
-        write_atomic(&out.join("cluster_shape.npy"), &npy_i32(&obs.labels[1])?)?;
+        let labels = |k: usize| npy_i32(&sim.in_scene_order(&obs.labels[k]));
+        write_atomic(&out.join("cluster_pref.npy"), &labels(0)?)?;
+        write_atomic(&out.join("cluster_shape.npy"), &labels(1)?)?;
     }
     Ok(())
 }

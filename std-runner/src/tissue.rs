@@ -354,23 +354,58 @@ impl Tissue {
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
+    /// Renumbers the cells along the Hilbert curve of their current positions
+    /// ([`hilbert_order`]) and builds the mesh for the new numbers, whose build
+    /// stores the triangles in the order of their lowest cell: the locality of a
+    /// fresh tissue again, after cells diffused away from their neighbours'
+    /// numbers. Every column of `cells` moves with its cell; returns the order
+    /// (`order[i]`: the old number of the new cell `i`) for the caller's own
+    /// per-cell data. The mesh is the Delaunay mesh of the same positions, so
+    /// the dynamics continue, with sums taken in another order.
+    pub fn renumber(&mut self) -> Result<Vec<u32>, MeshError> {
+        let c = &mut self.cells;
+        let order = hilbert_order(&self.bx, &c.x, &c.y);
+        for col in [
+            &mut c.x,
+            &mut c.y,
+            &mut c.p0,
+            &mut c.area,
+            &mut c.perimeter,
+            &mut c.fx,
+            &mut c.fy,
+        ] {
+            // In place: a host may hold views of the columns (the Python bindings).
+            let moved = permuted(col, &order);
+            col.copy_from_slice(&moved);
+        }
+        self.build()?;
+        Ok(order)
+    }
+
     /// Checks every mesh invariant.
     pub fn validate(&self) -> Result<(), MeshError> {
         self.mesh.validate(&self.bx, &self.cells.x, &self.cells.y)
     }
 }
 
-/// Positions `(x, y)` renumbered along a Hilbert curve through the box
-/// ([`hilbert_key`]), so that neighbours sit close in memory: how a fresh tissue
-/// numbers its cells. The index breaks ties, so the order does not depend on the sort.
-pub fn hilbert_sorted(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
+/// The order of the points `(x, y)` along a Hilbert curve through the box
+/// ([`hilbert_key`]): `order[i]` is the index of the `i`-th point along it. Numbered
+/// in this order, neighbours sit close in memory: how a fresh tissue numbers its
+/// cells, and how [`Tissue::renumber`] numbers them again. The index breaks ties, so
+/// the order does not depend on the sort.
+pub fn hilbert_order(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Vec<u32> {
     // Keyed once: a sort by a computed key recomputes it at every comparison, which
     // was a quarter of a random start's set-up at N = 65536 (callgrind).
-    let mut order: Vec<(u32, usize)> = (0..x.len())
-        .map(|i| (hilbert_key(bx, x[i], y[i]), i))
+    let mut keyed: Vec<(u32, u32)> = (0..x.len())
+        .map(|i| (hilbert_key(bx, x[i], y[i]), i as u32))
         .collect();
-    order.sort_unstable();
-    order.iter().map(|&(_, i)| (x[i], y[i])).unzip()
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// `v` in `order`: element `i` of the result is `v[order[i]]`.
+pub fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
+    order.iter().map(|&i| v[i as usize]).collect()
 }
 
 /// The mesh error of a stage that never moves cells.

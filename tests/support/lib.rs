@@ -4,7 +4,7 @@
 pub mod soak;
 
 use confluent::Tissue;
-use confluent::tissue::hilbert_sorted;
+use confluent::tissue::{hilbert_order, permuted};
 use confluent_core::{Moduli, PeriodicBox};
 use rand_core::{Rng as _, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -258,7 +258,8 @@ pub fn relaxed_tissue(n: usize, p0: f64, steps: usize, seed: u64) -> Tissue {
     let mut rng = Rng::new(seed);
     let mut t = loop {
         let p = Points::uniform(n, &mut rng);
-        let (x, y) = hilbert_sorted(&p.bx, &p.x, &p.y);
+        let order = hilbert_order(&p.bx, &p.x, &p.y);
+        let (x, y) = (permuted(&p.x, &order), permuted(&p.y, &order));
         if let Ok(t) = Tissue::new(p.bx, x, y, vec![p0; n], Moduli::default()) {
             break t;
         }

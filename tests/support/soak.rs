@@ -59,6 +59,7 @@ fn minus(a: MeshCounters, b: MeshCounters) -> MeshCounters {
         production_inversions: a.production_inversions - b.production_inversions,
         exact_tests: a.exact_tests - b.exact_tests,
         serial_fallbacks: a.serial_fallbacks - b.serial_fallbacks,
+        renumberings: a.renumberings - b.renumberings,
         coarse_steps: a.coarse_steps - b.coarse_steps,
         longest_move: a.longest_move,
     }

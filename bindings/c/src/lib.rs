@@ -284,8 +284,9 @@ pub unsafe extern "C" fn confluent_sim_positions(
     unsafe {
         with_sim(sim, err, err_len, |s| {
             cells_len(s, n, "positions")?;
-            slice_mut(x, n, "x")?.copy_from_slice(&s.sim.tissue.cells.x);
-            slice_mut(y, n, "y")?.copy_from_slice(&s.sim.tissue.cells.y);
+            let (sim, c) = (&s.sim, &s.sim.tissue.cells);
+            slice_mut(x, n, "x")?.copy_from_slice(&sim.in_scene_order(&c.x));
+            slice_mut(y, n, "y")?.copy_from_slice(&sim.in_scene_order(&c.y));
             Ok(())
         })
     }
@@ -304,7 +305,8 @@ pub unsafe extern "C" fn confluent_sim_p0(
     unsafe {
         with_sim(sim, err, err_len, |s| {
             cells_len(s, n, "p0")?;
-            slice_mut(p0, n, "p0")?.copy_from_slice(&s.sim.tissue.cells.p0);
+            let p0s = s.sim.in_scene_order(&s.sim.tissue.cells.p0);
+            slice_mut(p0, n, "p0")?.copy_from_slice(&p0s);
             Ok(())
         })
     }

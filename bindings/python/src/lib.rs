@@ -226,6 +226,19 @@ struct Simulation {
     wall: f64,
 }
 
+/// A per-cell column of `owner`'s in the scene's numbering: a read-only numpy view
+/// of it ([`view`]) while the cells keep their numbers; a copy in a scene that
+/// renumbers them (`run.resort_every`), where a view would be reordered under its
+/// reader.
+fn column_of<'py>(owner: &Bound<'py, Simulation>, data: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    let s = owner.borrow();
+    if s.sim.scene.run.resort_every == 0 {
+        view(owner, data)
+    } else {
+        PyArray1::from_vec(owner.py(), s.sim.in_scene_order(data).into_owned())
+    }
+}
+
 /// A read-only numpy view of `data`, a buffer of `owner`'s that is never
 /// reallocated; the view keeps `owner` alive.
 fn view<'py>(owner: &Bound<'py, Simulation>, data: &[f64]) -> Bound<'py, PyArray1<f64>> {
@@ -313,40 +326,41 @@ impl Simulation {
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = &self.sim.tissue.cells;
-        let xy: Vec<f64> = c.x.iter().zip(&c.y).flat_map(|(&x, &y)| [x, y]).collect();
+        let (x, y) = (self.sim.in_scene_order(&c.x), self.sim.in_scene_order(&c.y));
+        let xy: Vec<f64> = x.iter().zip(y.iter()).flat_map(|(&x, &y)| [x, y]).collect();
         PyArray1::from_vec(py, xy).reshape([c.x.len(), 2])
     }
 
-    /// Shape indices p0_i, a read-only view (N,).
+    /// Shape indices p0_i, a read-only view (N,) (a copy with run.resort_every).
     #[getter]
     fn p0<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
-        view(slf, &slf.borrow().sim.tissue.cells.p0)
+        column_of(slf, &slf.borrow().sim.tissue.cells.p0)
     }
 
-    /// Voronoi areas, a read-only view (N,); None without mechanics (K_A = K_P = 0).
+    /// Voronoi areas, a read-only view (N,) (a copy with run.resort_every); None without mechanics (K_A = K_P = 0).
     #[getter]
     fn area<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
         let s = slf.borrow();
         s.sim
             .scene
             .has_mechanics()
-            .then(|| view(slf, &s.sim.tissue.cells.area))
+            .then(|| column_of(slf, &s.sim.tissue.cells.area))
     }
 
-    /// Voronoi perimeters, a read-only view (N,); None without mechanics.
+    /// Voronoi perimeters, a read-only view (N,) (a copy with run.resort_every); None without mechanics.
     #[getter]
     fn perimeter<'py>(slf: &Bound<'py, Self>) -> Option<Bound<'py, PyArray1<f64>>> {
         let s = slf.borrow();
         s.sim
             .scene
             .has_mechanics()
-            .then(|| view(slf, &s.sim.tissue.cells.perimeter))
+            .then(|| column_of(slf, &s.sim.tissue.cells.perimeter))
     }
 
-    /// Polarity angles theta_i, a read-only view (N,).
+    /// Polarity angles theta_i, a read-only view (N,) (a copy with run.resort_every).
     #[getter]
     fn theta<'py>(slf: &Bound<'py, Self>) -> Bound<'py, PyArray1<f64>> {
-        view(slf, &slf.borrow().sim.motion.theta)
+        column_of(slf, &slf.borrow().sim.motion.theta)
     }
 
     /// Time since the start of production (negative during relaxation).
@@ -427,8 +441,9 @@ impl Simulation {
             .map_err(|e| runtime_error(e.into()))?;
         d.set_item("tension_histogram", from_json(py, &hist)?)?;
         if self.sim.is_done() {
-            d.set_item("cluster_pref", PyArray1::from_slice(py, &obs.labels[0]))?;
-            d.set_item("cluster_shape", PyArray1::from_slice(py, &obs.labels[1]))?;
+            let labels = |k: usize| PyArray1::from_slice(py, &self.sim.in_scene_order(&obs.labels[k]));
+            d.set_item("cluster_pref", labels(0))?;
+            d.set_item("cluster_shape", labels(1))?;
         }
         Ok(d)
     }

@@ -28,7 +28,8 @@ impl Simulation {
     /// Takes `n` more steps, stopping at the end of the run; the step that reaches
     /// it also takes the final measurement and sample, as `confluent run` does, so
     /// stepping a scene to its end in any chunks gives the bits of `confluent run`.
-    /// `force` (per-cell `fx`, `fy`, checked by [`Simulation::check_column`]) is
+    /// `force` (per-cell `fx`, `fy` in the scene's numbering, checked by
+    /// [`Simulation::check_column`]) is
     /// added to the computed forces of the first of these steps only (`n` = 0
     /// does nothing and drops it).
     pub fn step_by(&mut self, n: u64, force: Option<(&[f64], &[f64])>) -> Result<()> {
@@ -50,13 +51,15 @@ impl Simulation {
         if target >= total {
             target = total + 1;
         }
-        let mut pending = force;
+        let force =
+            force.map(|(fx, fy)| (self.in_simulation_order(fx), self.in_simulation_order(fy)));
+        let mut pending = force.as_ref();
         let mut hook = |c: &mut confluent_core::CellsMut<'_>| {
             if let Some((fx, fy)) = pending.take() {
-                for (f, a) in c.fx.iter_mut().zip(fx) {
+                for (f, a) in c.fx.iter_mut().zip(fx.iter()) {
                     *f += a;
                 }
-                for (f, a) in c.fy.iter_mut().zip(fy) {
+                for (f, a) in c.fy.iter_mut().zip(fy.iter()) {
                     *f += a;
                 }
             }
@@ -64,7 +67,7 @@ impl Simulation {
         self.run_until(target, &mut hook)
     }
 
-    /// Sets every cell's shape index `p0` (a host's choice, kept until it sets
+    /// Sets every cell's shape index `p0` (in the scene's numbering: a host's choice, kept until it sets
     /// another). Refused in substrate scenes, whose every step reads p0 from the
     /// substrate under each cell, and for negative values (a preferred perimeter
     /// below zero).
@@ -81,7 +84,8 @@ impl Simulation {
                 p0[i]
             );
         }
-        self.tissue.cells.p0.copy_from_slice(p0);
+        let p0 = self.in_simulation_order(p0);
+        self.tissue.cells.p0.copy_from_slice(&p0);
         Ok(())
     }
 }

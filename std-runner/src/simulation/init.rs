@@ -3,7 +3,7 @@
 use super::{MeshCounters, Observers, Report, Simulation, moduli, substrate_of};
 use crate::config::{DisorderKind, Scene};
 use crate::substrate::SubstrateField;
-use crate::tissue::{Tissue, hilbert_sorted};
+use crate::tissue::{Tissue, hilbert_order, permuted};
 use anyhow::{Context, Result};
 use confluent_core::dynamics::{Motion, ShapeIndex, Substrate};
 use confluent_core::rng::{Purpose, Stream};
@@ -45,7 +45,8 @@ impl Simulation {
             let y: Vec<f64> = (0..n).map(|_| bx.wrap(0.0, l * init.uniform()).1).collect();
             // Renumbering is free: cells are statistically identical before their
             // disorder is assigned.
-            let (x, y) = hilbert_sorted(&bx, &x, &y);
+            let order = hilbert_order(&bx, &x, &y);
+            let (x, y) = (permuted(&x, &order), permuted(&y, &order));
             match Tissue::new(bx, x, y, p0.clone(), moduli(&scene)) {
                 Ok(t) => break t,
                 Err(MeshError::EdgeTooLong { .. }) if tries < 100 => tries += 1,
@@ -82,6 +83,7 @@ impl Simulation {
                 .then(|| Observers::new(&scene.observe, n)),
             observed: Observers::empty(&scene.observe),
             frames: Vec::new(),
+            ids: Vec::new(),
             scene,
         })
     }

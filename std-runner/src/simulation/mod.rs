@@ -21,7 +21,7 @@ pub use state::State;
 
 use crate::config::{DisorderKind, Scene};
 use crate::substrate::{Field, SubstrateField};
-use crate::tissue::Tissue;
+use crate::tissue::{Tissue, permuted};
 use anyhow::Result;
 use confluent_core::dynamics::{
     Active, Activity, Ballistic, Fixed, GaussianTiles, Motion, Passive, RememberedTiles,
@@ -32,6 +32,7 @@ use confluent_core::step::{Dynamics, Integrator, MeshFilter, Stage, Stepper};
 use confluent_core::{CellsMut, Moduli, PeriodicBox};
 use sample::{sample, snapshot};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// Mesh maintenance counters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -58,6 +59,10 @@ pub struct MeshCounters {
     /// (`--threads` above 1 only; the same bits, more time).
     #[serde(default)]
     pub serial_fallbacks: u64,
+    /// Renumberings of the cells along the Hilbert curve (`run.resort_every`),
+    /// each with a mesh build (not counted in `rebuilds`).
+    #[serde(default)]
+    pub renumberings: u64,
     /// Production steps whose longest move exceeded half a cell spacing: steps too
     /// coarse for the forces there (the run warns).
     #[serde(default)]
@@ -98,6 +103,24 @@ pub struct Simulation {
     /// Trajectory frames taken and not yet written (`output.trajectory_every`); the
     /// host drains them after each [`Simulation::run_until`].
     pub frames: Vec<Snapshot>,
+    /// The scene's number of the cell each index holds, once `run.resort_every`
+    /// renumbered them (empty before: every index is its own number). Every
+    /// per-cell column here is in the simulation's numbering; outputs are in the
+    /// scene's ([`Simulation::in_scene_order`]).
+    pub ids: Vec<u32>,
+}
+
+/// `col`, one value per cell in the numbering of `ids` ([`Simulation::ids`]), in
+/// the scene's.
+fn scene_order<'a, T: Copy>(ids: &[u32], col: &'a [T]) -> Cow<'a, [T]> {
+    if ids.is_empty() {
+        return Cow::Borrowed(col);
+    }
+    let mut out = col.to_vec();
+    for (&id, &v) in ids.iter().zip(col) {
+        out[id as usize] = v;
+    }
+    Cow::Owned(out)
 }
 
 /// The scene's elastic moduli.
@@ -112,7 +135,8 @@ pub fn moduli(scene: &Scene) -> Moduli {
 /// What a long preparation reports: `(what, done, total)`.
 pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 
-/// What a host may do between the forces and the move of every step: with
+/// What a host may do between the forces and the move of every step (the cells in
+/// the simulation's numbering: [`Simulation::ids`]): with
 /// `run.integrator = "heun"` at both of a step's force evaluations, and again when
 /// a step is retried after its build workspace grew, so a hook adds forces (or sets
 /// `p0`) as a function of the state it is shown, not by counting its calls.
@@ -295,6 +319,53 @@ impl Simulation {
         .with_precision(precision)
     }
 
+    /// Renumbers the cells if `run.resort_every` says so before the next step
+    /// (not before the final measurement, which moves nothing).
+    pub(crate) fn renumber_if_due(&mut self) -> Result<()> {
+        let (s, every) = (self.step, self.scene.run.resort_every);
+        if every > 0 && s > 0 && s < self.total_steps() && s.is_multiple_of(every) {
+            self.renumber().map_err(|e| self.blew_up(e.into(), s))?;
+        }
+        Ok(())
+    }
+
+    /// Renumbers the cells along the Hilbert curve of their positions
+    /// ([`Tissue::renumber`]), every per-cell column with them, and records the
+    /// scene's numbers in [`Simulation::ids`].
+    pub fn renumber(&mut self) -> Result<(), confluent_core::MeshError> {
+        let order = self.tissue.renumber()?;
+        let m = &mut self.motion;
+        for col in [&mut m.theta, &mut m.dx, &mut m.dy] {
+            let moved = permuted(col, &order);
+            col.copy_from_slice(&moved);
+        }
+        if !self.last_tiles.is_empty() {
+            self.last_tiles = permuted(&self.last_tiles, &order);
+        }
+        self.ids = if self.ids.is_empty() {
+            order
+        } else {
+            permuted(&self.ids, &order)
+        };
+        self.counters.renumberings += 1;
+        Ok(())
+    }
+
+    /// `col`, one value per cell in the simulation's numbering, in the scene's:
+    /// how every output is written.
+    pub fn in_scene_order<'a, T: Copy>(&self, col: &'a [T]) -> Cow<'a, [T]> {
+        scene_order(&self.ids, col)
+    }
+
+    /// `col`, one value per cell in the scene's numbering (from a host), in the
+    /// simulation's.
+    pub fn in_simulation_order<'a, T: Copy>(&self, col: &'a [T]) -> Cow<'a, [T]> {
+        if self.ids.is_empty() {
+            return Cow::Borrowed(col);
+        }
+        Cow::Owned(permuted(col, &self.ids))
+    }
+
     /// The step loop: core's step, with a sample between its forces and its move.
     fn advance<S: ShapeIndex + Clone, A: Activity + Clone>(
         &mut self,
@@ -323,6 +394,7 @@ impl Simulation {
             if s == relax {
                 self.motion.reset_displacement();
             }
+            self.renumber_if_due()?;
             let due = s >= relax && (s - relax).is_multiple_of(every);
             // Observations every observe.every production steps, and of the final
             // state (the state the outputs hold).
@@ -356,7 +428,7 @@ impl Simulation {
                 if frame {
                     let labels = self.observers.as_ref().map(|o| &o.labels);
                     let c = tissue.cells.view();
-                    let f = snapshot(&self.scene, &c, &self.motion, labels, k);
+                    let f = snapshot(&self.scene, &self.ids, &c, &self.motion, labels, k);
                     self.frames.push(f);
                 }
                 report
@@ -364,7 +436,7 @@ impl Simulation {
                 let stepper = if s < relax { &relaxation } else { &production };
                 let (scene, samples, moduli) = (&self.scene, &mut self.samples, self.tissue.moduli);
                 let (observers, observed) = (&mut self.observers, &mut self.observed);
-                let frames = &mut self.frames;
+                let (frames, ids) = (&mut self.frames, &self.ids);
                 let bx = self.tissue.bx;
                 let mut failed = None;
                 let mut motion = self.motion.view_mut();
@@ -391,7 +463,7 @@ impl Simulation {
                         }
                         if frame {
                             let labels = observers.as_ref().map(|o| &o.labels);
-                            frames.push(snapshot(scene, &c.view(), m, labels, s - relax));
+                            frames.push(snapshot(scene, ids, &c.view(), m, labels, s - relax));
                         }
                         hook(c);
                     },

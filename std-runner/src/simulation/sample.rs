@@ -1,5 +1,6 @@
 //! Production samples: what a run records every `run.msd_every` steps.
 
+use super::scene_order;
 use crate::config::Scene;
 use confluent_core::dynamics::Motion;
 use confluent_core::{CellsRef, Moduli};
@@ -74,9 +75,11 @@ pub struct Snapshot {
 }
 
 /// The frame `k` production steps in, from the measured geometry, the motion and
-/// (for the cluster fields) the labels of this step's observation.
+/// (for the cluster fields) the labels of this step's observation, in the scene's
+/// numbering of the cells (`ids`: [`super::Simulation::ids`]).
 pub(super) fn snapshot<M: AsRef<[f64]>>(
     scene: &Scene,
+    ids: &[u32],
     cells: &CellsRef<'_>,
     motion: &Motion<M>,
     labels: Option<&[Vec<i32>; 2]>,
@@ -89,13 +92,14 @@ pub(super) fn snapshot<M: AsRef<[f64]>>(
         .iter()
         .map(|f| {
             let labels = || labels.expect("validated: cluster fields need the observers");
+            let f64s = |col: &[f64]| Data::F64(scene_order(ids, col).into_owned());
             let data = match f.as_str() {
-                "p0" => Data::F64(cells.p0.to_vec()),
-                "area" => Data::F64(cells.area.to_vec()),
-                "perimeter" => Data::F64(cells.perimeter.to_vec()),
-                "theta" => Data::F64(motion.theta.as_ref().to_vec()),
-                "cluster_pref" => Data::I32(labels()[0].clone()),
-                "cluster_shape" => Data::I32(labels()[1].clone()),
+                "p0" => f64s(cells.p0),
+                "area" => f64s(cells.area),
+                "perimeter" => f64s(cells.perimeter),
+                "theta" => f64s(motion.theta.as_ref()),
+                "cluster_pref" => Data::I32(scene_order(ids, &labels()[0]).into_owned()),
+                "cluster_shape" => Data::I32(scene_order(ids, &labels()[1]).into_owned()),
                 other => unreachable!("validated: {other} is not a trajectory field"),
             };
             (f.clone(), data)
@@ -103,10 +107,10 @@ pub(super) fn snapshot<M: AsRef<[f64]>>(
         .collect();
     Snapshot {
         step: k,
-        x: cells.x.to_vec(),
-        y: cells.y.to_vec(),
-        dx: motion.dx.as_ref().to_vec(),
-        dy: motion.dy.as_ref().to_vec(),
+        x: scene_order(ids, cells.x).into_owned(),
+        y: scene_order(ids, cells.y).into_owned(),
+        dx: scene_order(ids, motion.dx.as_ref()).into_owned(),
+        dy: scene_order(ids, motion.dy.as_ref()).into_owned(),
         fields,
     }
 }

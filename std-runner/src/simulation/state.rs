@@ -44,6 +44,10 @@ pub struct State {
     /// The rigidity observers' record so far (empty without them).
     #[serde(default)]
     pub observed: Observed,
+    /// The scene's number of each cell (`run.resort_every`; empty: never
+    /// renumbered). Every per-cell column above is in the simulation's numbering.
+    #[serde(default)]
+    pub ids: Vec<u32>,
 }
 
 // 2: p0 is the shape index (P0 = p0 sqrt(A0)), substrate lengths are in units of
@@ -52,7 +56,10 @@ pub struct State {
 // 3: substrate tiles are computed from a counter-based hash (GaussianTiles), no
 // longer drawn in sequence: a version-2 checkpoint of a substrate scene would
 // resume on another substrate. Version 2 of any other scene resumes unchanged.
-const STATE_VERSION: u32 = 3;
+// 4: cells may be renumbered (`ids`, run.resort_every): an older confluent would
+// write the outputs of such a checkpoint in the wrong order. Versions 2 and 3
+// resume unchanged (their cells never are).
+const STATE_VERSION: u32 = 4;
 
 impl Simulation {
     /// Resumes from a checkpointed state.
@@ -69,11 +76,10 @@ impl Simulation {
                  tiles this one draws differently; rerun this substrate scene from the start"
             );
         }
-        if state.version != STATE_VERSION && state.version != 2 {
+        if !(2..=STATE_VERSION).contains(&state.version) {
             bail!(
-                "checkpoint format {} is not the supported {}",
-                state.version,
-                STATE_VERSION
+                "checkpoint format {} is not one this confluent reads (2 to {STATE_VERSION})",
+                state.version
             );
         }
         let scene = state.scene;
@@ -99,6 +105,17 @@ impl Simulation {
         ] {
             if let Some(i) = col.iter().position(|v| !v.is_finite()) {
                 bail!("checkpoint column `{name}` has a non-finite value at cell {i}");
+            }
+        }
+        if !state.ids.is_empty() {
+            let mut seen = vec![false; n];
+            if state.ids.len() != n
+                || !state
+                    .ids
+                    .iter()
+                    .all(|&i| (i as usize) < n && !std::mem::replace(&mut seen[i as usize], true))
+            {
+                bail!("checkpoint `ids` is not a numbering of the {n} cells (each of 0..{n} once)");
             }
         }
         let end = scene.run.relax_steps + scene.run.steps + 1;
@@ -178,6 +195,7 @@ impl Simulation {
             observers,
             observed,
             frames: Vec::new(),
+            ids: state.ids,
             scene,
         })
     }
@@ -206,6 +224,7 @@ impl Simulation {
             samples: self.samples.clone(),
             counters: self.counters,
             observed: self.observed.clone(),
+            ids: self.ids.clone(),
         }
     }
 }
