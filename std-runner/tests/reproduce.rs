@@ -88,15 +88,17 @@ fn every_figure_reproduces_at_smoke_scale() {
         if *name == "accuracy-vs-time" {
             let md = std::fs::read_to_string(folder.join("accuracy.md")).unwrap();
             // Every variant has its row (at dt = 0.01 both filters at both
-            // precisions), the filters agree bit for bit at either precision, the
-            // f32 rows have a force error, and the recommendations name variants.
-            assert_eq!(md.matches("\n| H |").count(), 16, "{md}");
-            assert_eq!(md.matches("\n| S |").count(), 16, "{md}");
+            // precisions, and renumbered), the filters agree bit for bit at either
+            // precision, the f32 rows have a force error, and the recommendations
+            // name variants.
+            assert_eq!(md.matches("\n| H |").count(), 18, "{md}");
+            assert_eq!(md.matches("\n| S |").count(), 18, "{md}");
             assert_eq!(md.matches("bit for bit the certified").count(), 8, "{md}");
             assert_eq!(md.matches("the f32 kernels take").count(), 4, "{md}");
+            assert_eq!(md.matches("renumbered every 1000 steps, a step").count(), 4, "{md}");
             assert!(md.contains("- the study's protocol"), "{md}");
             let csv = std::fs::read_to_string(folder.join("accuracy.csv")).unwrap();
-            assert_eq!(csv.lines().count(), 33);
+            assert_eq!(csv.lines().count(), 37);
             let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
             let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
             let (ns_col, precision_col) = (col("ns_per_cell_step"), col("precision"));

@@ -88,15 +88,16 @@ pub const STYLE: Style = Style {
     inset_scale: 0.75,
 };
 
-/// Six colours that stay distinguishable, also to colour-blind readers (Okabe and
-/// Ito's palette without its yellow, which is too light on white).
-pub const PALETTE: [RGBColor; 6] = [
+/// Seven colours that stay distinguishable, also to colour-blind readers (Okabe
+/// and Ito's palette without its yellow, which is too light on white).
+pub const PALETTE: [RGBColor; 7] = [
     RGBColor(0, 114, 178),   // blue
     RGBColor(213, 94, 0),    // vermillion
     RGBColor(0, 158, 115),   // bluish green
     RGBColor(204, 121, 167), // reddish purple
     RGBColor(230, 159, 0),   // orange
     RGBColor(86, 180, 233),  // sky blue
+    RGBColor(0, 0, 0),       // black
 ];
 
 /// The `i`-th palette colour (cycling).

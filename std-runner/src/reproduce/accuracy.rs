@@ -3,8 +3,10 @@
 //! protocol.
 //!
 //! The knobs: the time step `run.dt`, the integrator `run.integrator` (Euler or
-//! Heun), the mesh filter `run.mesh_filter` (certified or exact) and the kernels'
-//! precision `run.precision` (f64 or f32). Each variant
+//! Heun), the mesh filter `run.mesh_filter` (certified or exact), the kernels'
+//! precision `run.precision` (f64 or f32) and the renumbering of the cells along
+//! the Hilbert curve `run.resort_every` (never, or every [`RESORT_EVERY`] steps).
+//! Each variant
 //! runs the same two scenes near their transitions (H at p0 = 3.82, S at the
 //! default substrate) for the same physical time, with the same seeds, and is
 //! compared with the reference, Euler at dt = 0.0025: D, q and the steady-state
@@ -32,9 +34,13 @@ pub const STUDY: &str = "accuracy-vs-time";
 /// The time steps compared; the first is the reference's.
 pub const TIME_STEPS: [f64; 5] = [0.0025, 0.005, 0.01, 0.02, 0.04];
 
-/// The time step at which the mesh filters and the precisions are compared (both
-/// integrators).
+/// The time step at which the mesh filters, the precisions and the renumbering
+/// are compared (both integrators).
 const FILTER_DT: f64 = 0.01;
+
+/// The renumbering's period in the study: the one docs/benchmarks.md measures
+/// (a renumbering costs 15-20 steps, so 2% at this period).
+const RESORT_EVERY: u64 = 1000;
 
 /// A scene of the study: its name and the keys that make it.
 struct Case {
@@ -130,6 +136,7 @@ struct Variant {
     integrator: Integrator,
     filter: MeshFilter,
     precision: Precision,
+    resort_every: u64,
 }
 
 impl Variant {
@@ -139,16 +146,18 @@ impl Variant {
             integrator: scene.run.integrator,
             filter: scene.run.mesh_filter,
             precision: scene.run.precision,
+            resort_every: scene.run.resort_every,
         }
     }
 
-    /// At `dt`, the certified filter and f64.
+    /// At `dt`, the certified filter and f64, never renumbered.
     fn plain(dt: f64, integrator: Integrator) -> Self {
         Self {
             dt,
             integrator,
             filter: MeshFilter::Certified,
             precision: Precision::F64,
+            resort_every: 0,
         }
     }
 
@@ -256,25 +265,30 @@ impl Row {
 }
 
 /// The sweeps of the study: per scene and time step, the integrators (and at
-/// [`FILTER_DT`] the filters) times the samples.
+/// [`FILTER_DT`] the filters and precisions) times the samples; and at
+/// [`FILTER_DT`] the integrators renumbered every [`RESORT_EVERY`] steps.
 fn sweeps(p: &Protocol) -> Result<Vec<(String, &'static Case, f64, Sweep)>> {
     let mut out = Vec::new();
+    let integrators = "\"run.integrator\" = [\"euler\", \"heun\"]\n";
     for case in &CASES {
+        let mut add = |name: String, dt: f64, knobs: &str| -> Result<()> {
+            let text = format!("[sweep]\nsamples = {}\n{integrators}{knobs}", p.samples);
+            let sw = Sweep::parse(&text, &p.sets(case, dt), true)
+                .with_context(|| format!("the study's sweep {name}"))?;
+            out.push((name, case, dt, sw));
+            Ok(())
+        };
         for dt in TIME_STEPS {
             let filters = if dt == FILTER_DT {
                 "\"run.mesh_filter\" = [\"certified\", \"exact\"]\n\"run.precision\" = [\"f64\", \"f32\"]\n"
             } else {
                 ""
             };
-            let text = format!(
-                "[sweep]\nsamples = {}\n\"run.integrator\" = [\"euler\", \"heun\"]\n{filters}",
-                p.samples
-            );
-            let sets = p.sets(case, dt);
-            let sw = Sweep::parse(&text, &sets, true)
-                .with_context(|| format!("the study's sweep of {} at dt = {dt}", case.name))?;
-            out.push((format!("accuracy_{}_dt{dt}", case.name), case, dt, sw));
+            add(format!("accuracy_{}_dt{dt}", case.name), dt, filters)?;
         }
+        let resort = format!("\"run.resort_every\" = [{RESORT_EVERY}]\n");
+        let name = format!("accuracy_{}_dt{FILTER_DT}_resort{RESORT_EVERY}", case.name);
+        add(name, FILTER_DT, &resort)?;
     }
     Ok(out)
 }
@@ -420,6 +434,7 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
                 format!("run.integrator={integrator}"),
                 format!("run.mesh_filter={filter}"),
                 format!("run.precision={precision}"),
+                format!("run.resort_every={}", variant.resort_every),
             ]);
             let scene = Scene::with_overrides("", &sets)?;
             let mut samples = Vec::new();
@@ -440,8 +455,9 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
             }
             if samples.len() < 2 {
                 notes.push(format!(
-                    "{} dt = {dt} {integrator} {filter} {precision}: {} of {} runs finished (see {}/failed.json in the failed runs); left out",
+                    "{} dt = {dt} {integrator} {filter} {precision} resort_every {}: {} of {} runs finished (see {}/failed.json in the failed runs); left out",
                     case.name,
+                    variant.resort_every,
                     samples.len(),
                     runs.len(),
                     dir.display()
@@ -466,8 +482,8 @@ pub fn reproduce(opts: &ReproduceOptions, say: &dyn Fn(&str)) -> Result<Option<R
     for (row, (scene, case)) in rows.iter_mut().zip(&measured) {
         let (integrator, filter, precision) = row.variant.names();
         say(&format!(
-            "accuracy-vs-time: timing {case} dt = {} {integrator} {filter} {precision}",
-            row.variant.dt
+            "accuracy-vs-time: timing {case} dt = {} {integrator} {filter} {precision} resort_every {}",
+            row.variant.dt, row.variant.resort_every
         ));
         let opts = BenchOptions {
             steps: p.bench_steps,
@@ -525,7 +541,7 @@ fn errors(rows: &[Row], r: &Row) -> Result<[Estimate; 3]> {
 
 fn table_csv(rows: &[Row]) -> Result<String> {
     let mut s = String::from(
-        "scene,dt,integrator,mesh_filter,precision,ns_per_cell_step,ns_low,ns_high,ns_per_cell_per_time,D,D_se,D_rel_error,D_rel_error_se,q,q_se,q_error,q_error_se,energy,energy_se,energy_error,energy_error_se,energy_drift,energy_drift_se,force_rel_error,force_rel_error_se,samples\n",
+        "scene,dt,integrator,mesh_filter,precision,resort_every,ns_per_cell_step,ns_low,ns_high,ns_per_cell_per_time,D,D_se,D_rel_error,D_rel_error_se,q,q_se,q_error,q_error_se,energy,energy_se,energy_error,energy_error_se,energy_drift,energy_drift_se,force_rel_error,force_rel_error_se,samples\n",
     );
     for r in rows {
         let [d, q, e] = errors(rows, r)?;
@@ -556,9 +572,10 @@ fn table_csv(rows: &[Row]) -> Result<String> {
         let (integrator, filter, precision) = v.names();
         writeln!(
             s,
-            "{},{},{integrator},{filter},{precision},{},{}",
+            "{},{},{integrator},{filter},{precision},{},{},{}",
             r.case,
             v.dt,
+            v.resort_every,
             nums.join(","),
             r.samples.len()
         )?;
@@ -585,11 +602,11 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
     )?;
     writeln!(
         s,
-        "| scene | dt | integrator | mesh filter | precision | ns / cell-step | ns / cell / time unit | D (1e-4) | D / D_ref - 1 (%) | q - q_ref (1e-3) | e - e_ref (1e-5) | energy drift (1e-7 / time unit) | force error (rms, relative) |"
+        "| scene | dt | integrator | mesh filter | precision | renumbered every | ns / cell-step | ns / cell / time unit | D (1e-4) | D / D_ref - 1 (%) | q - q_ref (1e-3) | e - e_ref (1e-5) | energy drift (1e-7 / time unit) | force error (rms, relative) |"
     )?;
     writeln!(
         s,
-        "| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+        "| --- | --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
     )?;
     for r in rows {
         let [d, q, e] = errors(rows, r)?;
@@ -603,9 +620,14 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
         };
         writeln!(
             s,
-            "| {} | {} | {integrator} | {filter} | {precision} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} | {force} |",
+            "| {} | {} | {integrator} | {filter} | {precision} | {} | {:.0} ({:.0}-{:.0}) | {:.0} | {:.3} ± {:.3} | {}{} | {}{} | {}{} | {} | {force} |",
             r.case,
             v.dt,
+            if v.resort_every == 0 {
+                "never".to_string()
+            } else {
+                v.resort_every.to_string()
+            },
             r.ns.0,
             r.ns.1,
             r.ns.2,
@@ -668,6 +690,28 @@ fn table_md(rows: &[Row], p: &Protocol, scale: Scale, notes: &[String]) -> Resul
                     b.force_error.mean
                 )?;
             }
+            let renumbered = Variant {
+                resort_every: RESORT_EVERY,
+                ..Variant::plain(FILTER_DT, integrator)
+            };
+            let renumbered = rows
+                .iter()
+                .find(|r| r.case == case && r.variant == renumbered);
+            if let (Some(a), Some(b)) = (f64_row, renumbered) {
+                let [d, q, e] = errors(rows, b)?;
+                let [d0, q0, e0] = errors(rows, a)?;
+                writeln!(
+                    s,
+                    "- {case}, {name}, dt = {FILTER_DT}: renumbered every {RESORT_EVERY} steps, a step takes {:.2} times the time of one never renumbered at this N (locality only pays at large N: docs/benchmarks.md); D {}% (never: {}%), q {} (never: {}) x 1e-3, energy {} (never: {}) x 1e-5 from the reference. After the first renumbering the noise reaches the cells in another order: another trajectory of the same dynamics.",
+                    b.ns.0 / a.ns.0,
+                    pm(d, 100.0),
+                    pm(d0, 100.0),
+                    pm(q, 1e3),
+                    pm(q0, 1e3),
+                    pm(e, 1e5),
+                    pm(e0, 1e5),
+                )?;
+            }
         }
     }
     writeln!(s, "\n{}", recommendations(rows)?)?;
@@ -685,9 +729,12 @@ fn recommendations(rows: &[Row]) -> Result<String> {
     let mut variants: Vec<Variant> = Vec::new();
     for r in rows {
         let v = r.variant;
-        // f32 is left out: its cost is f64's within the timings' noise
-        // (docs/benchmarks.md), which would pick it by chance; the table reports it.
-        let plain = v.filter == MeshFilter::Certified && v.precision == Precision::F64;
+        // f32 and the renumbering are left out: their costs are the plain step's
+        // within the timings' noise at this N (docs/benchmarks.md), which would pick
+        // them by chance; the table reports them.
+        let plain = v.filter == MeshFilter::Certified
+            && v.precision == Precision::F64
+            && v.resort_every == 0;
         if plain && !v.is_reference() && !variants.contains(&v) {
             variants.push(v);
         }
@@ -765,6 +812,7 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
         Ok(Point::new(r.cost(), y.mean).y_err(y.se))
     };
     let certified = |r: &&Row| r.variant.filter == MeshFilter::Certified;
+    let renumbered = |r: &&Row| r.variant.resort_every > 0;
     for (k, case) in CASES.iter().map(|c| c.name).enumerate() {
         for (j, integ) in [Integrator::Euler, Integrator::Heun]
             .into_iter()
@@ -775,6 +823,7 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
                 .iter()
                 .filter(certified)
                 .filter(|r| r.case == case && r.variant.precision == Precision::F64)
+                .filter(|r| r.variant.resort_every == 0)
                 .filter(|r| r.variant.integrator == integ)
                 .map(point)
                 .collect::<Result<Vec<Point>>>()?;
@@ -802,6 +851,19 @@ fn pareto(rows: &[Row], what: &str, label: &str) -> Result<Chart> {
             chart = chart.series(Series::markers(&label, points).color(4 + j));
         }
     }
+    // The renumbered runs: one series (scenes and integrators), beside the
+    // never renumbered ones at the same dt.
+    let points = rows
+        .iter()
+        .filter(renumbered)
+        .map(point)
+        .collect::<Result<Vec<Point>>>()?;
+    if !points.is_empty() {
+        let label = format!(
+            "renumbered every {RESORT_EVERY} (dt = {FILTER_DT}, H and S, both integrators)"
+        );
+        chart = chart.series(Series::markers(&label, points).color(6));
+    }
     Ok(chart)
 }
 
@@ -820,7 +882,7 @@ fn caption(p: &Protocol, scale: Scale) -> String {
     }
     let _ = writeln!(
         s,
-        "\nVariants: dt in {:?} with Euler and Heun; at dt = {FILTER_DT} also the exact mesh filter and the f32 kernels (each with either filter). Force errors: the f32 kernels against the f64 kernels at each run's final state. Times: `confluent bench`'s whole-step median over {} blocks at N = {} (a benchmark on this machine, one thread). accuracy.csv and accuracy.md hold the numbers; pareto_D, pareto_q and pareto_energy plot error against cost.",
+        "\nVariants: dt in {:?} with Euler and Heun; at dt = {FILTER_DT} also the exact mesh filter and the f32 kernels (each with either filter), and the cells renumbered along the Hilbert curve every {RESORT_EVERY} steps. Force errors: the f32 kernels against the f64 kernels at each run's final state. Times: `confluent bench`'s whole-step median over {} blocks at N = {} (a benchmark on this machine, one thread). accuracy.csv and accuracy.md hold the numbers; pareto_D, pareto_q and pareto_energy plot error against cost.",
         TIME_STEPS,
         bench::BLOCKS,
         p.cells
@@ -838,14 +900,16 @@ mod tests {
         for scale in [Scale::Smoke, Scale::Quick, Scale::Full] {
             let p = Protocol::of(scale);
             let sw = sweeps(&p).unwrap();
-            assert_eq!(sw.len(), 2 * TIME_STEPS.len());
+            assert_eq!(sw.len(), 2 * (TIME_STEPS.len() + 1));
             for (_, _, dt, s) in &sw {
                 for t in [p.relax_time, p.production_time, p.sample_time] {
                     let steps = Protocol::steps(t, *dt);
                     assert!((steps as f64 * dt - t).abs() < 1e-9, "{t} / {dt}");
                 }
-                // Integrators, times filters and precisions at FILTER_DT.
-                let per = if *dt == FILTER_DT { 8 } else { 2 };
+                // Integrators, times filters and precisions at FILTER_DT (and
+                // the renumbered integrators in a sweep of their own).
+                let resort = s.runs.iter().any(|r| r.scene.run.resort_every > 0);
+                let per = if *dt == FILTER_DT && !resort { 8 } else { 2 };
                 assert_eq!(s.runs.len() as u64, per * p.samples);
             }
         }
