@@ -95,7 +95,11 @@ fn every_figure_reproduces_at_smoke_scale() {
             assert_eq!(md.matches("\n| S |").count(), 18, "{md}");
             assert_eq!(md.matches("bit for bit the certified").count(), 8, "{md}");
             assert_eq!(md.matches("the f32 kernels take").count(), 4, "{md}");
-            assert_eq!(md.matches("renumbered every 1000 steps, a step").count(), 4, "{md}");
+            assert_eq!(
+                md.matches("renumbered every 1000 steps, a step").count(),
+                4,
+                "{md}"
+            );
             assert!(md.contains("- the study's protocol"), "{md}");
             let csv = std::fs::read_to_string(folder.join("accuracy.csv")).unwrap();
             assert_eq!(csv.lines().count(), 37);

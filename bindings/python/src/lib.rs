@@ -441,7 +441,8 @@ impl Simulation {
             .map_err(|e| runtime_error(e.into()))?;
         d.set_item("tension_histogram", from_json(py, &hist)?)?;
         if self.sim.is_done() {
-            let labels = |k: usize| PyArray1::from_slice(py, &self.sim.in_scene_order(&obs.labels[k]));
+            let labels =
+                |k: usize| PyArray1::from_slice(py, &self.sim.in_scene_order(&obs.labels[k]));
             d.set_item("cluster_pref", labels(0))?;
             d.set_item("cluster_shape", labels(1))?;
         }
