@@ -232,3 +232,20 @@ fn frames_and_hosts_see_the_scene_numbering() {
         .collect();
     assert_eq!(moved, [7], "{}", bx.min_image(pushed[7] - before[7], 0.0).0);
 }
+
+/// An active gas keeps its numbers (its step reads no neighbours): the key changes
+/// nothing of its run.
+#[test]
+fn an_active_gas_is_never_renumbered() {
+    let gas = ["tissue.area_modulus=0", "tissue.perimeter_modulus=0"];
+    let mut kept = Simulation::new(small(&gas)).unwrap();
+    let mut asked = Simulation::new(small(&[&gas[..], &["run.resort_every=10"]].concat())).unwrap();
+    run(&mut kept);
+    run(&mut asked);
+    assert_eq!(asked.counters.renumberings, 0);
+    assert!(asked.ids.is_empty());
+    let (a, b) = (kept.state(), asked.state());
+    assert_eq!((a.x, a.y, a.theta), (b.x, b.y, b.theta));
+    let msd = |s: &Simulation| s.samples.iter().map(|p| p.msd).collect::<Vec<_>>();
+    assert_eq!(msd(&kept), msd(&asked));
+}

@@ -320,10 +320,12 @@ impl Simulation {
     }
 
     /// Renumbers the cells if `run.resort_every` says so before the next step
-    /// (not before the final measurement, which moves nothing).
+    /// (not before the final measurement, which moves nothing, and never in an
+    /// active gas, whose step reads no neighbours and keeps no mesh).
     pub(crate) fn renumber_if_due(&mut self) -> Result<()> {
         let (s, every) = (self.step, self.scene.run.resort_every);
-        if every > 0 && s > 0 && s < self.total_steps() && s.is_multiple_of(every) {
+        let due = every > 0 && s > 0 && s < self.total_steps() && s.is_multiple_of(every);
+        if due && self.scene.has_mechanics() {
             self.renumber().map_err(|e| self.blew_up(e.into(), s))?;
         }
         Ok(())
@@ -341,6 +343,11 @@ impl Simulation {
         }
         if !self.last_tiles.is_empty() {
             self.last_tiles = permuted(&self.last_tiles, &order);
+        }
+        if let Some(obs) = self.observers.as_mut() {
+            for labels in &mut obs.labels {
+                *labels = permuted(labels, &order);
+            }
         }
         self.ids = if self.ids.is_empty() {
             order
