@@ -217,6 +217,7 @@ fn frames_and_hosts_see_the_scene_numbering() {
     assert_eq!(scene_col(&sim, &sim.tissue.cells.p0), p0);
     // A push on the scene's cell 7 alone moves that cell.
     sim.run_until(sim.step + 2, &mut |_| {}).unwrap(); // past the next renumbering
+    sim.frames.clear();
     let before = scene_col(&sim, &sim.tissue.cells.x);
     let mut probe = Simulation::from_state(sim.state()).unwrap();
     let mut fx = vec![0.0; n];
