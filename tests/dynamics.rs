@@ -616,6 +616,44 @@ fn blow_up_is_an_error() {
     );
 }
 
+/// A fluid tissue driven hard (p0 = 4, v0 = 0.5) at dt = 0.01 now and then pushes
+/// two centres almost on top of each other, and their forces of order 1 / distance
+/// throw them apart: the error names the pair and their distance, and the time step
+/// (at dt = 0.005 the same runs go through). Seeds 12 and 7 blow up within 2 x 10^4
+/// steps on an FMA build (at production steps 3021 and 19866); the trajectory is
+/// chaotic, so another build's may not, and further seeds are tried.
+#[test]
+fn centres_pushed_together_are_named() {
+    let seeds = [12, 7].into_iter().chain(1..40);
+    for seed in seeds {
+        let seed = format!("run.seed={seed}");
+        let sets = [
+            "disorder.kind=none",
+            "disorder.sigma=0",
+            "tissue.shape_index=4.0",
+            "motility.v0=0.5",
+            "run.relax_steps=200",
+            "run.steps=20000",
+            &seed,
+        ];
+        let mut sim = Simulation::new(small(&sets)).unwrap();
+        let Err(e) = sim.run_until(20_200, &mut no_hook()) else {
+            continue;
+        };
+        let e = format!("{e:#}");
+        assert!(e.contains(": the dynamics blew up: cell"), "{e}");
+        let (_, after) = e.split_once(" sat ").unwrap_or_else(|| panic!("{e}"));
+        let distance: f64 = after.split(' ').next().unwrap().parse().unwrap();
+        assert!(distance < 0.05, "{e}");
+        assert!(
+            after.contains(" sqrt(A0) from its neighbour ") && e.ends_with("reduce run.dt"),
+            "{e}"
+        );
+        return;
+    }
+    panic!("no seed blew up");
+}
+
 /// Every random start runs, at every N a scene accepts (32 and up): uniform centres
 /// put some pairs almost on top of each
 /// other, and the capped relaxation moves them apart without throwing them across

@@ -8,6 +8,9 @@ use confluent_core::step::StepError;
 /// Fewer relaxation steps than this leave a random start unrelaxed.
 const SHORT_RELAXATION: u64 = 100;
 
+/// Centres closer than this (in units of sqrt(A0)) are named as a blow-up's cause.
+const CLOSE_CENTRES: f64 = 0.05;
+
 /// More production steps than one in this many inverting triangles draws a warning.
 const INVERSION_WARNING_RATIO: u64 = 5;
 
@@ -78,12 +81,50 @@ impl Simulation {
         };
         let stiffness =
             r.dt * m.mobility * (t.area_modulus * t.preferred_area.max(1.0) + t.perimeter_modulus);
+        // Two centres almost on top of each other split the region around them, and
+        // the Voronoi vertices between them move by about 1 / distance per unit of
+        // their separation: forces of that order, far stiffer than the moduli.
+        // Measured where the step started: a refused Euler move has moved the cells
+        // (by dt (mobility f + v0 n), the polarities not yet rotated), a refused
+        // Heun step has restored them.
+        let unit = t.preferred_area.sqrt();
+        let bx = &self.tissue.bx;
+        let euler = s < r.relax_steps || r.integrator == crate::config::Integrator::Euler;
+        let theta = &self.motion.theta;
+        let start = |k: usize| {
+            if !euler {
+                return (c.x[k], c.y[k]);
+            }
+            let (sin, cos) = theta[k].sin_cos();
+            let v = |f: f64, n: f64| r.dt * (m.mobility * f + m.v0 * n);
+            (c.x[k] - v(c.fx[k], cos), c.y[k] - v(c.fy[k], sin))
+        };
+        let nearest = self
+            .tissue
+            .mesh
+            .triangles()
+            .iter()
+            .filter(|tri| tri.contains(&cell))
+            .flatten()
+            .filter(|&&j| j != cell)
+            .map(|&j| {
+                let j = j as usize;
+                let ((xi, yi), (xj, yj)) = (start(i), start(j));
+                let (dx, dy) = bx.min_image(xj - xi, yj - yi);
+                (dx.hypot(dy) / unit, j)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0));
         // A random start needs some tens of capped steps before cells stop sitting
         // almost on top of each other (N = 10^6 blew up after 2, ran after 20).
         let cause = if r.relax_steps < SHORT_RELAXATION && s < r.relax_steps + 1000 {
             format!(
                 "production started after only run.relax_steps = {} relaxation steps from random positions, where cells almost on top of each other still feel huge forces: relax longer (at least {SHORT_RELAXATION} steps)",
                 r.relax_steps
+            )
+        } else if let Some((d, j)) = nearest.filter(|n| n.0 < CLOSE_CENTRES) {
+            format!(
+                "cell {cell} sat {d:.1e} sqrt(A0) from its neighbour {j}: two centres that close push apart with forces of order 1 / distance, which run.dt = {} cannot follow (self-propulsion, motility.v0 = {}, drives cells into each other; the closer they come, the smaller the step must be): reduce run.dt",
+                r.dt, m.v0
             )
         } else if stiffness > 0.1 {
             format!(
