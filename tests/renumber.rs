@@ -162,6 +162,24 @@ fn renumbered_runs_resume_bit_for_bit() {
             second.observers.as_ref().unwrap().labels
         );
     }
+    // The outputs' labels follow their rule in the scene's numbering: 0 the
+    // largest cluster (the first such by lowest cell), 1, 2, ... by lowest cell.
+    for labels in &whole.observers.as_ref().unwrap().labels {
+        let labels = confluent::simulation::scene_labels(&whole.ids, labels);
+        let count = *labels.iter().max().unwrap() as usize + 1;
+        assert!(count > 3, "{count} clusters");
+        let mut first = vec![usize::MAX; count];
+        let mut size = vec![0; count];
+        for (i, &l) in labels.iter().enumerate().filter(|p| *p.1 >= 0) {
+            first[l as usize] = first[l as usize].min(i);
+            size[l as usize] += 1;
+        }
+        let largest = *size.iter().max().unwrap();
+        assert_eq!(size[0], largest);
+        let tie = (0..count).find(|&l| size[l] == largest).unwrap();
+        assert!(first[0] <= first[tie]);
+        assert!(first[1..].is_sorted(), "{first:?}");
+    }
     let mut state = whole.state();
     let ids = state.ids.clone();
     for (what, bad) in [
@@ -215,23 +233,28 @@ fn frames_and_hosts_see_the_scene_numbering() {
     let p0: Vec<f64> = (0..n).map(|i| 3.7 + 1e-3 * i as f64).collect();
     sim.set_p0(&p0).unwrap();
     assert_eq!(scene_col(&sim, &sim.tissue.cells.p0), p0);
-    // A push on the scene's cell 7 alone moves that cell.
-    sim.run_until(sim.step + 2, &mut |_| {}).unwrap(); // past the next renumbering
+    // A push on the scene's cell 7 alone moves that cell, whether the step it is
+    // given to follows a renumbering (step 300: renumbered before it) or not.
+    assert_eq!(sim.step, 300);
     sim.frames.clear();
-    let before = scene_col(&sim, &sim.tissue.cells.x);
-    let mut probe = Simulation::from_state(sim.state()).unwrap();
-    let mut fx = vec![0.0; n];
-    fx[7] = 100.0;
-    sim.step_by(1, Some((&fx, &vec![0.0; n]))).unwrap();
-    probe.step_by(1, None).unwrap();
-    let (pushed, free) = (
-        scene_col(&sim, &sim.tissue.cells.x),
-        scene_col(&probe, &probe.tissue.cells.x),
-    );
-    let moved: Vec<usize> = (0..n)
-        .filter(|&i| bx.min_image(pushed[i] - free[i], 0.0).0.abs() > 0.5)
-        .collect();
-    assert_eq!(moved, [7], "{}", bx.min_image(pushed[7] - before[7], 0.0).0);
+    for _ in 0..3 {
+        let at = sim.step;
+        let mut probe = Simulation::from_state(sim.state()).unwrap();
+        let mut fx = vec![0.0; n];
+        fx[7] = 100.0;
+        sim.step_by(1, Some((&fx, &vec![0.0; n]))).unwrap();
+        probe.step_by(1, None).unwrap();
+        let (pushed, free) = (
+            scene_col(&sim, &sim.tissue.cells.x),
+            scene_col(&probe, &probe.tissue.cells.x),
+        );
+        let moved: Vec<usize> = (0..n)
+            .filter(|&i| bx.min_image(pushed[i] - free[i], 0.0).0.abs() > 0.5)
+            .collect();
+        assert_eq!(moved, [7], "pushed at step {at}");
+        probe.frames.clear();
+        sim = probe;
+    }
 }
 
 /// An active gas keeps its numbers (its step reads no neighbours): the key changes

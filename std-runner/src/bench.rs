@@ -311,7 +311,6 @@ impl StepperTask for Timed {
             for _ in 0..self.pairs {
                 let s = sim.step;
                 let t0 = Instant::now();
-                sim.renumber_if_due()?;
                 let report = sim
                     .tissue
                     .step(
@@ -321,29 +320,27 @@ impl StepperTask for Timed {
                         |_, _, _, _| {},
                     )
                     .map_err(|e| sim.blew_up(e, s))?;
+                sim.step += 1;
+                // A renumbering (`run.resort_every`) follows the step before it.
+                sim.renumber_if_due()?;
                 t[Stage::Step.index()] += t0.elapsed();
                 w.count(&report);
-                sim.step += 1;
                 if !self.by_stage {
                     let s = sim.step;
                     let t0 = Instant::now();
-                    sim.renumber_if_due()?;
                     let m = &mut sim.motion.view_mut();
                     let report = sim
                         .tissue
                         .step(&production, m, &mut sim.noise, |_, _, _, _| {})
                         .map_err(|e| sim.blew_up(e, s))?;
+                    sim.step += 1;
+                    sim.renumber_if_due()?;
                     t[Stage::Step.index()] += t0.elapsed();
                     w.count(&report);
-                    sim.step += 1;
                     continue;
                 }
 
                 let s = sim.step;
-                // A renumbering (`run.resort_every`) builds a mesh: the mesh stage's.
-                let t0 = Instant::now();
-                sim.renumber_if_due()?;
-                let tr = t0.elapsed();
                 let t0 = Instant::now();
                 sim.tissue.refresh(shape);
                 let t1 = Instant::now();
@@ -365,8 +362,11 @@ impl StepperTask for Timed {
                     .map_err(|e| sim.blew_up(StepError::Move(e), s))?;
                 let t4 = Instant::now();
                 sim.step += 1;
+                // A renumbering builds a mesh: the mesh stage's.
+                sim.renumber_if_due()?;
+                let renumbering = t4.elapsed();
                 t[Stage::Shape.index()] += t1 - t0;
-                t[Stage::Mesh.index()] += t2 - t1 + tr;
+                t[Stage::Mesh.index()] += t2 - t1 + renumbering;
                 t[Stage::Forces.index()] += t3 - t2;
                 t[Stage::Move.index()] += t4 - t3;
             }

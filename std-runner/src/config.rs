@@ -781,6 +781,18 @@ impl Scene {
                 1.0 + 37.0 / k as f64
             ));
         }
+        let k = self.run.resort_every;
+        // A renumbering builds the mesh: about 16 steps' time (docs/benchmarks.md).
+        if k > 0 && !self.has_mechanics() {
+            w.push(format!(
+                "run.resort_every = {k} does nothing in an active gas (tissue.area_modulus = tissue.perimeter_modulus = 0): its step reads no neighbours"
+            ));
+        } else if k > 0 && k < 160 {
+            w.push(format!(
+                "run.resort_every = {k} renumbers the cells, with a mesh build of about 16 steps' time, every {k} steps: expect the run to take about {:.1} times as long as without",
+                1.0 + 16.0 / k as f64
+            ));
+        }
         let every = self.output.trajectory_every;
         if let Some(k) = self.run.steps.checked_div(every) {
             let frames = (k + 1) as f64;

@@ -624,7 +624,7 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
             csv.push('\n');
         }
         write_atomic(&out.join("observables.csv"), csv.as_bytes())?;
-        let labels = |k: usize| npy_i32(&sim.in_scene_order(&obs.labels[k]));
+        let labels = |k: usize| npy_i32(&crate::simulation::scene_labels(&sim.ids, &obs.labels[k]));
         write_atomic(&out.join("cluster_pref.npy"), &labels(0)?)?;
         write_atomic(&out.join("cluster_shape.npy"), &labels(1)?)?;
     }

@@ -214,7 +214,9 @@ fn forces<'py>(
 /// `confluent run` writes for the same scene. p0, area, perimeter and theta are
 /// read-only numpy views of the simulation's own buffers (no copy: they change as
 /// it steps, so copy one to keep it; do not read them from another thread while
-/// step() runs). positions is an (N, 2) copy, since x and y are stored apart.
+/// step() runs); in a scene that renumbers its cells (run.resort_every) they are
+/// read-only copies in the scene's numbering, taken when read. positions is an
+/// (N, 2) copy, since x and y are stored apart.
 /// area and perimeter are those measured in the last step, before its move (at
 /// the end of the run: of the final positions).
 #[pyclass(module = "confluent")]
@@ -235,7 +237,10 @@ fn column_of<'py>(owner: &Bound<'py, Simulation>, data: &[f64]) -> Bound<'py, Py
     if s.sim.scene.run.resort_every == 0 {
         view(owner, data)
     } else {
-        PyArray1::from_vec(owner.py(), s.sim.in_scene_order(data).into_owned())
+        let arr = PyArray1::from_vec(owner.py(), s.sim.in_scene_order(data).into_owned());
+        // Read-only like a view: writing to it would change nothing.
+        let _ = arr.readwrite().make_nonwriteable();
+        arr
     }
 }
 
@@ -441,8 +446,10 @@ impl Simulation {
             .map_err(|e| runtime_error(e.into()))?;
         d.set_item("tension_histogram", from_json(py, &hist)?)?;
         if self.sim.is_done() {
-            let labels =
-                |k: usize| PyArray1::from_slice(py, &self.sim.in_scene_order(&obs.labels[k]));
+            let labels = |k: usize| {
+                let l = confluent::simulation::scene_labels(&self.sim.ids, &obs.labels[k]);
+                PyArray1::from_vec(py, l)
+            };
             d.set_item("cluster_pref", labels(0))?;
             d.set_item("cluster_shape", labels(1))?;
         }

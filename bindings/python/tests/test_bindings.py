@@ -161,17 +161,21 @@ def test_a_renumbered_run_reads_in_the_scene_s_numbering(tmp_path):
     text = SCENE.replace("seed = 7", "seed = 7\nresort_every = 40")
     scene, out = run_cli(tmp_path, text)
     assert json.loads((out / "summary.json").read_text())["mesh"]["renumberings"] == 18
-    sim = confluent.Simulation(str(scene))
+    with pytest.warns(UserWarning, match="renumbers the cells"):
+        sim = confluent.Simulation(str(scene))
     sim.step(333)
     again = confluent.Simulation.restore(sim.checkpoint())
     for s in [sim, again]:
         s.step(10_000)
         check_equal_to_run(s, out)
-    cell = confluent.Simulation({"tissue.cells": 64, "disorder.kind": "cell", "run.relax_steps": 0, "run.steps": 100, "run.resort_every": 3})
+    with pytest.warns(UserWarning, match="6.3 times as long"):
+        cell = confluent.Simulation({"tissue.cells": 64, "disorder.kind": "cell", "run.relax_steps": 0, "run.steps": 100, "run.resort_every": 3})
     cell.step(10)
     cell.set_p0(np.linspace(3.7, 3.9, 64))
     cell.step(10)
     assert np.array_equal(cell.p0, np.linspace(3.7, 3.9, 64))
+    with pytest.raises(ValueError):
+        cell.p0[0] = 1.0
 
 
 def test_checkpoints_restore_exactly_and_read_the_cli_s(tmp_path):

@@ -5,7 +5,7 @@
 //! The knobs: the time step `run.dt`, the integrator `run.integrator` (Euler or
 //! Heun), the mesh filter `run.mesh_filter` (certified or exact), the kernels'
 //! precision `run.precision` (f64 or f32) and the renumbering of the cells along
-//! the Hilbert curve `run.resort_every` (never, or every [`RESORT_EVERY`] steps).
+//! the Hilbert curve `run.resort_every` (never, or every 1000 steps).
 //! Each variant
 //! runs the same two scenes near their transitions (H at p0 = 3.82, S at the
 //! default substrate) for the same physical time, with the same seeds, and is

@@ -65,6 +65,9 @@ impl Simulation {
         };
         let c = &self.tissue.cells;
         let i = cell as usize;
+        // Cells are named by the scene's numbers (run.resort_every renumbers).
+        let id = |k: usize| self.ids.get(k).map_or(k, |&id| id as usize);
+        let cell = id(i);
         let (fx, fy) = (c.fx[i], c.fy[i]);
         let what = if fx.is_finite() && fy.is_finite() {
             format!(
@@ -85,8 +88,9 @@ impl Simulation {
         // the Voronoi vertices between them move by about 1 / distance per unit of
         // their separation: forces of that order, far stiffer than the moduli.
         // Measured where the step started: a refused Euler move has moved the cells
-        // (by dt (mobility f + v0 n), the polarities not yet rotated), a refused
-        // Heun step has restored them.
+        // (by dt (mobility f + v0 n), the polarities not yet rotated). A refused
+        // Heun prediction has restored them; after a refused correction they are at
+        // the predicted positions, where the distance is then measured.
         let unit = t.preferred_area.sqrt();
         let bx = &self.tissue.bx;
         let euler = s < r.relax_steps || r.integrator == crate::config::Integrator::Euler;
@@ -104,14 +108,14 @@ impl Simulation {
             .mesh
             .triangles()
             .iter()
-            .filter(|tri| tri.contains(&cell))
+            .filter(|tri| tri.contains(&(i as u32)))
             .flatten()
-            .filter(|&&j| j != cell)
+            .filter(|&&j| j as usize != i)
             .map(|&j| {
                 let j = j as usize;
                 let ((xi, yi), (xj, yj)) = (start(i), start(j));
                 let (dx, dy) = bx.min_image(xj - xi, yj - yi);
-                (dx.hypot(dy) / unit, j)
+                (dx.hypot(dy) / unit, id(j))
             })
             .min_by(|a, b| a.0.total_cmp(&b.0));
         // A random start needs some tens of capped steps before cells stop sitting

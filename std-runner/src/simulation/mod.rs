@@ -13,7 +13,7 @@ mod observe;
 mod sample;
 mod state;
 
-pub use observe::{Averages, Histogram, Observed, Observers, Row};
+pub use observe::{Averages, Histogram, Observed, Observers, Row, scene_labels};
 
 pub use fit::fit_diffusion;
 pub use sample::{Sample, Snapshot};
@@ -136,7 +136,9 @@ pub fn moduli(scene: &Scene) -> Moduli {
 pub type Report<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 
 /// What a host may do between the forces and the move of every step (the cells in
-/// the simulation's numbering: [`Simulation::ids`]): with
+/// the simulation's numbering, [`Simulation::ids`], which a renumbering changes
+/// after a step: a hook that acts on particular cells of a renumbered scene steps
+/// one step per [`Simulation::run_until`] and reads `ids` between): with
 /// `run.integrator = "heun"` at both of a step's force evaluations, and again when
 /// a step is retried after its build workspace grew, so a hook adds forces (or sets
 /// `p0`) as a function of the state it is shown, not by counting its calls.
@@ -319,9 +321,10 @@ impl Simulation {
         .with_precision(precision)
     }
 
-    /// Renumbers the cells if `run.resort_every` says so before the next step
-    /// (not before the final measurement, which moves nothing, and never in an
-    /// active gas, whose step reads no neighbours and keeps no mesh).
+    /// Renumbers the cells if `run.resort_every` says so before the next step,
+    /// [`Simulation::step`] (not before the final measurement, which moves nothing,
+    /// and never in an active gas, whose step reads no neighbours and keeps no
+    /// mesh). Called when the step before is done.
     pub(crate) fn renumber_if_due(&mut self) -> Result<()> {
         let (s, every) = (self.step, self.scene.run.resort_every);
         let due = every > 0 && s > 0 && s < self.total_steps() && s.is_multiple_of(every);
@@ -341,9 +344,9 @@ impl Simulation {
             let moved = permuted(col, &order);
             col.copy_from_slice(&moved);
         }
-        if !self.last_tiles.is_empty() {
-            self.last_tiles = permuted(&self.last_tiles, &order);
-        }
+        // The remembered substrate tiles are not moved: the step holds them while
+        // it runs, and each slot is checked against its cell's tile, so after a
+        // renumbering every cell recomputes its tile once.
         if let Some(obs) = self.observers.as_mut() {
             for labels in &mut obs.labels {
                 *labels = permuted(labels, &order);
@@ -401,7 +404,6 @@ impl Simulation {
             if s == relax {
                 self.motion.reset_displacement();
             }
-            self.renumber_if_due()?;
             let due = s >= relax && (s - relax).is_multiple_of(every);
             // Observations every observe.every production steps, and of the final
             // state (the state the outputs hold).
@@ -482,6 +484,9 @@ impl Simulation {
                 report
             };
             self.step += 1;
+            // Renumbered as soon as the step before is done, so that between calls
+            // (a host's forces, a checkpoint) the numbering is the next step's.
+            self.renumber_if_due()?;
             let c = &mut self.counters;
             c.flips += u64::from(report.flips);
             c.exact_tests += u64::from(report.exact_tests);

@@ -123,6 +123,42 @@ pub struct Observed {
     pub tension: Histogram,
 }
 
+/// Cluster labels (core's, in the simulation's numbering) in the scene's numbering
+/// `ids` ([`super::Simulation::ids`]), with the outputs' rule: -1 not rigid, 0 the
+/// largest cluster (of equally large ones, the one with the lowest cell), then 1, 2,
+/// ... by lowest cell, all in the scene's numbers. Core's labels follow that rule in
+/// its own numbering, so a renumbered run relabels them here.
+pub fn scene_labels(ids: &[u32], labels: &[i32]) -> Vec<i32> {
+    let labels = super::scene_order(ids, labels).into_owned();
+    if ids.is_empty() {
+        return labels;
+    }
+    let count = labels.iter().max().map_or(0, |&m| (m + 1).max(0) as usize);
+    let mut size = vec![0usize; count];
+    for &l in labels.iter().filter(|&&l| l >= 0) {
+        size[l as usize] += 1;
+    }
+    let largest = size.iter().copied().max().unwrap_or(0);
+    let mut new = vec![-1i32; count];
+    if let Some(&first) = labels
+        .iter()
+        .find(|&&l| l >= 0 && size[l as usize] == largest)
+    {
+        new[first as usize] = 0;
+    }
+    let mut next = 1;
+    for &l in labels.iter().filter(|&&l| l >= 0) {
+        if new[l as usize] < 0 {
+            new[l as usize] = next;
+            next += 1;
+        }
+    }
+    labels
+        .iter()
+        .map(|&l| if l < 0 { -1 } else { new[l as usize] })
+        .collect()
+}
+
 /// The observers' buffers: the union-find workspace and the final labels.
 pub struct Observers {
     cfg: ObserveConfig,

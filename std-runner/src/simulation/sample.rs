@@ -98,8 +98,8 @@ pub(super) fn snapshot<M: AsRef<[f64]>>(
                 "area" => f64s(cells.area),
                 "perimeter" => f64s(cells.perimeter),
                 "theta" => f64s(motion.theta.as_ref()),
-                "cluster_pref" => Data::I32(scene_order(ids, &labels()[0]).into_owned()),
-                "cluster_shape" => Data::I32(scene_order(ids, &labels()[1]).into_owned()),
+                "cluster_pref" => Data::I32(super::scene_labels(ids, &labels()[0])),
+                "cluster_shape" => Data::I32(super::scene_labels(ids, &labels()[1])),
                 other => unreachable!("validated: {other} is not a trajectory field"),
             };
             (f.clone(), data)

@@ -35,8 +35,9 @@ class Simulation:
     """A running simulation of a scene, stepped from Python.
 
     Stepped to its end, it holds the bits `confluent run` writes for the scene.
-    p0, area, perimeter and theta are read-only views that change as it steps;
-    positions is a copy.
+    p0, area, perimeter and theta are read-only views that change as it steps
+    (read-only copies when run.resort_every renumbers the cells); positions is a
+    copy. Every per-cell array is in the scene's numbering.
     """
 
     def __init__(self, scene: Scene = None, **overrides: Override) -> None: ...
