@@ -14,7 +14,6 @@
 
 use confluent::config::Scene;
 use confluent::simulation::Simulation;
-use confluent::tissue::permuted;
 use confluent_core::rng::{Purpose, Stream};
 use std::time::Instant;
 
@@ -22,30 +21,19 @@ use std::time::Instant;
 /// with it, and builds the mesh for the new numbering.
 fn number_as(sim: &mut Simulation, wanted: &[u32]) -> anyhow::Result<()> {
     let n = wanted.len();
-    let ids: Vec<u32> = if sim.ids.is_empty() {
-        (0..n as u32).collect()
-    } else {
-        sim.ids.clone()
-    };
     let mut index_of = vec![0u32; n];
-    for (i, &id) in ids.iter().enumerate() {
-        index_of[id as usize] = i as u32;
+    for i in 0..n {
+        index_of[sim.ids.get(i).map_or(i, |&id| id as usize)] = i as u32;
     }
     let order: Vec<u32> = wanted.iter().map(|&id| index_of[id as usize]).collect();
-    let c = &mut sim.tissue.cells;
-    for col in [&mut c.x, &mut c.y, &mut c.p0] {
-        let moved = permuted(col, &order);
-        col.copy_from_slice(&moved);
-    }
-    let m = &mut sim.motion;
-    for col in [&mut m.theta, &mut m.dx, &mut m.dy] {
-        let moved = permuted(col, &order);
-        col.copy_from_slice(&moved);
-    }
-    sim.ids = wanted.to_vec();
-    sim.last_tiles.clear();
-    sim.tissue.build()?;
+    sim.reorder(&order)?;
     Ok(())
+}
+
+/// The median, fastest and slowest of `t`.
+fn spread(t: &mut [f64]) -> (f64, f64, f64) {
+    t.sort_by(f64::total_cmp);
+    (t[t.len() / 2], t[0], t[t.len() - 1])
 }
 
 fn main() -> anyhow::Result<()> {
@@ -99,20 +87,10 @@ fn main() -> anyhow::Result<()> {
         None => "random".to_string(),
     };
     for (name, t) in [name.as_str(), "hilbert"].iter().zip(&mut times) {
-        t.sort_by(f64::total_cmp);
-        println!(
-            "{name:16} {:7.1} ns per cell-step [{:.1}-{:.1}]",
-            t[t.len() / 2],
-            t[0],
-            t[t.len() - 1]
-        );
+        let (median, low, high) = spread(t);
+        println!("{name:16} {median:7.1} ns per cell-step [{low:.1}-{high:.1}]");
     }
-    renumbering.sort_by(f64::total_cmp);
-    println!(
-        "renumbering {:.0} ns per cell [{:.0}-{:.0}]",
-        renumbering[renumbering.len() / 2],
-        renumbering[0],
-        renumbering[renumbering.len() - 1]
-    );
+    let (median, low, high) = spread(&mut renumbering);
+    println!("renumbering {median:.0} ns per cell [{low:.0}-{high:.0}]");
     Ok(())
 }

@@ -354,17 +354,14 @@ impl Tissue {
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
-    /// Renumbers the cells along the Hilbert curve of their current positions
-    /// ([`hilbert_order`]) and builds the mesh for the new numbers, whose build
-    /// stores the triangles in the order of their lowest cell: the locality of a
-    /// fresh tissue again, after cells diffused away from their neighbours'
-    /// numbers. Every column of `cells` moves with its cell; returns the order
-    /// (`order[i]`: the old number of the new cell `i`) for the caller's own
-    /// per-cell data. The mesh is the Delaunay mesh of the same positions, so
-    /// the dynamics continue, with sums taken in another order.
-    pub fn renumber(&mut self) -> Result<Vec<u32>, MeshError> {
+    /// Renumbers the cells in `order` (`order[i]`: the old number of the new cell
+    /// `i`; [`hilbert_order`] for the locality of a fresh tissue) and builds the
+    /// mesh for the new numbers, whose build stores the triangles in the order of
+    /// their lowest cell. Every column of `cells` moves with its cell; the mesh is
+    /// the Delaunay mesh of the same positions, so the dynamics continue, with sums
+    /// taken in another order.
+    pub fn reorder(&mut self, order: &[u32]) -> Result<(), MeshError> {
         let c = &mut self.cells;
-        let order = hilbert_order(&self.bx, &c.x, &c.y);
         for col in [
             &mut c.x,
             &mut c.y,
@@ -375,11 +372,11 @@ impl Tissue {
             &mut c.fy,
         ] {
             // In place: a host may hold views of the columns (the Python bindings).
-            let moved = permuted(col, &order);
+            let moved = permuted(col, order);
             col.copy_from_slice(&moved);
         }
         self.build()?;
-        Ok(order)
+        Ok(())
     }
 
     /// Checks every mesh invariant.
@@ -391,7 +388,7 @@ impl Tissue {
 /// The order of the points `(x, y)` along a Hilbert curve through the box
 /// ([`hilbert_key`]): `order[i]` is the index of the `i`-th point along it. Numbered
 /// in this order, neighbours sit close in memory: how a fresh tissue numbers its
-/// cells, and how [`Tissue::renumber`] numbers them again. The index breaks ties, so
+/// cells, and how `run.resort_every` numbers them again ([`Tissue::reorder`]). The index breaks ties, so
 /// the order does not depend on the sort.
 pub fn hilbert_order(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Vec<u32> {
     // Keyed once: a sort by a computed key recomputes it at every comparison, which

@@ -21,7 +21,7 @@ pub use state::State;
 
 use crate::config::{DisorderKind, Scene};
 use crate::substrate::{Field, SubstrateField};
-use crate::tissue::{Tissue, permuted};
+use crate::tissue::{Tissue, hilbert_order, permuted};
 use anyhow::Result;
 use confluent_core::dynamics::{
     Active, Activity, Ballistic, Fixed, GaussianTiles, Motion, Passive, RememberedTiles,
@@ -335,13 +335,23 @@ impl Simulation {
     }
 
     /// Renumbers the cells along the Hilbert curve of their positions
-    /// ([`Tissue::renumber`]), every per-cell column with them, and records the
-    /// scene's numbers in [`Simulation::ids`].
+    /// ([`hilbert_order`], [`Simulation::reorder`]).
     pub fn renumber(&mut self) -> Result<(), confluent_core::MeshError> {
-        let order = self.tissue.renumber()?;
+        let c = &self.tissue.cells;
+        let order = hilbert_order(&self.tissue.bx, &c.x, &c.y);
+        self.reorder(&order)?;
+        self.counters.renumberings += 1;
+        Ok(())
+    }
+
+    /// Renumbers the cells in `order` (`order[i]`: the old number of the new cell
+    /// `i`), every per-cell column with them ([`Tissue::reorder`]), and records the
+    /// scene's numbers in [`Simulation::ids`].
+    pub fn reorder(&mut self, order: &[u32]) -> Result<(), confluent_core::MeshError> {
+        self.tissue.reorder(order)?;
         let m = &mut self.motion;
         for col in [&mut m.theta, &mut m.dx, &mut m.dy] {
-            let moved = permuted(col, &order);
+            let moved = permuted(col, order);
             col.copy_from_slice(&moved);
         }
         // The remembered substrate tiles are not moved: the step holds them while
@@ -349,15 +359,14 @@ impl Simulation {
         // renumbering every cell recomputes its tile once.
         if let Some(obs) = self.observers.as_mut() {
             for labels in &mut obs.labels {
-                *labels = permuted(labels, &order);
+                *labels = permuted(labels, order);
             }
         }
         self.ids = if self.ids.is_empty() {
-            order
+            order.to_vec()
         } else {
-            permuted(&self.ids, &order)
+            permuted(&self.ids, order)
         };
-        self.counters.renumberings += 1;
         Ok(())
     }
 
