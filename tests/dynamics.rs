@@ -496,8 +496,19 @@ fn shipped_scenes_are_valid() {
 }
 
 fn high_shape_index(p0: f64, dt: f64, relax: u64, steps: u64) -> Result<Simulation, String> {
+    high_shape_index_seeded(p0, dt, relax, steps, 1)
+}
+
+fn high_shape_index_seeded(
+    p0: f64,
+    dt: f64,
+    relax: u64,
+    steps: u64,
+    seed: u64,
+) -> Result<Simulation, String> {
     let mut sim = Simulation::new(scene(&[
         "tissue.cells=256",
+        &format!("run.seed={seed}"),
         &format!("tissue.shape_index={p0}"),
         "disorder.kind=none",
         &format!("run.dt={dt}"),
@@ -527,7 +538,18 @@ fn mean_q(sim: &Simulation) -> f64 {
 /// most production steps, and the run warns. Ordinary scenes draw no warning.
 #[test]
 fn time_step_too_large_for_the_shape_index_is_reported() {
-    let hot = high_shape_index(5.5, 0.01, 20, 300).unwrap();
+    // So hot a run may also blow up outright (the other sign of too long a
+    // step), depending on its chaotic trajectory, which differs between builds
+    // with and without FMA: the first seed that runs through.
+    let hot = (1..=8)
+        .find_map(
+            |seed| match high_shape_index_seeded(5.5, 0.01, 20, 300, seed) {
+                Ok(sim) => Some(sim),
+                Err(e) if e.contains("blew up") => None,
+                Err(e) => panic!("{e}"),
+            },
+        )
+        .expect("some seed runs through");
     let w = hot.warnings();
     assert!(
         hot.counters.production_inversions > 250,

@@ -21,7 +21,7 @@
 
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
-use crate::geometry::{Precision, check, check_lanes, load_shape};
+use crate::geometry::{Precision, check, check_indices, check_lanes, load_shape_unchecked};
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Scatter, Split};
@@ -75,9 +75,16 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
         .sum()
 }
 
+/// The forces of triangles `t0..t0 + R::N`, each corner's to `add(cell, fx, fy)`.
+///
+/// # Safety
+///
+/// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length,
+/// and every half-edge of `adj[t0..t0 + R::N]` below `3 sigma.len()`
+/// ([`crate::geometry::check_indices`]).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn force_block<R: Lanes>(
+unsafe fn force_block<R: Lanes>(
     tri: &[[u32; 3]],
     adj: &[[u32; 3]],
     bx: &PeriodicBox,
@@ -95,20 +102,26 @@ fn force_block<R: Lanes>(
     // The block's own records, bounds-checked once: its lanes then index them
     // unchecked.
     let (tri, adj) = (&tri[t0..t0 + R::N], &adj[t0..t0 + R::N]);
-    let sh = load_shape::<R>(tri, bx, x, y, 0);
+    // SAFETY (the shape, `cell` and `twin`): the caller's promise. A half-edge
+    // `h = 3 t + m` is `sigma[t][m]`, the flat index `4 t + m = h + h / 3`, below
+    // `4 sigma.len()` for `h < 3 sigma.len()`.
+    let sh = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
     let v = |l: usize, k: usize| tri[l][k] as usize;
+    let cell = |col: &[f64], l: usize, k: usize| unsafe { *col.get_unchecked(v(l, k)) };
+    let flat = sigma.as_flattened();
     let twin = |l: usize, m: usize| {
-        let h = adj[l][m];
-        sigma[(h / 3) as usize][(h % 3) as usize]
+        let h = adj[l][m] as usize;
+        unsafe { *flat.get_unchecked(h + h / 3) }
     };
     let two_ka = R::splat(2.0 * moduli.area);
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = moduli.preferred_area;
     // `unit` is 1 in the study's units, where the product is exact: same bits as P0 = p0.
     let alpha: [R; 3] =
-        core::array::from_fn(|k| two_ka * R::excess(|l| area[v(l, k)], |_| a0, 1.0));
-    let beta: [R; 3] =
-        core::array::from_fn(|k| two_kp * R::excess(|l| perimeter[v(l, k)], |l| p0[v(l, k)], unit));
+        core::array::from_fn(|k| two_ka * R::excess(|l| cell(area, l, k), |_| a0, 1.0));
+    let beta: [R; 3] = core::array::from_fn(|k| {
+        two_kp * R::excess(|l| cell(perimeter, l, k), |l| cell(p0, l, k), unit)
+    });
     let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
     let (a, b) = (sh.a, sh.b);
     let edge = [a, b.sub(a), V2::new(-b.x, -b.y)];
@@ -120,20 +133,27 @@ fn force_block<R: Lanes>(
         let ce = half * s[m] * (alpha[m] - alpha[n]);
         let cu = beta[m] + beta[n];
         // u_m = (-e_y, e_x)
-        g = V2::new(g.x + ce * e.x - cu * e.y, g.y + ce * e.y + cu * e.x);
+        g = V2::new(
+            ce.mul_add(e.x, (-cu).mul_add(e.y, g.x)),
+            ce.mul_add(e.y, cu.mul_add(e.x, g.y)),
+        );
     }
     let (aa, bb, inv) = (sh.aa, sh.bb, sh.inv_d);
     let two = R::splat(2.0);
-    let c = V2::new((b.y * aa - a.y * bb) * inv, (a.x * bb - b.x * aa) * inv);
-    let gc = g.dot(c);
+    let c = V2::new(
+        b.y.mul_add(aa, -(a.y * bb)) * inv,
+        a.x.mul_add(bb, -(b.x * aa)) * inv,
+    );
+    let gc = g.x.mul_add(c.x, g.y * c.y);
+    let (ta, tb) = (a.scale(two), b.scale(two));
     // g · ∂c/∂a and g · ∂c/∂b, from ∂c/∂q = (∂N/∂q - c ∂D/∂q) / D.
     let g1 = V2::new(
-        (g.x * (two * a.x * b.y) + g.y * (bb - two * a.x * b.x) - gc * (two * b.y)) * inv,
-        (g.x * (two * a.y * b.y - bb) - g.y * (two * a.y * b.x) + gc * (two * b.x)) * inv,
+        g.x.mul_add(ta.x * b.y, g.y.mul_add(bb - ta.x * b.x, -(gc * tb.y))) * inv,
+        g.x.mul_add(ta.y * b.y - bb, (-g.y).mul_add(ta.y * b.x, gc * tb.x)) * inv,
     );
     let g2 = V2::new(
-        (g.y * (two * b.x * a.x - aa) - g.x * (two * b.x * a.y) + gc * (two * a.y)) * inv,
-        (g.x * (aa - two * b.y * a.y) + g.y * (two * b.y * a.x) - gc * (two * a.x)) * inv,
+        g.y.mul_add(tb.x * a.x - aa, (-g.x).mul_add(tb.x * a.y, gc * ta.y)) * inv,
+        g.x.mul_add(aa - tb.y * a.y, g.y.mul_add(tb.y * a.x, -(gc * ta.x))) * inv,
     );
     // h = r0 + c(a, b): ∂h/∂r0 = I - ∂c/∂a - ∂c/∂b.
     let f = [
@@ -152,9 +172,14 @@ fn force_block<R: Lanes>(
 /// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
 /// scalar tail; each corner's force goes to `add(cell, fx, fy)` in ascending
 /// triangle order.
+///
+/// # Safety
+///
+/// Every vertex of `tri[range]` is below `cells.x.len()`, and every half-edge of
+/// `adj[range]` below `3 sigma.len()` ([`crate::geometry::check_indices`]).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn force_range<R: Lanes>(
+unsafe fn force_range<R: Lanes>(
     tri: &[[u32; 3]],
     adj: &[[u32; 3]],
     bx: &PeriodicBox,
@@ -180,15 +205,21 @@ fn force_range<R: Lanes>(
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
     let full = range.start + (range.end - range.start) / R::N * R::N;
+    // SAFETY (both loops): the caller's promise, for the blocks' triangles, with
+    // every column cut to x's length.
     for t0 in (range.start..full).step_by(R::N) {
-        force_block::<R>(
-            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
-        );
+        unsafe {
+            force_block::<R>(
+                tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
+            )
+        };
     }
     for t in full..range.end {
-        force_block::<R::Scalar>(
-            tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
-        );
+        unsafe {
+            force_block::<R::Scalar>(
+                tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
+            )
+        };
     }
 }
 
@@ -225,21 +256,28 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     check_moduli::<R>(moduli)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
+    let n = view.x.len();
+    check_indices(tri, Some(adj), n)?;
+    let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     fx.fill(0.0);
     fy.fill(0.0);
-    force_range::<R>(
-        tri,
-        adj,
-        bx,
-        moduli,
-        &view,
-        sigma,
-        0..tri.len(),
-        move |c, x, y| {
-            fx[c as usize] += x;
-            fy[c as usize] += y;
-        },
-    );
+    // SAFETY: vertices and half-edges checked above (`sigma` has a record per
+    // triangle: `check`); `add` writes columns of the vertices' bound.
+    unsafe {
+        force_range::<R>(
+            tri,
+            adj,
+            bx,
+            moduli,
+            &view,
+            sigma,
+            0..tri.len(),
+            move |c, x, y| {
+                *fx.get_unchecked_mut(c as usize) += x;
+                *fy.get_unchecked_mut(c as usize) += y;
+            },
+        )
+    };
     Ok(())
 }
 
@@ -309,6 +347,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (first, deferred) = split.scratch(mesh)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
+    check_indices(tri, Some(adj), view.x.len())?;
     fx.fill(0.0);
     fy.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
@@ -318,9 +357,13 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
             let mut s = Scatter::new(range.start, first, &cx, &cy, job.deferred);
-            force_range::<R>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
-                s.add(c, x, y)
-            });
+            // SAFETY: vertices and half-edges checked above; `s` writes columns
+            // of the vertices' bound.
+            unsafe {
+                force_range::<R>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
+                    s.add(c, x, y)
+                })
+            };
             (job.count, job.overflow) = (s.count, s.overflow);
         });
     }

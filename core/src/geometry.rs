@@ -204,19 +204,90 @@ pub(crate) fn load_shape<R: Lanes>(
     t0: usize,
 ) -> Shape<R> {
     let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
+    shape_of(bx, |l, k| x[v(l, k)], |l, k| y[v(l, k)])
+}
+
+/// [`load_shape`] of `tri[..R::N]` without a bounds check per corner: the
+/// kernels check every vertex of the mesh once per call ([`check_indices`]).
+///
+/// # Safety
+///
+/// Every vertex of `tri[..R::N]` is below `x.len()` and `y.len()`.
+#[inline(always)]
+pub(crate) unsafe fn load_shape_unchecked<R: Lanes>(
+    tri: &[[u32; 3]],
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+) -> Shape<R> {
+    let tri = &tri[..R::N];
+    let v = |l: usize, k: usize| tri[l][k] as usize;
+    // SAFETY: the caller's promise.
+    let (px, py) = unsafe {
+        (
+            |l, k| *x.get_unchecked(v(l, k)),
+            |l, k| *y.get_unchecked(v(l, k)),
+        )
+    };
+    shape_of(bx, px, py)
+}
+
+/// The shapes of `R::N` triangles from their corners' coordinates,
+/// `px(lane, corner)` and `py(lane, corner)`.
+#[inline(always)]
+fn shape_of<R: Lanes>(
+    bx: &PeriodicBox,
+    px: impl Fn(usize, usize) -> f64,
+    py: impl Fn(usize, usize) -> f64,
+) -> Shape<R> {
     let (lx, ly) = (bx.lx(), bx.ly());
     let (hx, hy) = (0.5 * lx, 0.5 * ly);
-    let dx = |k: usize| R::difference(|l| x[v(l, k)], |l| x[v(l, 0)], lx, hx);
-    let dy = |k: usize| R::difference(|l| y[v(l, k)], |l| y[v(l, 0)], ly, hy);
+    let dx = |k: usize| R::difference(|l| px(l, k), |l| px(l, 0), lx, hx);
+    let dy = |k: usize| R::difference(|l| py(l, k), |l| py(l, 0), ly, hy);
     shape(V2::new(dx(1), dy(1)), V2::new(dx(2), dy(2)))
+}
+
+/// Every vertex of `tri` below `cells` and, given `adj`, every half-edge below
+/// `3 tri.len()`: what lets the kernels gather and scatter without a bounds check
+/// per corner. A built mesh always passes (its build or restore checked more); the
+/// check is one vectorised pass over the triangles, so that the kernels' safety
+/// rests on the slices they are given and on nothing else.
+pub(crate) fn check_indices(
+    tri: &[[u32; 3]],
+    adj: Option<&[[u32; 3]]>,
+    cells: usize,
+) -> Result<(), MeshError> {
+    let most = |a: &[[u32; 3]]| a.as_flattened().iter().fold(0u32, |m, &v| m.max(v)) as usize;
+    let bad = |a: &[[u32; 3]], limit: usize, what| {
+        let t = a
+            .iter()
+            .position(|v| v.iter().any(|&c| c as usize >= limit));
+        MeshError::Invalid {
+            what,
+            index: t.unwrap_or(0) as u32,
+        }
+    };
+    if !tri.is_empty() && most(tri) >= cells {
+        return Err(bad(tri, cells, "vertex index out of range"));
+    }
+    match adj {
+        Some(adj) if !adj.is_empty() && most(adj) >= 3 * tri.len() => {
+            Err(bad(adj, 3 * tri.len(), "adjacency out of range"))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
 /// and handing each corner's perimeter and area terms to `add(cell, dp, da)`, in
 /// ascending triangle order.
+///
+/// # Safety
+///
+/// Every vertex of `tri[t0..t0 + R::N]` is below `x.len()` and `y.len()`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn measure_block<R: Lanes>(
+unsafe fn measure_block<R: Lanes>(
     tri: &[[u32; 3]],
     bx: &PeriodicBox,
     x: &[f64],
@@ -229,7 +300,8 @@ fn measure_block<R: Lanes>(
     // The block's own records, bounds-checked once (as in the force kernel).
     let tri = &tri[t0..t0 + R::N];
     let sigma = &mut sigma[t0 - base..t0 - base + R::N];
-    let c = contribution(&load_shape::<R>(tri, bx, x, y, 0), bx);
+    // SAFETY: the caller's promise.
+    let c = contribution(&unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }, bx);
     let (record, dp, da) = (
         c.record.map(R::widen),
         c.dp.map(R::widen),
@@ -245,9 +317,13 @@ fn measure_block<R: Lanes>(
 
 /// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
 /// scalar tail.
+///
+/// # Safety
+///
+/// Every vertex of `tri[range]` is below `x.len()` ([`check_indices`]).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn measure_range<R: Lanes>(
+unsafe fn measure_range<R: Lanes>(
     tri: &[[u32; 3]],
     bx: &PeriodicBox,
     x: &[f64],
@@ -260,11 +336,12 @@ fn measure_range<R: Lanes>(
     let y = &y[..x.len()];
     let base = range.start;
     let full = base + (range.end - base) / R::N * R::N;
+    // SAFETY (both loops): the caller's promise, for the blocks' triangles.
     for t0 in (base..full).step_by(R::N) {
-        measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add);
+        unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
     }
     for t in full..range.end {
-        measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add);
+        unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add) };
     }
 }
 
@@ -285,12 +362,18 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         ..
     } = cells;
     let (x, y) = (&**x, &**y);
+    check_indices(tri, None, x.len())?;
+    let (area, perimeter) = (&mut area[..x.len()], &mut perimeter[..x.len()]);
     area.fill(0.0);
     perimeter.fill(0.0);
-    measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| {
-        perimeter[v as usize] += dp;
-        area[v as usize] += da;
-    });
+    // SAFETY: every vertex is below x.len() (checked above), the length of the
+    // columns `add` writes.
+    unsafe {
+        measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| {
+            *perimeter.get_unchecked_mut(v as usize) += dp;
+            *area.get_unchecked_mut(v as usize) += da;
+        })
+    };
     Ok(())
 }
 
@@ -336,6 +419,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         ..
     } = cells;
     let (x, y) = (&**x, &**y);
+    check_indices(tri, None, x.len())?;
     area.fill(0.0);
     perimeter.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
@@ -351,7 +435,9 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
-            measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| s.add(v, dp, da));
+            // SAFETY: every vertex is below x.len() (checked above), the length of
+            // `first` and of the columns `s` writes (`check`).
+            unsafe { measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| s.add(v, dp, da)) };
             (job.count, job.overflow) = (s.count, s.overflow);
             job.extra = sig;
         });
@@ -481,6 +567,26 @@ mod tests {
     /// is rounded near `±L` before its shift, an error of `ε L / 2`, far above the
     /// edges' `ε M`. The filter must never certify an edge that the exact predicate
     /// flips, and must still certify most.
+    #[test]
+    fn indices_are_checked_before_the_unchecked_gathers() {
+        let tri = [[0u32, 1, 2], [2, 1, 3], [3, 1, 0]];
+        let adj = [[3u32, 7, 8], [0, 5, 4], [2, 1, 6]];
+        assert_eq!(check_indices(&tri, Some(&adj), 4), Ok(()));
+        // A vertex equal to the number of cells, in the last triangle.
+        let invalid = |what, index| Err(MeshError::Invalid { what, index });
+        assert_eq!(
+            check_indices(&tri, None, 3),
+            invalid("vertex index out of range", 1)
+        );
+        let mut bad = adj;
+        bad[2][1] = 9;
+        assert_eq!(
+            check_indices(&tri, Some(&bad), 4),
+            invalid("adjacency out of range", 2)
+        );
+        assert_eq!(check_indices(&[], Some(&[]), 0), Ok(()));
+    }
+
     #[test]
     fn slack_covers_rounding_across_the_boundary() {
         for l in [32.0, (1u64 << 20) as f64] {

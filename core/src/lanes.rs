@@ -3,9 +3,11 @@
 //! Every per-triangle kernel is written once, generic over [`Real`], and instantiated
 //! for `f64` (the scalar reference) and `wide::f64x4` (four triangles per call), and
 //! for `f32` and `wide::f32x8` (eight), the f32 kernels of [`crate::Precision::F32`].
-//! Each pair evaluates the same expression tree with correctly rounded operations and
-//! no fused multiply-add, so the SIMD path reproduces its scalar reference bit for
-//! bit; the tests check that. Positions are always f64: an f32 kernel rounds each
+//! Each pair evaluates the same expression tree with correctly rounded operations,
+//! so the SIMD path reproduces its scalar reference bit for bit; the tests check
+//! that. The force kernel fuses its multiply-adds ([`Real::mul_add`]) on builds
+//! with FMA, in both lanes alike; the geometry, whose error bounds certify the
+//! mesh, rounds every product (fusing it gained nothing measurable). Positions are always f64: an f32 kernel rounds each
 //! triangle's edge vectors, taken in f64 from its first vertex, and nothing before.
 
 use crate::periodic::shift;
@@ -31,6 +33,10 @@ pub trait Real:
     fn abs(self) -> Self;
     /// Lane-wise `if self > limit { above } else { otherwise }` (NaN: `otherwise`).
     fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self;
+    /// Lane-wise `self * b + c`: one rounding on builds with FMA, two without, for
+    /// scalar and vector lanes alike (so a kernel and its scalar reference agree on
+    /// every build).
+    fn mul_add(self, b: Self, c: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -62,6 +68,12 @@ impl Real for f64 {
     fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
         if self > limit { above } else { otherwise }
     }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        f64x2::splat(self)
+            .mul_add(f64x2::splat(b), f64x2::splat(c))
+            .as_array()[0]
+    }
 }
 
 impl Real for f64x4 {
@@ -89,6 +101,10 @@ impl Real for f64x4 {
     #[inline(always)]
     fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
         self.simd_gt(limit).select(above, otherwise)
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        f64x4::mul_add(self, b, c)
     }
 }
 
@@ -119,6 +135,12 @@ impl Real for f32 {
     fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
         if self > limit { above } else { otherwise }
     }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        f32x4::splat(self)
+            .mul_add(f32x4::splat(b), f32x4::splat(c))
+            .as_array()[0]
+    }
 }
 
 impl Real for f32x8 {
@@ -147,6 +169,10 @@ impl Real for f32x8 {
     #[inline(always)]
     fn select_gt(self, limit: Self, above: Self, otherwise: Self) -> Self {
         self.simd_gt(limit).select(above, otherwise)
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        f32x8::mul_add(self, b, c)
     }
 }
 

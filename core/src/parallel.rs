@@ -268,12 +268,19 @@ impl<'s> Scatter<'s> {
     }
 
     /// Adds `(a, b)` to `cell` now if this part owns it, else defers it.
+    ///
+    /// # Safety
+    ///
+    /// `cell` is below the length of `first` (a vertex of the mesh, whose
+    /// vertices the kernels check: `geometry::check_indices`).
     #[inline(always)]
-    pub(crate) fn add(&mut self, cell: u32, a: f64, b: f64) {
+    pub(crate) unsafe fn add(&mut self, cell: u32, a: f64, b: f64) {
         let c = cell as usize;
-        if self.first[c] as usize >= self.start {
+        // SAFETY: `c < first.len()`, the caller's promise, and the columns were cut
+        // to that length.
+        if unsafe { *self.first.get_unchecked(c) } as usize >= self.start {
             for (col, v) in [(self.a, a), (self.b, b)] {
-                let x = &col[c];
+                let x = unsafe { col.get_unchecked(c) };
                 let old = f64::from_bits(x.load(Ordering::Relaxed));
                 x.store((old + v).to_bits(), Ordering::Relaxed);
             }
