@@ -21,7 +21,9 @@
 
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
-use crate::geometry::{Precision, check, check_indices, check_lanes, load_shape_unchecked};
+use crate::geometry::{
+    CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
+};
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Scatter, Split};
@@ -81,7 +83,7 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
 ///
 /// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length,
 /// and every half-edge of `adj[t0..t0 + R::N]` below `3 sigma.len()`
-/// ([`crate::geometry::check_indices`]).
+/// (`force_range` checks them).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn force_block<R: Lanes>(
@@ -171,15 +173,12 @@ unsafe fn force_block<R: Lanes>(
 
 /// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
 /// scalar tail; each corner's force goes to `add(cell, fx, fy)` in ascending
-/// triangle order.
-///
-/// # Safety
-///
-/// Every vertex of `tri[range]` is below `cells.x.len()`, and every half-edge of
-/// `adj[range]` below `3 sigma.len()` ([`crate::geometry::check_indices`]).
+/// triangle order. An error, before a chunk is computed, if one of its vertices
+/// is not below `cells.x.len()` or one of its half-edges not below
+/// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn force_range<R: Lanes>(
+fn force_range<R: Lanes>(
     tri: &[[u32; 3]],
     adj: &[[u32; 3]],
     bx: &PeriodicBox,
@@ -188,7 +187,7 @@ unsafe fn force_range<R: Lanes>(
     sigma: &[[f64; 4]],
     range: Range<usize>,
     mut add: impl FnMut(u32, f64, f64),
-) {
+) -> Result<(), MeshError> {
     let CellsRef {
         x,
         y,
@@ -204,23 +203,32 @@ unsafe fn force_range<R: Lanes>(
     // Once per call, not per block: libm's square root is a legacy-SSE `sqrtsd`,
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
-    let full = range.start + (range.end - range.start) / R::N * R::N;
-    // SAFETY (both loops): the caller's promise, for the blocks' triangles, with
-    // every column cut to x's length.
-    for t0 in (range.start..full).step_by(R::N) {
-        unsafe {
-            force_block::<R>(
-                tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
-            )
-        };
+    let half_edges = 3 * sigma.len();
+    for start in (range.start..range.end).step_by(CHUNK) {
+        let end = (start + CHUNK).min(range.end);
+        let (t, a) = (&tri[start..end], &adj[start..end]);
+        if !indices_below(t, n, a, half_edges) {
+            return Err(index_error(t, n, a, half_edges, start));
+        }
+        let full = start + (end - start) / R::N * R::N;
+        // SAFETY (both loops): the blocks' vertices and half-edges were checked
+        // just above, and every column cut to x's length.
+        for t0 in (start..full).step_by(R::N) {
+            unsafe {
+                force_block::<R>(
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
+                )
+            };
+        }
+        for t in full..end {
+            unsafe {
+                force_block::<R::Scalar>(
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
+                )
+            };
+        }
     }
-    for t in full..range.end {
-        unsafe {
-            force_block::<R::Scalar>(
-                tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
-            )
-        };
-    }
+    Ok(())
 }
 
 /// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
@@ -257,28 +265,24 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
     let n = view.x.len();
-    check_indices(tri, Some(adj), n)?;
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     fx.fill(0.0);
     fy.fill(0.0);
-    // SAFETY: vertices and half-edges checked above (`sigma` has a record per
-    // triangle: `check`); `add` writes columns of the vertices' bound.
-    unsafe {
-        force_range::<R>(
-            tri,
-            adj,
-            bx,
-            moduli,
-            &view,
-            sigma,
-            0..tri.len(),
-            move |c, x, y| {
-                *fx.get_unchecked_mut(c as usize) += x;
-                *fy.get_unchecked_mut(c as usize) += y;
-            },
-        )
-    };
-    Ok(())
+    // SAFETY (`add`): its cell is below x.len() (`force_range`), the length of the
+    // columns it writes.
+    force_range::<R>(
+        tri,
+        adj,
+        bx,
+        moduli,
+        &view,
+        sigma,
+        0..tri.len(),
+        move |c, x, y| unsafe {
+            *fx.get_unchecked_mut(c as usize) += x;
+            *fy.get_unchecked_mut(c as usize) += y;
+        },
+    )
 }
 
 /// The inputs of the force kernel, and the force columns apart.
@@ -347,7 +351,6 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (first, deferred) = split.scratch(mesh)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
-    check_indices(tri, Some(adj), view.x.len())?;
     fx.fill(0.0);
     fy.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
@@ -357,14 +360,21 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         par.each(&mut jobs, |job| {
             let range = job.range.clone();
             let mut s = Scatter::new(range.start, first, &cx, &cy, job.deferred);
-            // SAFETY: vertices and half-edges checked above; `s` writes columns
-            // of the vertices' bound.
-            unsafe {
-                force_range::<R>(tri, adj, bx, moduli, &view, sigma, range, |c, x, y| {
-                    s.add(c, x, y)
-                })
-            };
-            (job.count, job.overflow) = (s.count, s.overflow);
+            // SAFETY (`add`): its cell is below x.len() (`force_range`), the
+            // length of `first` and of the columns `s` writes (`check`). A part
+            // that finds a bad index falls back to the serial kernel, which
+            // reports it.
+            let checked = force_range::<R>(
+                tri,
+                adj,
+                bx,
+                moduli,
+                &view,
+                sigma,
+                range,
+                |c, x, y| unsafe { s.add(c, x, y) },
+            );
+            (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
         });
     }
     if !parallel::finish(&jobs, fx, fy) {

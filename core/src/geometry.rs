@@ -203,12 +203,15 @@ pub(crate) fn load_shape<R: Lanes>(
     y: &[f64],
     t0: usize,
 ) -> Shape<R> {
-    let v = |l: usize, k: usize| tri[t0 + l][k] as usize;
-    shape_of(bx, |l, k| x[v(l, k)], |l, k| y[v(l, k)])
+    let tri = &tri[t0..t0 + R::N];
+    // One check for the block (per corner, the checks' closures were not inlined).
+    assert!(indices_below(tri, x.len().min(y.len()), &[], 0));
+    // SAFETY: checked just above.
+    unsafe { load_shape_unchecked(tri, bx, x, y) }
 }
 
 /// [`load_shape`] of `tri[..R::N]` without a bounds check per corner: the
-/// kernels check every vertex of the mesh once per call ([`check_indices`]).
+/// kernels check each chunk of triangles first ([`indices_below`]).
 ///
 /// # Safety
 ///
@@ -221,60 +224,71 @@ pub(crate) unsafe fn load_shape_unchecked<R: Lanes>(
     y: &[f64],
 ) -> Shape<R> {
     let tri = &tri[..R::N];
-    let v = |l: usize, k: usize| tri[l][k] as usize;
-    // SAFETY: the caller's promise.
-    let (px, py) = unsafe {
-        (
-            |l, k| *x.get_unchecked(v(l, k)),
-            |l, k| *y.get_unchecked(v(l, k)),
-        )
-    };
-    shape_of(bx, px, py)
-}
-
-/// The shapes of `R::N` triangles from their corners' coordinates,
-/// `px(lane, corner)` and `py(lane, corner)`.
-#[inline(always)]
-fn shape_of<R: Lanes>(
-    bx: &PeriodicBox,
-    px: impl Fn(usize, usize) -> f64,
-    py: impl Fn(usize, usize) -> f64,
-) -> Shape<R> {
     let (lx, ly) = (bx.lx(), bx.ly());
     let (hx, hy) = (0.5 * lx, 0.5 * ly);
-    let dx = |k: usize| R::difference(|l| px(l, k), |l| px(l, 0), lx, hx);
-    let dy = |k: usize| R::difference(|l| py(l, k), |l| py(l, 0), ly, hy);
+    // SAFETY (`corner`): the caller's promise, for every vertex of `tri`.
+    let dx = |k: usize| unsafe {
+        R::difference(|l| corner(x, tri, l, k), |l| corner(x, tri, l, 0), lx, hx)
+    };
+    let dy = |k: usize| unsafe {
+        R::difference(|l| corner(y, tri, l, k), |l| corner(y, tri, l, 0), ly, hy)
+    };
     shape(V2::new(dx(1), dy(1)), V2::new(dx(2), dy(2)))
 }
 
-/// Every vertex of `tri` below `cells` and, given `adj`, every half-edge below
-/// `3 tri.len()`: what lets the kernels gather and scatter without a bounds check
-/// per corner. A built mesh always passes (its build or restore checked more); the
-/// check is one vectorised pass over the triangles, so that the kernels' safety
-/// rests on the slices they are given and on nothing else.
-pub(crate) fn check_indices(
+/// Column `c` at corner `k` of triangle `l`, unchecked (a function, not a
+/// closure: the refresh then inlines it).
+///
+/// # Safety
+///
+/// `tri[l][k] < c.len()`.
+#[inline(always)]
+unsafe fn corner(c: &[f64], tri: &[[u32; 3]], l: usize, k: usize) -> f64 {
+    unsafe { *c.get_unchecked(tri[l][k] as usize) }
+}
+
+/// Whether every vertex of `tri` is below `cells` and every half-edge of `adj`
+/// below `half_edges`: what lets the kernels gather and scatter without a bounds
+/// check per corner. A built mesh always passes (its build or restore checked
+/// more); the kernels check each chunk of triangles just before they measure it
+/// ([`CHUNK`]), so that their safety rests on the slices they are given and on
+/// nothing else, at the cost of a vectorised maximum over data about to be read.
+#[inline(always)]
+pub(crate) fn indices_below(
     tri: &[[u32; 3]],
-    adj: Option<&[[u32; 3]]>,
     cells: usize,
-) -> Result<(), MeshError> {
+    adj: &[[u32; 3]],
+    half_edges: usize,
+) -> bool {
     let most = |a: &[[u32; 3]]| a.as_flattened().iter().fold(0u32, |m, &v| m.max(v)) as usize;
-    let bad = |a: &[[u32; 3]], limit: usize, what| {
-        let t = a
-            .iter()
-            .position(|v| v.iter().any(|&c| c as usize >= limit));
-        MeshError::Invalid {
-            what,
-            index: t.unwrap_or(0) as u32,
-        }
+    (tri.is_empty() || most(tri) < cells) && (adj.is_empty() || most(adj) < half_edges)
+}
+
+/// Triangles the kernels check at once ([`indices_below`]): a multiple of every
+/// lane count, so that the blocks of four or eight are those of an unchunked pass.
+pub(crate) const CHUNK: usize = 256;
+
+/// The error for a mesh whose triangles `tri` (from triangle `start`) fail
+/// [`indices_below`].
+#[cold]
+pub(crate) fn index_error(
+    tri: &[[u32; 3]],
+    cells: usize,
+    adj: &[[u32; 3]],
+    half_edges: usize,
+    start: usize,
+) -> MeshError {
+    let at = |a: &[[u32; 3]], limit| {
+        a.iter()
+            .position(|v| v.iter().any(|&c| c as usize >= limit))
     };
-    if !tri.is_empty() && most(tri) >= cells {
-        return Err(bad(tri, cells, "vertex index out of range"));
-    }
-    match adj {
-        Some(adj) if !adj.is_empty() && most(adj) >= 3 * tri.len() => {
-            Err(bad(adj, 3 * tri.len(), "adjacency out of range"))
-        }
-        _ => Ok(()),
+    let (what, t) = match at(tri, cells) {
+        Some(t) => ("vertex index out of range", t),
+        None => ("adjacency out of range", at(adj, half_edges).unwrap_or(0)),
+    };
+    MeshError::Invalid {
+        what,
+        index: (start + t) as u32,
     }
 }
 
@@ -316,14 +330,11 @@ unsafe fn measure_block<R: Lanes>(
 }
 
 /// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
-/// scalar tail.
-///
-/// # Safety
-///
-/// Every vertex of `tri[range]` is below `x.len()` ([`check_indices`]).
+/// scalar tail; an error, before a chunk is measured, if one of its vertices is
+/// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn measure_range<R: Lanes>(
+fn measure_range<R: Lanes>(
     tri: &[[u32; 3]],
     bx: &PeriodicBox,
     x: &[f64],
@@ -331,18 +342,27 @@ unsafe fn measure_range<R: Lanes>(
     range: Range<usize>,
     sigma: &mut [[f64; 4]],
     mut add: impl FnMut(u32, f64, f64),
-) {
+) -> Result<(), MeshError> {
     // One length for both columns (see `forces::force_range`).
-    let y = &y[..x.len()];
+    let n = x.len();
+    let y = &y[..n];
     let base = range.start;
-    let full = base + (range.end - base) / R::N * R::N;
-    // SAFETY (both loops): the caller's promise, for the blocks' triangles.
-    for t0 in (base..full).step_by(R::N) {
-        unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
+    for start in (base..range.end).step_by(CHUNK) {
+        let end = (start + CHUNK).min(range.end);
+        let chunk = &tri[start..end];
+        if !indices_below(chunk, n, &[], 0) {
+            return Err(index_error(chunk, n, &[], 0, start));
+        }
+        let full = start + (end - start) / R::N * R::N;
+        // SAFETY (both loops): the blocks' vertices were checked just above.
+        for t0 in (start..full).step_by(R::N) {
+            unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
+        }
+        for t in full..end {
+            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add) };
+        }
     }
-    for t in full..range.end {
-        unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add) };
-    }
+    Ok(())
 }
 
 fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
@@ -362,19 +382,15 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         ..
     } = cells;
     let (x, y) = (&**x, &**y);
-    check_indices(tri, None, x.len())?;
     let (area, perimeter) = (&mut area[..x.len()], &mut perimeter[..x.len()]);
     area.fill(0.0);
     perimeter.fill(0.0);
-    // SAFETY: every vertex is below x.len() (checked above), the length of the
-    // columns `add` writes.
-    unsafe {
-        measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| {
-            *perimeter.get_unchecked_mut(v as usize) += dp;
-            *area.get_unchecked_mut(v as usize) += da;
-        })
-    };
-    Ok(())
+    // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
+    // the columns it writes.
+    measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| unsafe {
+        *perimeter.get_unchecked_mut(v as usize) += dp;
+        *area.get_unchecked_mut(v as usize) += da;
+    })
 }
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
@@ -419,7 +435,6 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         ..
     } = cells;
     let (x, y) = (&**x, &**y);
-    check_indices(tri, None, x.len())?;
     area.fill(0.0);
     perimeter.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
@@ -435,10 +450,14 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
-            // SAFETY: every vertex is below x.len() (checked above), the length of
-            // `first` and of the columns `s` writes (`check`).
-            unsafe { measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| s.add(v, dp, da)) };
-            (job.count, job.overflow) = (s.count, s.overflow);
+            // SAFETY (`add`): its cell is below x.len() (`measure_range`), the
+            // length of `first` and of the columns `s` writes (`check`). A part
+            // that finds a bad index falls back to the serial kernel, which
+            // reports it.
+            let checked = measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| unsafe {
+                s.add(v, dp, da)
+            });
+            (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
             job.extra = sig;
         });
     }
@@ -571,20 +590,36 @@ mod tests {
     fn indices_are_checked_before_the_unchecked_gathers() {
         let tri = [[0u32, 1, 2], [2, 1, 3], [3, 1, 0]];
         let adj = [[3u32, 7, 8], [0, 5, 4], [2, 1, 6]];
-        assert_eq!(check_indices(&tri, Some(&adj), 4), Ok(()));
-        // A vertex equal to the number of cells, in the last triangle.
-        let invalid = |what, index| Err(MeshError::Invalid { what, index });
+        assert!(indices_below(&tri, 4, &adj, 9));
+        assert!(!indices_below(&tri, 3, &[], 0));
+        let invalid = |what, index| MeshError::Invalid { what, index };
+        // A vertex equal to the number of cells, in triangle 1 of a chunk from 10.
         assert_eq!(
-            check_indices(&tri, None, 3),
-            invalid("vertex index out of range", 1)
+            index_error(&tri, 3, &adj, 9, 10),
+            invalid("vertex index out of range", 11)
         );
         let mut bad = adj;
         bad[2][1] = 9;
+        assert!(!indices_below(&tri, 4, &bad, 9));
         assert_eq!(
-            check_indices(&tri, Some(&bad), 4),
+            index_error(&tri, 4, &bad, 9, 0),
             invalid("adjacency out of range", 2)
         );
-        assert_eq!(check_indices(&[], Some(&[]), 0), Ok(()));
+        assert!(indices_below(&[], 0, &[], 0));
+        // The kernel refuses such triangles with its error, before measuring.
+        let (x, y) = ([0.5, 1.5, 0.5, 1.5], [0.5, 0.5, 1.5, 1.5]);
+        let bx = PeriodicBox::new(2.0, 2.0).unwrap();
+        let mut sigma = [[0.0; 4]; 3];
+        let mut calls = 0;
+        let r = measure_range::<f64>(&tri, &bx, &x[..3], &y[..3], 0..3, &mut sigma, |_, _, _| {
+            calls += 1
+        });
+        assert_eq!(
+            (r, calls),
+            (Err(invalid("vertex index out of range", 1)), 0)
+        );
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, &mut sigma, |_, _, _| calls += 1);
+        assert_eq!((r, calls), (Ok(()), 9));
     }
 
     #[test]

@@ -272,7 +272,7 @@ impl<'s> Scatter<'s> {
     /// # Safety
     ///
     /// `cell` is below the length of `first` (a vertex of the mesh, whose
-    /// vertices the kernels check: `geometry::check_indices`).
+    /// vertices the kernels check: `geometry::indices_below`).
     #[inline(always)]
     pub(crate) unsafe fn add(&mut self, cell: u32, a: f64, b: f64) {
         let c = cell as usize;

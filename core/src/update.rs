@@ -16,13 +16,14 @@
 // Above `mesh` and `geometry`, not inside the mesh: `geometry::measure` takes a
 // `Mesh`, so a mesh that called the geometry would make the two depend on each other.
 // The mesh lends what the update needs through its own crate API instead:
-// `check_triangles`, its Lawson driver (`Mesh::lawson`) and the walk around a cell.
+// `oriented` (the exact test of a triangle), its Lawson driver (`Mesh::lawson`) and
+// the walk around a cell.
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::geometry::{self, Precision, contribution, load_shape};
 use crate::lanes::Lanes;
-use crate::mesh::{Buffer, Mesh, RepairReport};
+use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
 use crate::parallel::{self, Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
 
@@ -96,26 +97,32 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         passes: 1,
         ..RepairReport::default()
     };
-    // Non-finite slack: nearly flat, inverted, or an edge near the length limit.
-    // Checking these exactly makes every triangle's minimum images consistent before
-    // any flip, which the Lawson driver relies on to place a quadrilateral's far apex.
-    report.exact_tests += mesh.check_triangles(bx, x, y, |t| !sigma[t][3].is_finite())?;
-    // Candidates: edges where this side's σ is within its slack. An edge whose two σ
-    // both exceed their triangles' slacks is certain (the sum exceeds the sum), so
-    // every uncertain edge has a candidate side, and this pass reads each triangle's
-    // own record only, sequentially; twins are gathered for candidates alone.
+    // One pass over the records (split over the parts) checks the triangles of
+    // non-finite slack exactly and lists the candidate edges (`candidates_in`).
     let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
-    let adj = mesh.adjacency();
-    let (count, complete) = match candidates_on(par, sigma, adj, candidates) {
-        Some(found) => found,
+    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let check = |t: usize| oriented(bx, x, y, tri[t]);
+    let scan = match candidates_on(par, sigma, adj, candidates, &check) {
+        Some(scan) => scan,
         None => {
             if par.parts() > 1 {
                 split.fell_back();
             }
-            candidates_in(sigma, adj, 0, candidates)
+            candidates_in(sigma, adj, 0, candidates, &check)
         }
     };
-    let candidates = &mut candidates[..count];
+    if let Some(triangle) = scan.inverted {
+        return Err(MeshError::Inverted { triangle });
+    }
+    report.exact_tests += scan.tested;
+    let (count, complete) = (scan.count, scan.complete);
+    // The rest of the candidates' buffer lists the triangles the flips rewrite,
+    // for the refresh (which scans every record for them if it overflows).
+    let (candidates, rewritten) = candidates.split_at_mut(count);
+    let mut marked = Marked {
+        list: rewritten,
+        count: 0,
+    };
     candidates.sort_unstable();
     // Certain: the Voronoi length exceeds both slacks. NaN slack marks a triangle
     // rewritten by a flip, never certain.
@@ -139,6 +146,8 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         lawson.legalize(h, |t, u| {
             sigma[t as usize][3] = f64::NAN;
             sigma[u as usize][3] = f64::NAN;
+            marked.push(t);
+            marked.push(u);
         })?;
     }
     report.flips = lawson.flips();
@@ -158,11 +167,25 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // triangles current too, if they were before the flips.
     let first = (par.parts() > 1 && split.was_current(n, before)).then(|| split.first_mut(n));
     let kept = first.is_some();
+    let list = marked.list();
+    let all = 0..mesh.triangles().len() as u32;
     let refreshed = !overflow
         && few
-        && match precision {
-            Precision::F64 => refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first),
-            Precision::F32 => refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first),
+        && match (precision, list) {
+            (Precision::F64, Some(list)) => {
+                let list = list.iter().copied();
+                refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
+            }
+            (Precision::F32, Some(list)) => {
+                let list = list.iter().copied();
+                refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
+            }
+            (Precision::F64, None) => {
+                refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, all)
+            }
+            (Precision::F32, None) => {
+                refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, all)
+            }
         };
     if refreshed {
         // Stamped only if kept: a serial update through a sized split must leave
@@ -176,50 +199,106 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     Ok(report)
 }
 
-/// The half-edges of `sigma`'s triangles (numbered from `base`) that the filter
-/// cannot certify, written to `out`: how many, and whether `out` held them all.
-// Candidates: edges where this side's σ is within its slack. An edge whose two σ
-// both exceed their triangles' slacks is certain (the sum exceeds the sum), so
-// every uncertain edge has a candidate side, and this pass reads each triangle's
-// own record only, sequentially; twins are gathered for candidates alone.
+/// The triangles a flip rewrote, in the order of the flips, until `list` is full.
+struct Marked<'a> {
+    list: &'a mut [u32],
+    count: usize,
+}
+
+impl Marked<'_> {
+    #[inline]
+    fn push(&mut self, t: u32) {
+        if let Some(slot) = self.list.get_mut(self.count) {
+            *slot = t;
+        }
+        self.count += 1;
+    }
+
+    /// Every rewritten triangle (some twice), or `None` if they did not fit.
+    fn list(&self) -> Option<&[u32]> {
+        self.list.get(..self.count)
+    }
+}
+
+/// What the scan of the records found ([`candidates_in`]).
+#[derive(Clone, Copy)]
+struct Scan {
+    /// Candidates written.
+    count: usize,
+    /// Whether the output held every candidate.
+    complete: bool,
+    /// Triangles of non-finite slack tested exactly.
+    tested: u32,
+    /// The first of them found inverted (or with an edge its minimum images cannot
+    /// close): the scan stopped there.
+    inverted: Option<u32>,
+}
+
+/// The scan of the records of `sigma`'s triangles (numbered from `base`) before any
+/// flip, in one pass that reads each triangle's own record only, sequentially.
+///
+/// Triangles of non-finite slack (nearly flat, inverted, or with an edge near the
+/// length limit) go to `check`, the exact test: checking them makes every
+/// triangle's minimum images consistent before any flip, which the Lawson driver
+/// relies on to place a quadrilateral's far apex. The half-edges the filter cannot
+/// certify go to `out`, until it is full: edges where this side's σ is within its
+/// slack. An edge whose two σ both exceed their triangles' slacks is certain (the
+/// sum exceeds the sum), so every uncertain edge has a candidate side; twins are
+/// gathered later, for candidates alone.
 #[inline(always)]
 fn candidates_in(
     sigma: &[[f64; 4]],
     adj: &[[u32; 3]],
     base: usize,
     out: &mut [u32],
-) -> (usize, bool) {
-    let mut count = 0;
+    check: &impl Fn(usize) -> bool,
+) -> Scan {
+    let mut scan = Scan {
+        count: 0,
+        complete: true,
+        tested: 0,
+        inverted: None,
+    };
     for (i, rt) in sigma.iter().enumerate() {
         if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
             continue;
         }
         let t = base + i;
+        if !rt[3].is_finite() {
+            scan.tested += 1;
+            if !check(t) {
+                scan.inverted = Some(t as u32);
+                return scan;
+            }
+        }
         for m in 0..3 {
             if rt[m] > rt[3] {
                 continue;
             }
-            if count == out.len() {
-                return (count, false);
+            if scan.count == out.len() {
+                scan.complete = false;
+                continue;
             }
             // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
-            out[count] = (3 * t as u32 + m as u32).min(adj[t][m]);
-            count += 1;
+            out[scan.count] = (3 * t as u32 + m as u32).min(adj[t][m]);
+            scan.count += 1;
         }
     }
-    (count, true)
+    scan
 }
 
 /// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
 /// share of `out`, then packed to the front (the list is sorted next, so its order
-/// does not matter). `None` for one part, or if a share overflowed: the serial
-/// scan then decides, as it would have.
+/// does not matter), with the first inverted triangle of the lowest range that
+/// found one, as the serial scan stops at. `None` for one part, or if a share
+/// overflowed: the serial scan then decides, as it would have.
 fn candidates_on<P: Parallel>(
     par: &P,
     sigma: &[[f64; 4]],
     adj: &[[u32; 3]],
     out: &mut [u32],
-) -> Option<(usize, bool)> {
+    check: &(impl Fn(usize) -> bool + Sync),
+) -> Option<Scan> {
     if par.parts() <= 1 {
         return None;
     }
@@ -230,28 +309,40 @@ fn candidates_on<P: Parallel>(
     for r in ranges {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(share);
         rest = more;
-        let _ = jobs.push((r, mine, 0usize, true));
+        let _ = jobs.push((r, mine, None));
     }
-    par.each(&mut jobs, |(r, mine, count, complete)| {
-        (*count, *complete) = candidates_in(&sigma[r.clone()], adj, r.start, mine);
+    par.each(&mut jobs, |(r, mine, scan)| {
+        *scan = Some(candidates_in(&sigma[r.clone()], adj, r.start, mine, check));
     });
-    if jobs.iter().any(|j| !j.3) {
+    let scans: heapless::Vec<Scan, { parallel::MAX_PARTS }> =
+        jobs.iter().filter_map(|j| j.2).collect();
+    drop(jobs);
+    if let Some(first) = scans.iter().find(|s| s.inverted.is_some()) {
+        return Some(*first);
+    }
+    if scans.iter().any(|s| !s.complete) {
         return None;
     }
-    let counts: heapless::Vec<usize, { parallel::MAX_PARTS }> = jobs.iter().map(|j| j.2).collect();
-    drop(jobs);
-    let mut total = 0;
-    for (p, &c) in counts.iter().enumerate() {
-        out.copy_within(p * share..p * share + c, total);
-        total += c;
+    let mut total = Scan {
+        count: 0,
+        complete: true,
+        tested: 0,
+        inverted: None,
+    };
+    for (p, s) in scans.iter().enumerate() {
+        out.copy_within(p * share..p * share + s.count, total.count);
+        total.count += s.count;
+        total.tested += s.tested;
     }
-    Some((total, true))
+    Some(total)
 }
 
-/// Re-measures the triangles marked by a NaN slack and every cell they touch, summing
+/// Re-measures the triangles of `marked` whose slack is NaN (those a flip rewrote:
+/// `marked` lists them, or is every triangle) and every cell they touch, summing
 /// each cell's contributions in ascending triangle order exactly as `measure` does,
-/// so the bits equal a full measure, and sets the `first` (lowest) triangle of each
-/// cell it touches. Returns false if a fan was too large.
+/// so the bits equal a full measure whatever the order of `marked`, and sets the
+/// `first` (lowest) triangle of each cell it touches. Returns false if a fan was
+/// too large.
 #[allow(clippy::too_many_arguments)]
 fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
@@ -262,9 +353,11 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     area: &mut [f64],
     perimeter: &mut [f64],
     mut first: Option<&mut [u32]>,
+    marked: impl Iterator<Item = u32>,
 ) -> bool {
     let tri = mesh.triangles();
-    for t in 0..tri.len() {
+    for t in marked {
+        let t = t as usize;
         if !sigma[t][3].is_nan() {
             continue;
         }

@@ -30,6 +30,13 @@ pub(super) fn short(bx: &PeriodicBox, d: Point) -> bool {
 /// images do not close around the triangle (its own minimum image would be another
 /// copy), so the triangle has no consistent geometry.
 #[inline]
+/// [`Mesh::check_triangles`]' test of one triangle: true if it is certainly
+/// counter-clockwise, with edges whose minimum images close.
+pub(crate) fn oriented(bx: &PeriodicBox, x: &[f64], y: &[f64], v: [u32; 3]) -> bool {
+    let (o, ok) = triangle_orient(bx, x, y, v);
+    ok && o > 0.0
+}
+
 pub(super) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3]) -> (f64, bool) {
     let base = t[0].min(t[1]).min(t[2]);
     let p = [
@@ -179,8 +186,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
                 continue;
             }
             tested += 1;
-            let (o, ok) = triangle_orient(bx, x, y, *v);
-            if !ok || o <= 0.0 {
+            if !oriented(bx, x, y, *v) {
                 return Err(MeshError::Inverted { triangle: t as u32 });
             }
         }

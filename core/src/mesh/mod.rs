@@ -49,6 +49,7 @@ mod repair;
 pub use build::{BuildReport, BuildSizes, BuildWorkspace};
 #[cfg(test)]
 pub(crate) use delaunay::edge_flips;
+pub(crate) use delaunay::oriented;
 pub use planar::{PlanarPoint, hilbert_key};
 pub use repair::RepairReport;
 
