@@ -26,6 +26,7 @@ use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
 use crate::parallel::{self, Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
+use core::ops::Range;
 
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
 const MAX_FAN: usize = 64;
@@ -108,7 +109,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             if par.parts() > 1 {
                 split.fell_back();
             }
-            candidates_in(sigma, adj, 0, candidates, &check)
+            candidates_in(sigma, adj, 0..sigma.len(), candidates, &check)
         }
     };
     if let Some(triangle) = scan.inverted {
@@ -124,12 +125,6 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         count: 0,
     };
     candidates.sort_unstable();
-    // Certain: the Voronoi length exceeds both slacks. NaN slack marks a triangle
-    // rewritten by a flip, never certain.
-    let certain = |sigma: &[[f64; 4]], t: u32, m: usize, h: u32| {
-        let (rt, ru) = (sigma[t as usize], sigma[(h / 3) as usize]);
-        rt[m] + ru[(h % 3) as usize] > rt[3] + ru[3]
-    };
     let all = (0..3 * mesh.triangles().len() as u32).filter(|_| !complete);
     let mut lawson = mesh.lawson(bx, x, y, stack);
     let mut last = u32::MAX;
@@ -138,7 +133,11 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let twin = lawson.twin(h);
         // A slot rewritten by a flip since detection had its edges tested by that
         // flip's cascade; so had an edge whose lower side moved.
-        if h == last || h > twin || sigma[t as usize][3].is_nan() || certain(sigma, t, m, twin) {
+        if h == last
+            || h > twin
+            || sigma[t as usize][3].is_nan()
+            || certain(sigma, t as usize, m, twin)
+        {
             continue;
         }
         last = h;
@@ -234,22 +233,24 @@ struct Scan {
     inverted: Option<u32>,
 }
 
-/// The scan of the records of `sigma`'s triangles (numbered from `base`) before any
-/// flip, in one pass that reads each triangle's own record only, sequentially.
+/// The scan of the records of triangles `range` before any flip, in one pass over
+/// their own records, sequentially.
 ///
 /// Triangles of non-finite slack (nearly flat, inverted, or with an edge near the
 /// length limit) go to `check`, the exact test: checking them makes every
 /// triangle's minimum images consistent before any flip, which the Lawson driver
-/// relies on to place a quadrilateral's far apex. The half-edges the filter cannot
-/// certify go to `out`, until it is full: edges where this side's σ is within its
-/// slack. An edge whose two σ both exceed their triangles' slacks is certain (the
-/// sum exceeds the sum), so every uncertain edge has a candidate side; twins are
-/// gathered later, for candidates alone.
+/// relies on to place a quadrilateral's far apex. The edges the filter cannot
+/// certify go to `out`, until it is full. An edge whose two σ both exceed their
+/// triangles' slacks is certain (the sum exceeds the sum), so every uncertain edge
+/// has a side whose σ is within its slack: only there is the twin's record
+/// gathered, and the edge listed unless the two records certify it ([`certain`]).
+/// The update tests each listed edge again as the flips before it left it; an
+/// edge certain here that a flip later rewrote was tested by that flip's cascade.
 #[inline(always)]
 fn candidates_in(
     sigma: &[[f64; 4]],
     adj: &[[u32; 3]],
-    base: usize,
+    range: Range<usize>,
     out: &mut [u32],
     check: &impl Fn(usize) -> bool,
 ) -> Scan {
@@ -259,7 +260,8 @@ fn candidates_in(
         tested: 0,
         inverted: None,
     };
-    for (i, rt) in sigma.iter().enumerate() {
+    let base = range.start;
+    for (i, rt) in sigma[range].iter().enumerate() {
         if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
             continue;
         }
@@ -275,16 +277,30 @@ fn candidates_in(
             if rt[m] > rt[3] {
                 continue;
             }
+            let twin = adj[t][m];
+            if certain(sigma, t, m, twin) {
+                continue;
+            }
             if scan.count == out.len() {
                 scan.complete = false;
                 continue;
             }
             // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
-            out[scan.count] = (3 * t as u32 + m as u32).min(adj[t][m]);
+            out[scan.count] = (3 * t as u32 + m as u32).min(twin);
             scan.count += 1;
         }
     }
     scan
+}
+
+/// Whether the edge of half-edge `m` of triangle `t`, whose twin is `twin`, is
+/// certainly locally Delaunay: its Voronoi length exceeds both slacks. (Symmetric
+/// in the two sides; a NaN slack, the mark of a triangle a flip rewrote, is never
+/// certain.)
+#[inline(always)]
+fn certain(sigma: &[[f64; 4]], t: usize, m: usize, twin: u32) -> bool {
+    let (rt, ru) = (sigma[t], sigma[(twin / 3) as usize]);
+    rt[m] + ru[(twin % 3) as usize] > rt[3] + ru[3]
 }
 
 /// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
@@ -312,7 +328,7 @@ fn candidates_on<P: Parallel>(
         let _ = jobs.push((r, mine, None));
     }
     par.each(&mut jobs, |(r, mine, scan)| {
-        *scan = Some(candidates_in(&sigma[r.clone()], adj, r.start, mine, check));
+        *scan = Some(candidates_in(sigma, adj, r.clone(), mine, check));
     });
     let scans: heapless::Vec<Scan, { parallel::MAX_PARTS }> =
         jobs.iter().filter_map(|j| j.2).collect();
