@@ -962,7 +962,13 @@ fn load(a: &[f64], i: usize, len: usize) -> f64x4 {
 
 #[inline(always)]
 fn store(a: &mut [f64], i: usize, len: usize, v: f64x4) {
-    a[i..i + len].copy_from_slice(&v.as_array()[..len]);
+    // A constant length for whole blocks: a variable one was a call to memcpy
+    // per column and block (11 instructions per cell-step, callgrind).
+    if len == 4 {
+        a[i..i + 4].copy_from_slice(v.as_array());
+    } else {
+        a[i..i + len].copy_from_slice(&v.as_array()[..len]);
+    }
 }
 
 /// [`PeriodicBox::wrap`], four lanes at a time.
