@@ -369,10 +369,13 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     area: &mut [f64],
     perimeter: &mut [f64],
     mut first: Option<&mut [u32]>,
-    marked: impl Iterator<Item = u32>,
+    marked: impl Iterator<Item = u32> + Clone,
 ) -> bool {
     let tri = mesh.triangles();
-    for t in marked {
+    // The records first, each cell of a rewritten triangle marked by a NaN area;
+    // then each marked cell's fan once (a cell shared by several rewritten
+    // triangles was summed once per triangle before: a third of the refresh).
+    for t in marked.clone() {
         let t = t as usize;
         if !sigma[t][3].is_nan() {
             continue;
@@ -380,6 +383,14 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let record = contribution(&load_shape::<R>(tri, bx, x, y, t), bx).record;
         sigma[t] = record.map(|r| r.widen()[0]);
         for &v in &tri[t] {
+            area[v as usize] = f64::NAN;
+        }
+    }
+    for t in marked {
+        for &v in &tri[t as usize] {
+            if !area[v as usize].is_nan() {
+                continue;
+            }
             // Triangle and corner packed as `4 t + k` (triangles number under 2^30),
             // so that sorting orders by triangle and the corner needs no search.
             let mut fan = heapless::Vec::<u32, MAX_FAN>::new();
