@@ -171,8 +171,8 @@ unsafe fn force_block<R: Lanes>(
     }
 }
 
-/// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
-/// scalar tail; each corner's force goes to `add(cell, fx, fy)` in ascending
+/// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
+/// tail; each corner's force goes to `add(cell, fx, fy)` in ascending
 /// triangle order. An error, before a chunk is computed, if one of its vertices
 /// is not below `cells.x.len()` or one of its half-edges not below
 /// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.

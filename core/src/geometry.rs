@@ -20,11 +20,11 @@
 //! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
 //! for the rare edges within rounding of co-circular.
 
-// Crate-level API: `load_shape` (one triangle's `Shape`, or four's), `contribution`
-// (what a triangle adds to its cells, and its record) and `check` (the buffers fit
-// the mesh) are shared with the force kernel and the update's local refresh, so
-// that all of them measure a triangle from one expression tree and agree in every
-// bit.
+// Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
+// or four's), `contribution` (what a triangle adds to its cells, and its record)
+// and `check` (the buffers fit the mesh) are shared with the force kernel and the
+// update's local refresh, so that all of them measure a triangle from one
+// expression tree and agree in every bit.
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
@@ -329,8 +329,8 @@ unsafe fn measure_block<R: Lanes>(
     }
 }
 
-/// Triangles `range` (its start a multiple of `R::N`): vector blocks, then the
-/// scalar tail; an error, before a chunk is measured, if one of its vertices is
+/// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
+/// tail; an error, before a chunk is measured, if one of its vertices is
 /// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -581,11 +581,6 @@ mod tests {
         }
     }
 
-    /// Nearly co-circular quadrilaterals straddling a corner of a box 2^20 wide (a
-    /// mesh of 10^12 cells of spacing 1): a coordinate difference across the boundary
-    /// is rounded near `±L` before its shift, an error of `ε L / 2`, far above the
-    /// edges' `ε M`. The filter must never certify an edge that the exact predicate
-    /// flips, and must still certify most.
     #[test]
     fn indices_are_checked_before_the_unchecked_gathers() {
         let tri = [[0u32, 1, 2], [2, 1, 3], [3, 1, 0]];
@@ -622,6 +617,11 @@ mod tests {
         assert_eq!((r, calls), (Ok(()), 9));
     }
 
+    /// Nearly co-circular quadrilaterals straddling a corner of a box 2^20 wide (a
+    /// mesh of 10^12 cells of spacing 1): a coordinate difference across the boundary
+    /// is rounded near `±L` before its shift, an error of `ε L / 2`, far above the
+    /// edges' `ε M`. The filter must never certify an edge that the exact predicate
+    /// flips, and must still certify most.
     #[test]
     fn slack_covers_rounding_across_the_boundary() {
         for l in [32.0, (1u64 << 20) as f64] {

@@ -68,8 +68,9 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 }
 
 /// [`update`] with its measures split into `par.parts()` ranges of triangles run at
-/// once ([`geometry::measure_on`]): the same mesh and bits. The certification's
-/// scan and the flips stay serial; they are a small part of the update.
+/// once ([`geometry::measure_on`]), and the scan of the records split the same way
+/// (`candidates_on`): the same mesh and bits. The certification of the uncertain
+/// edges and the flips stay serial; they are a small part of the update.
 /// `precision` picks the geometry kernels' arithmetic (the mesh is the same).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -330,9 +331,15 @@ fn candidates_on<P: Parallel>(
     par.each(&mut jobs, |(r, mine, scan)| {
         *scan = Some(candidates_in(sigma, adj, r.clone(), mine, check));
     });
+    // A job the host's pool did not run (against the contract of `each`) leaves
+    // its share unscanned: the serial scan then decides.
     let scans: heapless::Vec<Scan, { parallel::MAX_PARTS }> =
-        jobs.iter().filter_map(|j| j.2).collect();
+        jobs.iter().map_while(|j| j.2).collect();
+    let all_ran = scans.len() == jobs.len();
     drop(jobs);
+    if !all_ran {
+        return None;
+    }
     if let Some(first) = scans.iter().find(|s| s.inverted.is_some()) {
         return Some(*first);
     }

@@ -22,6 +22,16 @@ pub(super) fn short(bx: &PeriodicBox, d: Point) -> bool {
     d.x.abs() < EDGE_LIMIT * bx.lx() && d.y.abs() < EDGE_LIMIT * bx.ly()
 }
 
+/// [`Mesh::check_triangles`]' test of one triangle: false if it is inverted or flat,
+/// or has an edge whose minimum images do not close.
+#[inline]
+pub(crate) fn oriented(bx: &PeriodicBox, x: &[f64], y: &[f64], v: [u32; 3]) -> bool {
+    let (o, ok) = triangle_orient(bx, x, y, v);
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    let inverted = o <= 0.0;
+    ok && !inverted
+}
+
 /// Exact orientation of triangle `[a, b, c]` in its canonical frame (lowest index as
 /// base). Returns the orientation and whether all three edges are short.
 ///
@@ -30,13 +40,6 @@ pub(super) fn short(bx: &PeriodicBox, d: Point) -> bool {
 /// images do not close around the triangle (its own minimum image would be another
 /// copy), so the triangle has no consistent geometry.
 #[inline]
-/// [`Mesh::check_triangles`]' test of one triangle: true if it is certainly
-/// counter-clockwise, with edges whose minimum images close.
-pub(crate) fn oriented(bx: &PeriodicBox, x: &[f64], y: &[f64], v: [u32; 3]) -> bool {
-    let (o, ok) = triangle_orient(bx, x, y, v);
-    ok && o > 0.0
-}
-
 pub(super) fn triangle_orient(bx: &PeriodicBox, x: &[f64], y: &[f64], t: [u32; 3]) -> (f64, bool) {
     let base = t[0].min(t[1]).min(t[2]);
     let p = [
