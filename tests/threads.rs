@@ -7,7 +7,7 @@ use confluent::config::Scene;
 use confluent::simulation::Simulation;
 use confluent::tissue::OwnedMesh;
 use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
-use confluent_core::{Cells, Moduli, PeriodicBox, Precision, forces, geometry};
+use confluent_core::{Cells, Moduli, PeriodicBox, Precision, forces, geometry, update};
 use confluent_suite::{Points, Rng};
 
 fn scene(sets: &[String]) -> Scene {
@@ -314,4 +314,78 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
         }
     }
     assert!(flips > 20, "the moves should flip edges: {flips}");
+}
+
+/// A split update refuses bad positions with the serial update's error: the
+/// lowest bad cell, whichever part finds it and in whatever order the parts run.
+#[test]
+fn a_split_update_names_the_lowest_bad_position() {
+    let mut rng = Rng::new(5);
+    let n = 2000;
+    let pts = Points::uniform(n, &mut rng);
+    let (bx, x, y) = (pts.bx, pts.x, pts.y);
+    let lx = bx.lx();
+    for bad in [
+        vec![(1500, f64::NAN), (1700, -1.0)],
+        vec![(300, lx), (1999, f64::INFINITY)],
+        vec![(1999, -0.5)],
+    ] {
+        let mut xs = x.clone();
+        for &(i, v) in &bad {
+            xs[i] = v;
+        }
+        let refuse = |par: &dyn Fn(&mut Cells<Vec<f64>>, &mut OwnedMesh) -> String| {
+            let mut mesh = built(bx, &x, &y);
+            let mut cells = Cells {
+                x: xs.clone(),
+                y: y.clone(),
+                p0: vec![3.8; n],
+                area: vec![0.0; n],
+                perimeter: vec![0.0; n],
+                fx: vec![0.0; n],
+                fy: vec![0.0; n],
+            };
+            par(&mut cells, &mut mesh)
+        };
+        let run = |parts: usize| {
+            move |cells: &mut Cells<Vec<f64>>, mesh: &mut OwnedMesh| {
+                let sizes = SplitSizes::for_cells(n);
+                let (mut first, mut list) = (
+                    vec![0u32; sizes.first],
+                    vec![Deferred::default(); sizes.deferred],
+                );
+                let mut split = Split::new(&mut first, &mut list);
+                let (mut sigma, mut stack) = (vec![[0.0; 4]; 2 * n], vec![0u32; 3 * n]);
+                let e = if parts == 1 {
+                    update::update_on(
+                        &Serial,
+                        &mut split,
+                        Precision::F64,
+                        mesh,
+                        &bx,
+                        &mut cells.view_mut(),
+                        &mut sigma,
+                        &mut stack,
+                    )
+                } else {
+                    update::update_on(
+                        &Reversed(parts),
+                        &mut split,
+                        Precision::F64,
+                        mesh,
+                        &bx,
+                        &mut cells.view_mut(),
+                        &mut sigma,
+                        &mut stack,
+                    )
+                };
+                format!("{:?}", e.unwrap_err())
+            }
+        };
+        let serial = refuse(&run(1));
+        assert!(serial.contains(&format!("cell: {}", bad[0].0)), "{serial}");
+        for parts in [2, 3, 7] {
+            assert_eq!(refuse(&run(parts)), serial, "{bad:?}, {parts} parts");
+        }
+    }
 }

@@ -84,7 +84,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 4]],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
-    mesh.check_positions(bx, cells.x, cells.y)?;
+    check_positions_on(par, mesh, bx, cells.x, cells.y)?;
     geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
     let before = mesh.edits();
     let Cells {
@@ -197,6 +197,44 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
     }
     Ok(report)
+}
+
+/// `Mesh::check_positions` with its scan of the positions split into
+/// `par.parts()` ranges of cells: the error of the lowest bad cell, as the serial
+/// scan returns it (serial for one part, or if the host's pool skipped a job).
+fn check_positions_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+) -> Result<(), MeshError> {
+    if par.parts() <= 1 {
+        return mesh.check_positions(bx, x, y);
+    }
+    mesh.check_sizes(bx, x, y)?;
+    let mut jobs = heapless::Vec::<_, { parallel::MAX_PARTS }>::new();
+    for r in parallel::ranges(x.len(), par.parts(), 4) {
+        let _ = jobs.push((r, None));
+    }
+    par.each(&mut jobs, |(r, found)| {
+        let (xs, ys) = (&x[r.clone()], &y[r.clone()]);
+        *found = Some(
+            crate::mesh::check_positions(bx, xs, ys).map_err(|e| match e {
+                MeshError::NonFinite { cell } => MeshError::NonFinite {
+                    cell: cell + r.start as u32,
+                },
+                MeshError::OutsideBox { cell } => MeshError::OutsideBox {
+                    cell: cell + r.start as u32,
+                },
+                e => e,
+            }),
+        );
+    });
+    if jobs.iter().any(|j| j.1.is_none()) {
+        return mesh.check_positions(bx, x, y);
+    }
+    jobs.iter().try_for_each(|j| j.1.unwrap_or(Ok(())))
 }
 
 /// The triangles a flip rewrote, in the order of the flips, until `list` is full.

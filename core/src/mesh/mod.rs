@@ -286,10 +286,21 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
         x: &[f64],
         y: &[f64],
     ) -> Result<(), MeshError> {
+        self.check_sizes(bx, x, y)?;
+        check_positions(bx, x, y)
+    }
+
+    /// [`Mesh::check_positions`] but the scan of every position: the box and the
+    /// columns' lengths.
+    pub(crate) fn check_sizes(
+        &self,
+        bx: &PeriodicBox,
+        x: &[f64],
+        y: &[f64],
+    ) -> Result<(), MeshError> {
         check_scale(bx, self.cells)?;
         check_len("x", self.cells, x.len())?;
-        check_len("y", self.cells, y.len())?;
-        check_positions(bx, x, y)
+        check_len("y", self.cells, y.len())
     }
 }
 
