@@ -258,15 +258,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
     let mut stack = vec![0u32; 3 * n];
     let mut flips = 0;
     for round in 0..40 {
-        let mut cells = Cells {
-            x: x.clone(),
-            y: y.clone(),
-            p0: vec![3.8; n],
-            area: vec![0.0; n],
-            perimeter: vec![0.0; n],
-            fx: vec![0.0; n],
-            fy: vec![0.0; n],
-        };
+        let mut cells = cells_at(&x, &y);
         // Alternately split and serial updates, each after a small move.
         let r = if round % 2 == 0 {
             confluent_core::update::update_on(
@@ -324,68 +316,63 @@ fn a_split_update_names_the_lowest_bad_position() {
     let n = 2000;
     let pts = Points::uniform(n, &mut rng);
     let (bx, x, y) = (pts.bx, pts.x, pts.y);
-    let lx = bx.lx();
     for bad in [
         vec![(1500, f64::NAN), (1700, -1.0)],
-        vec![(300, lx), (1999, f64::INFINITY)],
+        vec![(300, bx.lx()), (1999, f64::INFINITY)],
         vec![(1999, -0.5)],
     ] {
         let mut xs = x.clone();
         for &(i, v) in &bad {
             xs[i] = v;
         }
-        let refuse = |par: &dyn Fn(&mut Cells<Vec<f64>>, &mut OwnedMesh) -> String| {
-            let mut mesh = built(bx, &x, &y);
-            let mut cells = Cells {
-                x: xs.clone(),
-                y: y.clone(),
-                p0: vec![3.8; n],
-                area: vec![0.0; n],
-                perimeter: vec![0.0; n],
-                fx: vec![0.0; n],
-                fy: vec![0.0; n],
-            };
-            par(&mut cells, &mut mesh)
-        };
-        let run = |parts: usize| {
-            move |cells: &mut Cells<Vec<f64>>, mesh: &mut OwnedMesh| {
-                let sizes = SplitSizes::for_cells(n);
-                let (mut first, mut list) = (
-                    vec![0u32; sizes.first],
-                    vec![Deferred::default(); sizes.deferred],
-                );
-                let mut split = Split::new(&mut first, &mut list);
-                let (mut sigma, mut stack) = (vec![[0.0; 4]; 2 * n], vec![0u32; 3 * n]);
-                let e = if parts == 1 {
-                    update::update_on(
-                        &Serial,
-                        &mut split,
-                        Precision::F64,
-                        mesh,
-                        &bx,
-                        &mut cells.view_mut(),
-                        &mut sigma,
-                        &mut stack,
-                    )
-                } else {
-                    update::update_on(
-                        &Reversed(parts),
-                        &mut split,
-                        Precision::F64,
-                        mesh,
-                        &bx,
-                        &mut cells.view_mut(),
-                        &mut sigma,
-                        &mut stack,
-                    )
-                };
-                format!("{:?}", e.unwrap_err())
-            }
-        };
-        let serial = refuse(&run(1));
+        let serial = update_error(&Serial, bx, &x, &y, &xs);
         assert!(serial.contains(&format!("cell: {}", bad[0].0)), "{serial}");
         for parts in [2, 3, 7] {
-            assert_eq!(refuse(&run(parts)), serial, "{bad:?}, {parts} parts");
+            let split = update_error(&Reversed(parts), bx, &x, &y, &xs);
+            assert_eq!(split, serial, "{bad:?}, {parts} parts");
         }
+    }
+}
+
+/// The error of an update under `par` of the mesh built for `(x, y)`, after the
+/// cells' x moved to `moved`.
+fn update_error(
+    par: &impl Parallel,
+    bx: PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    moved: &[f64],
+) -> String {
+    let n = x.len();
+    let mut mesh = built(bx, x, y);
+    let mut cells = cells_at(moved, y);
+    let sizes = SplitSizes::for_cells(n);
+    let mut first = vec![0u32; sizes.first];
+    let mut list = vec![Deferred::default(); sizes.deferred];
+    let (mut sigma, mut stack) = (vec![[0.0; 4]; 2 * n], vec![0u32; 3 * n]);
+    let e = update::update_on(
+        par,
+        &mut Split::new(&mut first, &mut list),
+        Precision::F64,
+        &mut mesh,
+        &bx,
+        &mut cells.view_mut(),
+        &mut sigma,
+        &mut stack,
+    );
+    format!("{:?}", e.unwrap_err())
+}
+
+/// Cells at `(x, y)` with p0 = 3.8 and nothing measured yet.
+fn cells_at(x: &[f64], y: &[f64]) -> Cells<Vec<f64>> {
+    let n = x.len();
+    Cells {
+        x: x.to_vec(),
+        y: y.to_vec(),
+        p0: vec![3.8; n],
+        area: vec![0.0; n],
+        perimeter: vec![0.0; n],
+        fx: vec![0.0; n],
+        fy: vec![0.0; n],
     }
 }

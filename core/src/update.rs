@@ -119,7 +119,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     report.exact_tests += scan.tested;
     let (count, complete) = (scan.count, scan.complete);
     // The rest of the candidates' buffer lists the triangles the flips rewrite,
-    // for the refresh (which scans every record for them if it overflows).
+    // for the refresh.
     let (candidates, rewritten) = candidates.split_at_mut(count);
     let mut marked = Marked {
         list: rewritten,
@@ -167,26 +167,18 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // triangles current too, if they were before the flips.
     let first = (par.parts() > 1 && split.was_current(n, before)).then(|| split.first_mut(n));
     let kept = first.is_some();
-    let list = marked.list();
-    let all = 0..mesh.triangles().len() as u32;
+    // A list that overflowed its room (the candidates filled the buffer) means
+    // a full measure, as many flips do.
     let refreshed = !overflow
         && few
-        && match (precision, list) {
-            (Precision::F64, Some(list)) => {
-                let list = list.iter().copied();
+        && marked.list().is_some_and(|list| match precision {
+            Precision::F64 => {
                 refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
             }
-            (Precision::F32, Some(list)) => {
-                let list = list.iter().copied();
+            Precision::F32 => {
                 refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
             }
-            (Precision::F64, None) => {
-                refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, all)
-            }
-            (Precision::F32, None) => {
-                refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, all)
-            }
-        };
+        });
     if refreshed {
         // Stamped only if kept: a serial update through a sized split must leave
         // its lowest triangles stale, not marked current.
@@ -272,6 +264,16 @@ struct Scan {
     inverted: Option<u32>,
 }
 
+impl Scan {
+    /// Nothing scanned yet.
+    const EMPTY: Scan = Scan {
+        count: 0,
+        complete: true,
+        tested: 0,
+        inverted: None,
+    };
+}
+
 /// The scan of the records of triangles `range` before any flip, in one pass over
 /// their own records, sequentially.
 ///
@@ -293,12 +295,7 @@ fn candidates_in(
     out: &mut [u32],
     check: &impl Fn(usize) -> bool,
 ) -> Scan {
-    let mut scan = Scan {
-        count: 0,
-        complete: true,
-        tested: 0,
-        inverted: None,
-    };
+    let mut scan = Scan::EMPTY;
     let base = range.start;
     for (i, rt) in sigma[range].iter().enumerate() {
         if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
@@ -384,12 +381,7 @@ fn candidates_on<P: Parallel>(
     if scans.iter().any(|s| !s.complete) {
         return None;
     }
-    let mut total = Scan {
-        count: 0,
-        complete: true,
-        tested: 0,
-        inverted: None,
-    };
+    let mut total = Scan::EMPTY;
     for (p, s) in scans.iter().enumerate() {
         out.copy_within(p * share..p * share + s.count, total.count);
         total.count += s.count;
@@ -398,12 +390,11 @@ fn candidates_on<P: Parallel>(
     Some(total)
 }
 
-/// Re-measures the triangles of `marked` whose slack is NaN (those a flip rewrote:
-/// `marked` lists them, or is every triangle) and every cell they touch, summing
-/// each cell's contributions in ascending triangle order exactly as `measure` does,
-/// so the bits equal a full measure whatever the order of `marked`, and sets the
-/// `first` (lowest) triangle of each cell it touches. Returns false if a fan was
-/// too large.
+/// Re-measures the triangles of `marked` whose slack is NaN (those a flip rewrote,
+/// some listed twice) and every cell they touch, summing each cell's contributions
+/// in ascending triangle order exactly as `measure` does, so the bits equal a full
+/// measure whatever the order of `marked`, and sets the `first` (lowest) triangle
+/// of each cell it touches. Returns false if a fan was too large.
 #[allow(clippy::too_many_arguments)]
 fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
@@ -414,13 +405,13 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     area: &mut [f64],
     perimeter: &mut [f64],
     mut first: Option<&mut [u32]>,
-    marked: impl Iterator<Item = u32> + Clone,
+    marked: &[u32],
 ) -> bool {
     let tri = mesh.triangles();
     // The records first, each cell of a rewritten triangle marked by a NaN area;
     // then each marked cell's fan once (a cell shared by several rewritten
     // triangles was summed once per triangle before: a third of the refresh).
-    for t in marked.clone() {
+    for &t in marked {
         let t = t as usize;
         if !sigma[t][3].is_nan() {
             continue;
@@ -431,7 +422,7 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             area[v as usize] = f64::NAN;
         }
     }
-    for t in marked {
+    for &t in marked {
         for &v in &tri[t as usize] {
             if !area[v as usize].is_nan() {
                 continue;
