@@ -6,6 +6,9 @@
 //!
 //! Each benchmark's element count is the number of cells, so criterion's throughput
 //! line reads directly as cells per second.
+//!
+//! `CELLS=1024,1048576` picks the sizes (default 1024 and 16384; above 10^5 cells
+//! the tissue relaxes 30 steps from its random start, not 200, to start quickly).
 
 use confluent_core::{forces, geometry};
 use confluent_suite::{Rng, relaxed_tissue};
@@ -13,8 +16,16 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use std::hint::black_box;
 
 fn stages(c: &mut Criterion) {
-    for n in [1024usize, 16384] {
-        let mut t = relaxed_tissue(n, 3.8, 200, 1);
+    let sizes = std::env::var("CELLS").map_or(vec![1024, 16384], |v| {
+        v.split(',')
+            .map(|n| {
+                n.parse()
+                    .expect("CELLS: a list of cell counts, like 1024,16384")
+            })
+            .collect()
+    });
+    for n in sizes {
+        let mut t = relaxed_tissue(n, 3.8, if n > 100_000 { 30 } else { 200 }, 1);
         let mut g = c.benchmark_group(format!("n{n}"));
         g.throughput(Throughput::Elements(n as u64));
         // A move of the size one dynamics step makes (v0 dt = 1e-3, plus the

@@ -22,7 +22,8 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
+    AHEAD, CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
+    prefetch, prefetches,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -176,6 +177,7 @@ unsafe fn force_block<R: Lanes>(
 /// triangle order. An error, before a chunk is computed, if one of its vertices
 /// is not below `cells.x.len()` or one of its half-edges not below
 /// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
+/// `far`: prefetch ([`prefetches`]); the same forces either way.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn force_range<R: Lanes>(
@@ -186,6 +188,7 @@ fn force_range<R: Lanes>(
     cells: &CellsRef<'_>,
     sigma: &[[f64; 4]],
     range: Range<usize>,
+    far: bool,
     mut add: impl FnMut(u32, f64, f64),
 ) -> Result<(), MeshError> {
     let CellsRef {
@@ -214,6 +217,27 @@ fn force_range<R: Lanes>(
         // SAFETY (both loops): the blocks' vertices and half-edges were checked
         // just above, and every column cut to x's length.
         for t0 in (start..full).step_by(R::N) {
+            if far {
+                // The twins' records, for the Voronoi lengths, are the farthest
+                // reads (at 10^6 cells prefetching them alone took a third off
+                // the kernel); then the cells of the corners after the first.
+                let ahead = t0 + AHEAD..t0 + AHEAD + R::N;
+                for (v, h) in tri
+                    .get(ahead.clone())
+                    .into_iter()
+                    .flatten()
+                    .zip(adj.get(ahead).into_iter().flatten())
+                {
+                    for &h in h {
+                        prefetch(sigma, (h / 3) as usize);
+                    }
+                    for &c in &v[1..] {
+                        for col in [x, y, p0, area, perimeter] {
+                            prefetch(col, c as usize);
+                        }
+                    }
+                }
+            }
             unsafe {
                 force_block::<R>(
                     tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
@@ -278,6 +302,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &view,
         sigma,
         0..tri.len(),
+        prefetches(tri.len()),
         move |c, x, y| unsafe {
             *fx.get_unchecked_mut(c as usize) += x;
             *fy.get_unchecked_mut(c as usize) += y;
@@ -354,6 +379,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     fx.fill(0.0);
     fy.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
+    let far = prefetches(tri.len());
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
     {
         let (cx, cy) = (Column::new(fx), Column::new(fy));
@@ -372,6 +398,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 &view,
                 sigma,
                 range,
+                far,
                 |c, x, y| unsafe { s.add(c, x, y) },
             );
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
@@ -426,5 +453,68 @@ pub mod reference {
         sigma: &[[f64; 4]],
     ) -> Result<(), MeshError> {
         forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::tests::{Scattered, scattered};
+
+    /// The prefetching force kernel gives the same corner forces in the same
+    /// order, over whole meshes and over parts whose prefetches run past their
+    /// end or the mesh's.
+    #[test]
+    fn prefetching_gives_the_same_forces() {
+        const T: usize = 301;
+        let Scattered { x, y, tri, adj } = scattered::<40, T>(5);
+        let (mut p0, mut area, mut perimeter) = ([3.8; 40], [0.0; 40], [0.0; 40]);
+        for (i, ((p, a), q)) in p0.iter_mut().zip(&mut area).zip(&mut perimeter).enumerate() {
+            (*p, *a, *q) = (
+                3.5 + 0.01 * i as f64,
+                0.8 + 0.01 * i as f64,
+                3.6 + 0.02 * i as f64,
+            );
+        }
+        let sigma: [[f64; 4]; T] = core::array::from_fn(|t| {
+            let s = t as f64 / T as f64;
+            [s - 0.3, 0.2 - s, 0.5 * s, 1e-9]
+        });
+        let cells = Cells {
+            x: &x[..],
+            y: &y[..],
+            p0: &p0[..],
+            area: &area[..],
+            perimeter: &perimeter[..],
+            fx: &[][..],
+            fy: &[][..],
+        };
+        let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+        let moduli = Moduli::default();
+        for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {
+            let run = |far: bool| {
+                let mut forces = [(0u32, 0u64, 0u64); 3 * T];
+                let mut k = 0;
+                force_range::<f64x4>(
+                    &tri,
+                    &adj,
+                    &bx,
+                    &moduli,
+                    &cells,
+                    &sigma,
+                    range.clone(),
+                    far,
+                    |c, fx, fy| {
+                        forces[k] = (c, fx.to_bits(), fy.to_bits());
+                        k += 1;
+                    },
+                )
+                .unwrap();
+                (forces, k)
+            };
+            let (plain, prefetched) = (run(false), run(true));
+            assert_eq!(plain.1, 3 * range.len());
+            assert!(plain == prefetched, "{range:?}");
+        }
     }
 }
