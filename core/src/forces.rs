@@ -22,8 +22,7 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    AHEAD, CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
-    prefetch, prefetches,
+    CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -177,7 +176,8 @@ unsafe fn force_block<R: Lanes>(
 /// triangle order. An error, before a chunk is computed, if one of its vertices
 /// is not below `cells.x.len()` or one of its half-edges not below
 /// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
-/// `far`: prefetch ([`prefetches`]); the same forces either way.
+/// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
+/// forces either way.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn force_range<R: Lanes>(
@@ -218,25 +218,14 @@ fn force_range<R: Lanes>(
         // just above, and every column cut to x's length.
         for t0 in (start..full).step_by(R::N) {
             if far {
-                // The twins' records, for the Voronoi lengths, are the farthest
-                // reads (at 10^6 cells prefetching them alone took a third off
-                // the kernel); then the cells of the corners after the first.
-                let ahead = t0 + AHEAD..t0 + AHEAD + R::N;
-                for (v, h) in tri
-                    .get(ahead.clone())
-                    .into_iter()
-                    .flatten()
-                    .zip(adj.get(ahead).into_iter().flatten())
-                {
-                    for &h in h {
-                        prefetch(sigma, (h / 3) as usize);
-                    }
-                    for &c in &v[1..] {
-                        for col in [x, y, p0, area, perimeter] {
-                            prefetch(col, c as usize);
-                        }
-                    }
-                }
+                prefetch_block(
+                    tri,
+                    adj,
+                    [x, y, p0, area, perimeter],
+                    sigma,
+                    t0 + AHEAD,
+                    R::N,
+                );
             }
             unsafe {
                 force_block::<R>(
@@ -253,6 +242,64 @@ fn force_range<R: Lanes>(
         }
     }
     Ok(())
+}
+
+/// How far ahead of its block, in triangles, the force kernel prefetches
+/// ([`prefetch_block`]): at N = 10^6, 64 hid the latency as well as 128, and 32
+/// less well.
+const AHEAD: usize = 64;
+
+/// Whether the force kernel prefetches over a mesh of `triangles`: from 2^20
+/// (about 5 x 10^5 cells), between the sizes measured. At N = 262144 and below
+/// the prefetches gained nothing; at 10^6 they took 29% off the kernel
+/// (docs/benchmarks.md).
+#[inline]
+fn prefetches(triangles: usize) -> bool {
+    triangles >= 1 << 20
+}
+
+/// Asks the caches for what the force kernel will gather for triangles
+/// `t..t + n`, if they exist: each twin's σ (for the Voronoi lengths; alone,
+/// these gave most of the gain) and the cell columns at corners 1 and 2
+/// (corner 0 too, or every corner but the lowest, was slower at 10^6).
+#[inline(always)]
+fn prefetch_block(
+    tri: &[[u32; 3]],
+    adj: &[[u32; 3]],
+    cols: [&[f64]; 5],
+    sigma: &[[f64; 4]],
+    t: usize,
+    n: usize,
+) {
+    let flat = sigma.as_flattened();
+    for &h in adj.get(t..t + n).into_iter().flatten().flatten() {
+        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h + h / 3`
+        // (wrapping: past the end it is only an address).
+        let h = h as usize;
+        prefetch(flat, h.wrapping_add(h / 3));
+    }
+    for v in tri.get(t..t + n).into_iter().flatten() {
+        for &c in &v[1..] {
+            for col in cols {
+                prefetch(col, c as usize);
+            }
+        }
+    }
+}
+
+/// Asks the caches for the line holding `col[i]`. `i` may be past the end: the
+/// address is only computed, and a prefetch never faults. A no-op off x86_64.
+#[inline(always)]
+fn prefetch<T>(col: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: SSE is in x86_64's baseline (the intrinsic's target feature),
+        // and a prefetch may take any address.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(col.as_ptr().wrapping_add(i).cast()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (col, i);
 }
 
 /// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
@@ -379,7 +426,6 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     fx.fill(0.0);
     fy.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
-    let far = prefetches(tri.len());
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
     {
         let (cx, cy) = (Column::new(fx), Column::new(fy));
@@ -398,7 +444,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 &view,
                 sigma,
                 range,
-                far,
+                prefetches(tri.len()),
                 |c, x, y| unsafe { s.add(c, x, y) },
             );
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
@@ -459,23 +505,33 @@ pub mod reference {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::tests::{Scattered, scattered};
+    use crate::geometry::tests::Lcg;
+    use wide::f32x8;
 
     /// The prefetching force kernel gives the same corner forces in the same
-    /// order, over whole meshes and over parts whose prefetches run past their
-    /// end or the mesh's.
+    /// order, for both lane widths, over whole meshes and over parts whose
+    /// prefetches run past their end (into triangles of vertices and twins out
+    /// of range) or the mesh's.
     #[test]
     fn prefetching_gives_the_same_forces() {
+        const C: usize = 40;
         const T: usize = 301;
-        let Scattered { x, y, tri, adj } = scattered::<40, T>(5);
-        let (mut p0, mut area, mut perimeter) = ([3.8; 40], [0.0; 40], [0.0; 40]);
-        for (i, ((p, a), q)) in p0.iter_mut().zip(&mut area).zip(&mut perimeter).enumerate() {
-            (*p, *a, *q) = (
-                3.5 + 0.01 * i as f64,
-                0.8 + 0.01 * i as f64,
-                3.6 + 0.02 * i as f64,
-            );
-        }
+        let mut rng = Lcg(5);
+        let mut pick = |n: usize| ((rng.uniform() * n as f64) as u32).min(n as u32 - 1);
+        let x: [f64; C] =
+            core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
+        let y: [f64; C] =
+            core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
+        let tri: [[u32; 3]; T] = core::array::from_fn(|_| {
+            let a = pick(C);
+            let b = (a + 1 + pick(C - 1)) % C as u32;
+            let c = (b + 1 + pick(C - 2)) % C as u32;
+            [a, b, if c == a { (c + 1) % C as u32 } else { c }]
+        });
+        let adj: [[u32; 3]; T] = core::array::from_fn(|_| [pick(3 * T), pick(3 * T), pick(3 * T)]);
+        let p0: [f64; C] = core::array::from_fn(|i| 3.5 + 0.01 * i as f64);
+        let area: [f64; C] = core::array::from_fn(|i| 0.8 + 0.01 * i as f64);
+        let perimeter: [f64; C] = core::array::from_fn(|i| 3.6 + 0.02 * i as f64);
         let sigma: [[f64; 4]; T] = core::array::from_fn(|t| {
             let s = t as f64 / T as f64;
             [s - 0.3, 0.2 - s, 0.5 * s, 1e-9]
@@ -492,29 +548,34 @@ mod tests {
         let bx = PeriodicBox::new(8.0, 8.0).unwrap();
         let moduli = Moduli::default();
         for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {
-            let run = |far: bool| {
+            // Outside the range, indices the kernel must not read: only its
+            // prefetches see them.
+            let (mut tri, mut adj) = (tri, adj);
+            for t in (0..T).filter(|t| !range.contains(t)) {
+                (tri[t], adj[t]) = ([u32::MAX; 3], [u32::MAX; 3]);
+            }
+            let run = |lanes: usize, far: bool| {
                 let mut forces = [(0u32, 0u64, 0u64); 3 * T];
                 let mut k = 0;
-                force_range::<f64x4>(
-                    &tri,
-                    &adj,
-                    &bx,
-                    &moduli,
-                    &cells,
-                    &sigma,
-                    range.clone(),
-                    far,
-                    |c, fx, fy| {
-                        forces[k] = (c, fx.to_bits(), fy.to_bits());
-                        k += 1;
-                    },
-                )
-                .unwrap();
-                (forces, k)
+                let add = |c: u32, fx: f64, fy: f64| {
+                    forces[k] = (c, fx.to_bits(), fy.to_bits());
+                    k += 1;
+                };
+                let (r, m) = (range.clone(), &moduli);
+                let done = match lanes {
+                    4 => force_range::<f64x4>(&tri, &adj, &bx, m, &cells, &sigma, r, far, add),
+                    _ => force_range::<f32x8>(&tri, &adj, &bx, m, &cells, &sigma, r, far, add),
+                };
+                assert_eq!(done, Ok(()));
+                assert_eq!(k, 3 * range.len());
+                forces
             };
-            let (plain, prefetched) = (run(false), run(true));
-            assert_eq!(plain.1, 3 * range.len());
-            assert!(plain == prefetched, "{range:?}");
+            for lanes in [4, 8] {
+                assert!(
+                    run(lanes, false) == run(lanes, true),
+                    "{lanes} lanes, {range:?}"
+                );
+            }
         }
     }
 }

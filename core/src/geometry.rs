@@ -268,35 +268,6 @@ pub(crate) fn indices_below(
 /// lane count, so that the blocks of four or eight are those of an unchunked pass.
 pub(crate) const CHUNK: usize = 256;
 
-/// How far ahead of its block, in triangles, a kernel prefetches the lines it
-/// will gather ([`prefetch`]): at N = 10^6, 64 hid the latency as well as 128,
-/// and 32 less well.
-pub(crate) const AHEAD: usize = 64;
-
-/// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
-/// 500 000 cells). Below, a step's gathers hit the caches and the prefetches
-/// are instructions for nothing (at N = 262144 the force kernel gained
-/// nothing); at 10^6 they took 30% off the force kernel (docs/benchmarks.md).
-#[inline]
-pub(crate) fn prefetches(triangles: usize) -> bool {
-    triangles >= 1 << 20
-}
-
-/// Asks the caches for the line holding `col[i]`. `i` may be past the end: the
-/// address is only computed, and a prefetch never faults. A no-op on targets
-/// without a stable prefetch instruction.
-#[inline(always)]
-pub(crate) fn prefetch<T>(col: &[T], i: usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        // SAFETY: a prefetch reads nothing into the program and cannot fault.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>(col.as_ptr().wrapping_add(i).cast()) };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (col, i);
-}
-
 /// The error for a mesh whose triangles `tri` (from triangle `start`) fail
 /// [`indices_below`].
 #[cold]
@@ -361,7 +332,6 @@ unsafe fn measure_block<R: Lanes>(
 /// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
 /// tail; an error, before a chunk is measured, if one of its vertices is
 /// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
-/// `far`: prefetch ([`prefetches`]); the same results either way.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
@@ -370,7 +340,6 @@ fn measure_range<R: Lanes>(
     x: &[f64],
     y: &[f64],
     range: Range<usize>,
-    far: bool,
     sigma: &mut [[f64; 4]],
     mut add: impl FnMut(u32, f64, f64),
 ) -> Result<(), MeshError> {
@@ -387,15 +356,6 @@ fn measure_range<R: Lanes>(
         let full = start + (end - start) / R::N * R::N;
         // SAFETY (both loops): the blocks' vertices were checked just above.
         for t0 in (start..full).step_by(R::N) {
-            if far {
-                // The first corner's cells come in order; the others' may be far.
-                for v in tri.get(t0 + AHEAD..t0 + AHEAD + R::N).into_iter().flatten() {
-                    for &c in &v[1..] {
-                        prefetch(x, c as usize);
-                        prefetch(y, c as usize);
-                    }
-                }
-            }
             unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
         }
         for t in full..end {
@@ -427,20 +387,10 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     perimeter.fill(0.0);
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
-    let far = prefetches(tri.len());
-    measure_range::<R>(
-        tri,
-        bx,
-        x,
-        y,
-        0..tri.len(),
-        far,
-        sigma,
-        |v, dp, da| unsafe {
-            *perimeter.get_unchecked_mut(v as usize) += dp;
-            *area.get_unchecked_mut(v as usize) += da;
-        },
-    )
+    measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| unsafe {
+        *perimeter.get_unchecked_mut(v as usize) += dp;
+        *area.get_unchecked_mut(v as usize) += da;
+    })
 }
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
@@ -494,7 +444,6 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         rest = more;
         mine
     });
-    let far = prefetches(tri.len());
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
         par.each(&mut jobs, |job| {
@@ -505,7 +454,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // length of `first` and of the columns `s` writes (`check`). A part
             // that finds a bad index falls back to the serial kernel, which
             // reports it.
-            let checked = measure_range::<R>(tri, bx, x, y, range, far, sig, |v, dp, da| unsafe {
+            let checked = measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| unsafe {
                 s.add(v, dp, da)
             });
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
@@ -621,9 +570,9 @@ pub(crate) mod tests {
     use crate::mesh::edge_flips;
 
     /// A small deterministic generator (the tests of core have no dependencies).
-    pub(crate) struct Lcg(u64);
+    pub(crate) struct Lcg(pub(crate) u64);
     impl Lcg {
-        fn uniform(&mut self) -> f64 {
+        pub(crate) fn uniform(&mut self) -> f64 {
             self.0 = self
                 .0
                 .wrapping_mul(6364136223846793005)
@@ -657,82 +606,15 @@ pub(crate) mod tests {
         let bx = PeriodicBox::new(2.0, 2.0).unwrap();
         let mut sigma = [[0.0; 4]; 3];
         let mut calls = 0;
-        let r = measure_range::<f64>(
-            &tri,
-            &bx,
-            &x[..3],
-            &y[..3],
-            0..3,
-            false,
-            &mut sigma,
-            |_, _, _| calls += 1,
-        );
+        let r = measure_range::<f64>(&tri, &bx, &x[..3], &y[..3], 0..3, &mut sigma, |_, _, _| {
+            calls += 1
+        });
         assert_eq!(
             (r, calls),
             (Err(invalid("vertex index out of range", 1)), 0)
         );
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, false, &mut sigma, |_, _, _| {
-            calls += 1
-        });
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, &mut sigma, |_, _, _| calls += 1);
         assert_eq!((r, calls), (Ok(()), 9));
-    }
-
-    /// Cells `0..C` in a box 8 wide, `T` random triangles of them and random
-    /// twins: what the kernels compute from, without a mesh's geometry.
-    pub(crate) struct Scattered<const C: usize, const T: usize> {
-        pub x: [f64; C],
-        pub y: [f64; C],
-        pub tri: [[u32; 3]; T],
-        pub adj: [[u32; 3]; T],
-    }
-
-    pub(crate) fn scattered<const CELLS: usize, const T: usize>(seed: u64) -> Scattered<CELLS, T> {
-        let mut rng = Lcg(seed);
-        let (x, y) = (
-            core::array::from_fn(|_| 8.0 * rng.uniform()),
-            core::array::from_fn(|_| 8.0 * rng.uniform()),
-        );
-        let mut pick = |n: usize| ((rng.uniform() * n as f64) as u32).min(n as u32 - 1);
-        let tri = core::array::from_fn(|_| {
-            let a = pick(CELLS);
-            let b = (a + 1 + pick(CELLS - 1)) % CELLS as u32;
-            let c = loop {
-                let c = pick(CELLS);
-                if c != a && c != b {
-                    break c;
-                }
-            };
-            [a, b, c]
-        });
-        let adj = core::array::from_fn(|_| [pick(3 * T), pick(3 * T), pick(3 * T)]);
-        Scattered { x, y, tri, adj }
-    }
-
-    /// The prefetching measure gives the same records and corner terms, in the
-    /// same order, over whole meshes and over parts whose prefetches run past
-    /// their end or the mesh's.
-    #[test]
-    fn prefetching_measures_the_same() {
-        const T: usize = 301;
-        let Scattered { x, y, tri, .. } = scattered::<40, T>(3);
-        let bx = PeriodicBox::new(8.0, 8.0).unwrap();
-        for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {
-            let run = |far: bool| {
-                let mut sigma = [[0.0; 4]; T];
-                let mut terms = [(0u32, 0u64, 0u64); 3 * T];
-                let mut k = 0;
-                let sig = &mut sigma[range.clone()];
-                measure_range::<f64x4>(&tri, &bx, &x, &y, range.clone(), far, sig, |v, dp, da| {
-                    terms[k] = (v, dp.to_bits(), da.to_bits());
-                    k += 1;
-                })
-                .unwrap();
-                (sigma.map(|r| r.map(f64::to_bits)), terms, k)
-            };
-            let (plain, prefetched) = (run(false), run(true));
-            assert_eq!(plain.2, 3 * range.len());
-            assert!(plain == prefetched, "{range:?}");
-        }
     }
 
     /// Nearly co-circular quadrilaterals straddling a corner of a box 2^20 wide (a
