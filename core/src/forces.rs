@@ -22,7 +22,8 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
+    AHEAD, CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
+    prefetch, prefetches,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -244,20 +245,6 @@ fn force_range<R: Lanes>(
     Ok(())
 }
 
-/// How far ahead of its block, in triangles, the force kernel prefetches
-/// ([`prefetch_block`]): at N = 10^6, 64 hid the latency as well as 128, and 32
-/// less well.
-const AHEAD: usize = 64;
-
-/// Whether the force kernel prefetches over a mesh of `triangles`: from 2^20
-/// (about 5 x 10^5 cells), between the sizes measured. At N = 262144 and below
-/// the prefetches gained nothing; at 10^6 they took 29% off the kernel
-/// (docs/benchmarks.md).
-#[inline]
-fn prefetches(triangles: usize) -> bool {
-    triangles >= 1 << 20
-}
-
 /// Asks the caches for what the force kernel will gather for triangles
 /// `t..t + n`, if they exist: each twin's σ (for the Voronoi lengths; alone,
 /// these gave most of the gain) and the cell columns at corners 1 and 2
@@ -276,30 +263,15 @@ fn prefetch_block(
         // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h + h / 3`
         // (wrapping: past the end it is only an address).
         let h = h as usize;
-        prefetch(flat, h.wrapping_add(h / 3));
+        prefetch(flat.as_ptr(), h.wrapping_add(h / 3));
     }
     for v in tri.get(t..t + n).into_iter().flatten() {
         for &c in &v[1..] {
             for col in cols {
-                prefetch(col, c as usize);
+                prefetch(col.as_ptr(), c as usize);
             }
         }
     }
-}
-
-/// Asks the caches for the line holding `col[i]`. `i` may be past the end: the
-/// address is only computed, and a prefetch never faults. A no-op off x86_64.
-#[inline(always)]
-fn prefetch<T>(col: &[T], i: usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        // SAFETY: SSE is in x86_64's baseline (the intrinsic's target feature),
-        // and a prefetch may take any address.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>(col.as_ptr().wrapping_add(i).cast()) };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (col, i);
 }
 
 /// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
@@ -505,7 +477,7 @@ pub mod reference {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::tests::Lcg;
+    use crate::geometry::tests::{Scattered, scattered};
     use wide::f32x8;
 
     /// The prefetching force kernel gives the same corner forces in the same
@@ -516,19 +488,7 @@ mod tests {
     fn prefetching_gives_the_same_forces() {
         const C: usize = 40;
         const T: usize = 301;
-        let mut rng = Lcg(5);
-        let mut pick = |n: usize| ((rng.uniform() * n as f64) as u32).min(n as u32 - 1);
-        let x: [f64; C] =
-            core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
-        let y: [f64; C] =
-            core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
-        let tri: [[u32; 3]; T] = core::array::from_fn(|_| {
-            let a = pick(C);
-            let b = (a + 1 + pick(C - 1)) % C as u32;
-            let c = (b + 1 + pick(C - 2)) % C as u32;
-            [a, b, if c == a { (c + 1) % C as u32 } else { c }]
-        });
-        let adj: [[u32; 3]; T] = core::array::from_fn(|_| [pick(3 * T), pick(3 * T), pick(3 * T)]);
+        let Scattered { x, y, tri, adj } = scattered::<C, T>(5);
         let p0: [f64; C] = core::array::from_fn(|i| 3.5 + 0.01 * i as f64);
         let area: [f64; C] = core::array::from_fn(|i| 0.8 + 0.01 * i as f64);
         let perimeter: [f64; C] = core::array::from_fn(|i| 3.6 + 0.02 * i as f64);

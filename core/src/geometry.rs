@@ -329,9 +329,43 @@ unsafe fn measure_block<R: Lanes>(
     }
 }
 
+/// How far ahead of their blocks, in triangles, the kernels prefetch: at
+/// N = 10^6, 64 hid the latency as well as 128, and 32 less well.
+pub(crate) const AHEAD: usize = 64;
+
+/// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
+/// 5 x 10^5 cells), between the sizes measured. At N = 262144 and below the
+/// prefetches gained nothing; at 10^6 they took 29% off the force kernel and
+/// 4-7% off the step (docs/benchmarks.md).
+#[inline]
+pub(crate) fn prefetches(triangles: usize) -> bool {
+    triangles >= 1 << 20
+}
+
+/// Asks the caches for the line holding `base[i]`. A pointer, not a slice, so
+/// that a kernel can prefetch the columns its `add` holds mutably: the address
+/// is only computed (`i` may be past the end), and a prefetch never faults. A
+/// no-op off x86_64.
+#[inline(always)]
+pub(crate) fn prefetch<T>(base: *const T, i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: SSE is in x86_64's baseline (the intrinsic's target feature),
+        // and a prefetch may take any address.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(i).cast()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (base, i);
+}
+
 /// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
 /// tail; an error, before a chunk is measured, if one of its vertices is
 /// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
+/// `sums`: the perimeter and area columns `add` adds to, if the kernel is to
+/// prefetch ([`prefetches`]) them and the positions at each triangle's corners 1
+/// and 2 (the far ones: a triangle is stored by its lowest cell); the same
+/// results either way.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
@@ -340,6 +374,7 @@ fn measure_range<R: Lanes>(
     x: &[f64],
     y: &[f64],
     range: Range<usize>,
+    sums: Option<[*const f64; 2]>,
     sigma: &mut [[f64; 4]],
     mut add: impl FnMut(u32, f64, f64),
 ) -> Result<(), MeshError> {
@@ -356,6 +391,16 @@ fn measure_range<R: Lanes>(
         let full = start + (end - start) / R::N * R::N;
         // SAFETY (both loops): the blocks' vertices were checked just above.
         for t0 in (start..full).step_by(R::N) {
+            if let Some([p, a]) = sums {
+                let ahead = t0 + AHEAD..t0 + AHEAD + R::N;
+                for v in tri.get(ahead).into_iter().flatten() {
+                    for &c in &v[1..] {
+                        for col in [x.as_ptr(), y.as_ptr(), p, a] {
+                            prefetch(col, c as usize);
+                        }
+                    }
+                }
+            }
             unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
         }
         for t in full..end {
@@ -385,12 +430,22 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (area, perimeter) = (&mut area[..x.len()], &mut perimeter[..x.len()]);
     area.fill(0.0);
     perimeter.fill(0.0);
+    let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
-    measure_range::<R>(tri, bx, x, y, 0..tri.len(), sigma, |v, dp, da| unsafe {
-        *perimeter.get_unchecked_mut(v as usize) += dp;
-        *area.get_unchecked_mut(v as usize) += da;
-    })
+    measure_range::<R>(
+        tri,
+        bx,
+        x,
+        y,
+        0..tri.len(),
+        sums,
+        sigma,
+        |v, dp, da| unsafe {
+            *perimeter.get_unchecked_mut(v as usize) += dp;
+            *area.get_unchecked_mut(v as usize) += da;
+        },
+    )
 }
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
@@ -446,7 +501,9 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     });
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
+        let far = prefetches(tri.len());
         par.each(&mut jobs, |job| {
+            let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
@@ -454,7 +511,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // length of `first` and of the columns `s` writes (`check`). A part
             // that finds a bad index falls back to the serial kernel, which
             // reports it.
-            let checked = measure_range::<R>(tri, bx, x, y, range, sig, |v, dp, da| unsafe {
+            let checked = measure_range::<R>(tri, bx, x, y, range, sums, sig, |v, dp, da| unsafe {
                 s.add(v, dp, da)
             });
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
@@ -581,6 +638,75 @@ pub(crate) mod tests {
         }
     }
 
+    /// Cells scattered over an 8 x 8 box, and triangles of three distinct random
+    /// corners with random twins: inputs for a kernel compared with itself.
+    pub(crate) struct Scattered<const C: usize, const T: usize> {
+        pub x: [f64; C],
+        pub y: [f64; C],
+        pub tri: [[u32; 3]; T],
+        pub adj: [[u32; 3]; T],
+    }
+
+    pub(crate) fn scattered<const C: usize, const T: usize>(seed: u64) -> Scattered<C, T> {
+        let mut rng = Lcg(seed);
+        let mut pick = |n: usize| ((rng.uniform() * n as f64) as u32).min(n as u32 - 1);
+        let x = core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
+        let y = core::array::from_fn(|_| 8.0 * f64::from(pick(1 << 20)) / (1 << 20) as f64);
+        let tri = core::array::from_fn(|_| {
+            let a = pick(C);
+            let b = (a + 1 + pick(C - 1)) % C as u32;
+            let c = (b + 1 + pick(C - 2)) % C as u32;
+            [a, b, if c == a { (c + 1) % C as u32 } else { c }]
+        });
+        let adj = core::array::from_fn(|_| [pick(3 * T), pick(3 * T), pick(3 * T)]);
+        Scattered { x, y, tri, adj }
+    }
+
+    /// The prefetching geometry kernel gives the same records and the same
+    /// perimeter and area terms in the same order, for both lane widths, over
+    /// whole meshes and over parts whose prefetches run past their end (into
+    /// triangles of vertices out of range) or the mesh's.
+    #[test]
+    fn prefetching_gives_the_same_geometry() {
+        const C: usize = 40;
+        const T: usize = 301;
+        let Scattered { x, y, tri, .. } = scattered::<C, T>(9);
+        let bx = PeriodicBox::new(8.0, 8.0).unwrap();
+        let (p, a) = ([0.0; C], [0.0; C]);
+        for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {
+            // Outside the range, vertices the kernel must not read: only its
+            // prefetches see them.
+            let mut tri = tri;
+            for t in (0..T).filter(|t| !range.contains(t)) {
+                tri[t] = [u32::MAX; 3];
+            }
+            let run = |lanes: usize, far: bool| {
+                let mut terms = [(0u32, 0u64, 0u64); 3 * T];
+                let mut sigma = [[0.0; 4]; T];
+                let mut k = 0;
+                let add = |c: u32, dp: f64, da: f64| {
+                    terms[k] = (c, dp.to_bits(), da.to_bits());
+                    k += 1;
+                };
+                let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
+                let sig = &mut sigma[range.clone()];
+                let done = match lanes {
+                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, add),
+                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, add),
+                };
+                assert_eq!(done, Ok(()));
+                assert_eq!(k, 3 * range.len());
+                (terms, sigma.map(|r| r.map(f64::to_bits)))
+            };
+            for lanes in [4, 8] {
+                assert!(
+                    run(lanes, false) == run(lanes, true),
+                    "{lanes} lanes, {range:?}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn indices_are_checked_before_the_unchecked_gathers() {
         let tri = [[0u32, 1, 2], [2, 1, 3], [3, 1, 0]];
@@ -606,14 +732,23 @@ pub(crate) mod tests {
         let bx = PeriodicBox::new(2.0, 2.0).unwrap();
         let mut sigma = [[0.0; 4]; 3];
         let mut calls = 0;
-        let r = measure_range::<f64>(&tri, &bx, &x[..3], &y[..3], 0..3, &mut sigma, |_, _, _| {
-            calls += 1
-        });
+        let r = measure_range::<f64>(
+            &tri,
+            &bx,
+            &x[..3],
+            &y[..3],
+            0..3,
+            None,
+            &mut sigma,
+            |_, _, _| calls += 1,
+        );
         assert_eq!(
             (r, calls),
             (Err(invalid("vertex index out of range", 1)), 0)
         );
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, &mut sigma, |_, _, _| calls += 1);
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, &mut sigma, |_, _, _| {
+            calls += 1
+        });
         assert_eq!((r, calls), (Ok(()), 9));
     }
 

@@ -220,6 +220,11 @@ impl<'a> Column<'a> {
         // 'a makes these atomics its only access meanwhile.
         Self(unsafe { &*(s as *mut [f64] as *const [AtomicU64]) })
     }
+
+    /// The column's start, for prefetching ([`crate::geometry::prefetch`]).
+    pub(crate) fn as_ptr(&self) -> *const f64 {
+        self.0.as_ptr().cast()
+    }
 }
 
 /// One part of a split per-triangle kernel: its triangles, its share of the
