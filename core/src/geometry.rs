@@ -336,7 +336,7 @@ pub(crate) const AHEAD: usize = 64;
 /// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
 /// 5 x 10^5 cells), between the sizes measured. At N = 262144 and below the
 /// prefetches gained nothing; at 10^6 they took 29% off the force kernel and
-/// 4-7% off the step (docs/benchmarks.md).
+/// 2.5-7% off the step (docs/benchmarks.md).
 #[inline]
 pub(crate) fn prefetches(triangles: usize) -> bool {
     triangles >= 1 << 20
