@@ -23,7 +23,7 @@ use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
     AHEAD, CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
-    prefetch, prefetches,
+    prefetch, prefetch_corners, prefetches,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -222,7 +222,7 @@ fn force_range<R: Lanes>(
                 prefetch_block(
                     tri,
                     adj,
-                    [x, y, p0, area, perimeter],
+                    [x, y, p0, area, perimeter].map(<[f64]>::as_ptr),
                     sigma,
                     t0 + AHEAD,
                     R::N,
@@ -248,30 +248,25 @@ fn force_range<R: Lanes>(
 /// Asks the caches for what the force kernel will gather for triangles
 /// `t..t + n`, if they exist: each twin's σ (for the Voronoi lengths; alone,
 /// these gave most of the gain) and the cell columns at corners 1 and 2
-/// (corner 0 too, or every corner but the lowest, was slower at 10^6).
+/// ([`prefetch_corners`]).
 #[inline(always)]
 fn prefetch_block(
     tri: &[[u32; 3]],
     adj: &[[u32; 3]],
-    cols: [&[f64]; 5],
+    cols: [*const f64; 5],
     sigma: &[[f64; 4]],
     t: usize,
     n: usize,
 ) {
     let flat = sigma.as_flattened();
     for &h in adj.get(t..t + n).into_iter().flatten().flatten() {
-        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h + h / 3`
-        // (wrapping: past the end it is only an address).
+        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h + h / 3`; these
+        // ahead of the checked chunk are unchecked, so the sum wraps rather
+        // than overflow on a 32-bit target.
         let h = h as usize;
         prefetch(flat.as_ptr(), h.wrapping_add(h / 3));
     }
-    for v in tri.get(t..t + n).into_iter().flatten() {
-        for &c in &v[1..] {
-            for col in cols {
-                prefetch(col.as_ptr(), c as usize);
-            }
-        }
-    }
+    prefetch_corners(tri, t, n, cols);
 }
 
 /// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
@@ -399,6 +394,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     fy.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
+    let far = prefetches(tri.len());
     {
         let (cx, cy) = (Column::new(fx), Column::new(fy));
         par.each(&mut jobs, |job| {
@@ -416,7 +412,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 &view,
                 sigma,
                 range,
-                prefetches(tri.len()),
+                far,
                 |c, x, y| unsafe { s.add(c, x, y) },
             );
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());

@@ -330,13 +330,14 @@ unsafe fn measure_block<R: Lanes>(
 }
 
 /// How far ahead of their blocks, in triangles, the kernels prefetch: at
-/// N = 10^6, 64 hid the latency as well as 128, and 32 less well.
+/// N = 10^6, 64 hid the force kernel's latency as well as 128, and 32 less well.
 pub(crate) const AHEAD: usize = 64;
 
 /// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
-/// 5 x 10^5 cells), between the sizes measured. At N = 262144 and below the
-/// prefetches gained nothing; at 10^6 they took 29% off the force kernel and
-/// 2.5-7% off the step (docs/benchmarks.md).
+/// 5 x 10^5 cells), between the sizes measured for the force kernel. At
+/// N = 262144 and below its prefetches cost it 0-10%; at 10^6 they took 29% off
+/// it (criterion) and 8-16% off the step, and the geometry kernel's a further
+/// 2.5-7% (in-process A/B, measured at 10^6 only; docs/benchmarks.md).
 #[inline]
 pub(crate) fn prefetches(triangles: usize) -> bool {
     triangles >= 1 << 20
@@ -344,28 +345,49 @@ pub(crate) fn prefetches(triangles: usize) -> bool {
 
 /// Asks the caches for the line holding `base[i]`. A pointer, not a slice, so
 /// that a kernel can prefetch the columns its `add` holds mutably: the address
-/// is only computed (`i` may be past the end), and a prefetch never faults. A
-/// no-op off x86_64.
+/// is only computed (`i` may be past the end), never dereferenced, and a
+/// prefetch never faults. A no-op without SSE.
 #[inline(always)]
 pub(crate) fn prefetch<T>(base: *const T, i: usize) {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
     {
         use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        // SAFETY: SSE is in x86_64's baseline (the intrinsic's target feature),
+        // SAFETY: the intrinsic's target feature, SSE, is enabled (cfg above),
         // and a prefetch may take any address.
         unsafe { _mm_prefetch::<_MM_HINT_T0>(base.wrapping_add(i).cast()) };
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse")))]
     let _ = (base, i);
+}
+
+/// Prefetches `cols` at corners 1 and 2 of triangles `t..t + n`, those that
+/// exist. Triangles are stored by their lowest cell, which is near the cells
+/// being read now and is corner 0 of some of them: at 10^6, prefetching corner 0
+/// too was slower, and skipping only each triangle's lowest corner (a branch per
+/// corner) slower still.
+#[inline(always)]
+pub(crate) fn prefetch_corners<const K: usize>(
+    tri: &[[u32; 3]],
+    t: usize,
+    n: usize,
+    cols: [*const f64; K],
+) {
+    for v in tri.get(t..t + n).into_iter().flatten() {
+        for &c in &v[1..] {
+            for col in cols {
+                prefetch(col, c as usize);
+            }
+        }
+    }
 }
 
 /// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
 /// tail; an error, before a chunk is measured, if one of its vertices is
 /// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
 /// `sums`: the perimeter and area columns `add` adds to, if the kernel is to
-/// prefetch ([`prefetches`]) them and the positions at each triangle's corners 1
-/// and 2 (the far ones: a triangle is stored by its lowest cell); the same
-/// results either way.
+/// prefetch ([`prefetches`]) them and the positions at corners 1 and 2
+/// ([`prefetch_corners`]); the same results either way. (Pointers, unlike the
+/// force kernel's flag: `add` holds these columns.)
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
@@ -392,14 +414,7 @@ fn measure_range<R: Lanes>(
         // SAFETY (both loops): the blocks' vertices were checked just above.
         for t0 in (start..full).step_by(R::N) {
             if let Some([p, a]) = sums {
-                let ahead = t0 + AHEAD..t0 + AHEAD + R::N;
-                for v in tri.get(ahead).into_iter().flatten() {
-                    for &c in &v[1..] {
-                        for col in [x.as_ptr(), y.as_ptr(), p, a] {
-                            prefetch(col, c as usize);
-                        }
-                    }
-                }
+                prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
             }
             unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
         }
@@ -503,6 +518,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
         let far = prefetches(tri.len());
         par.each(&mut jobs, |job| {
+            // Made in the job: the closure must be `Sync`, a pointer is not.
             let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
             let range = job.range.clone();
             let sig = core::mem::take(&mut job.extra);
