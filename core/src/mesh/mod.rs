@@ -304,9 +304,40 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     }
 }
 
-/// Checks that every position is finite and inside the box.
+/// Checks that every position is finite and inside the box: the error of the
+/// lowest bad cell ([`MeshError::NonFinite`] before [`MeshError::OutsideBox`]
+/// for one cell).
 pub fn check_positions(bx: &PeriodicBox, x: &[f64], y: &[f64]) -> Result<(), MeshError> {
-    for (i, (&xi, &yi)) in x.iter().zip(y).enumerate() {
+    // Blocks of cells tested without a branch per cell, which vectorises (a NaN
+    // or an infinity fails the box test too); a block that fails is scanned
+    // again, cell by cell, to name its first bad cell.
+    const BLOCK: usize = 64;
+    let (lx, ly) = (bx.lx(), bx.ly());
+    let n = x.len().min(y.len());
+    for start in (0..n).step_by(BLOCK) {
+        let end = (start + BLOCK).min(n);
+        let inside = x[start..end]
+            .iter()
+            .zip(&y[start..end])
+            .fold(true, |ok, (&x, &y)| {
+                ok & (x >= 0.0) & (x < lx) & (y >= 0.0) & (y < ly)
+            });
+        if !inside {
+            return first_bad_position(bx, x, y, start..end);
+        }
+    }
+    Ok(())
+}
+
+/// The definition of [`check_positions`], one cell at a time over `cells`.
+fn first_bad_position(
+    bx: &PeriodicBox,
+    x: &[f64],
+    y: &[f64],
+    cells: core::ops::Range<usize>,
+) -> Result<(), MeshError> {
+    for i in cells {
+        let (xi, yi) = (x[i], y[i]);
         if !(xi.is_finite() && yi.is_finite()) {
             return Err(MeshError::NonFinite { cell: i as u32 });
         }
@@ -400,5 +431,61 @@ impl Iterator for Neighbors<'_> {
     fn next(&mut self) -> Option<u32> {
         let (t, k) = self.0.next()?;
         Some(self.0.tri[t as usize][(k + 1) % 3])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::tests::Lcg;
+
+    /// The blocked scan names the same cell, with the same error, as the
+    /// cell-by-cell definition, for bad values of every kind at random cells of
+    /// columns of lengths around the block's.
+    #[test]
+    fn blocked_position_scan_names_the_first_bad_cell() {
+        let (lx, ly) = (8.0, 5.0);
+        let bx = PeriodicBox::new(lx, ly).unwrap();
+        let bad = [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -1e-300,
+            -0.0,
+            0.0,
+            lx,
+            ly,
+            f64::from_bits(ly.to_bits() - 1),
+            f64::from_bits(lx.to_bits() - 1),
+            f64::MIN_POSITIVE / 4.0,
+            9.0,
+            -3.0,
+        ];
+        let mut rng = Lcg(3);
+        let mut pick = |n: usize| ((rng.uniform() * n as f64) as usize).min(n - 1);
+        let (mut errors, mut fine) = (0, 0);
+        for trial in 0..4000 {
+            let n = [1, 5, 63, 64, 65, 130, 200][trial % 7];
+            let mut x: [f64; 200] = core::array::from_fn(|i| (i % 8) as f64 + 0.5);
+            let mut y: [f64; 200] = core::array::from_fn(|i| (i % 5) as f64 + 0.25);
+            for _ in 0..pick(4) {
+                let (cell, value) = (pick(n), bad[pick(bad.len())]);
+                if pick(2) == 0 {
+                    x[cell] = value;
+                } else {
+                    y[cell] = value;
+                }
+            }
+            let (x, y) = (&x[..n], &y[..n]);
+            let found = check_positions(&bx, x, y);
+            assert_eq!(found, first_bad_position(&bx, x, y, 0..n), "{x:?} {y:?}");
+            if found.is_err() {
+                errors += 1;
+            } else {
+                fine += 1;
+            }
+        }
+        // Both outcomes were exercised.
+        assert!(errors > 1000 && fine > 1000, "{errors} {fine}");
     }
 }
