@@ -251,6 +251,20 @@ fn an_unfinished_run_needs_resume_or_force() {
         run(sc.clone(), &opts(&d2, true, false)).err().unwrap()
     );
     assert!(e.contains("no checkpoint"), "{e}");
+    // A checkpoint that cannot be read is named with the reason, for --resume and
+    // for a fresh run alike, never taken for a missing one.
+    std::fs::write(d2.join("checkpoint.json"), "{\"state\": {\"step\": NaN").unwrap();
+    for resume in [true, false] {
+        let e = format!(
+            "{:#}",
+            run(sc.clone(), &opts(&d2, resume, false)).err().unwrap()
+        );
+        assert!(
+            e.contains("checkpoint.json") && e.contains("parsing") && e.contains("--force"),
+            "{e}"
+        );
+        assert!(!e.contains("no checkpoint") && !e.contains("before"), "{e}");
+    }
     run(sc, &opts(&d2, false, true)).unwrap();
     std::fs::remove_dir_all(&d).unwrap();
     std::fs::remove_dir_all(&d2).unwrap();

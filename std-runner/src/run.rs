@@ -263,6 +263,19 @@ pub fn checkpoint_scene(out: &Path) -> Result<Scene> {
     Ok(read_checkpoint(out)?.state.scene)
 }
 
+/// Why `out`'s checkpoint, if there is one, cannot be read (our checkpoints are
+/// written atomically, so this is an edit or damage, never a kill).
+fn unreadable_checkpoint(out: &Path) -> Option<anyhow::Error> {
+    let e = out
+        .join(CHECKPOINT)
+        .exists()
+        .then(|| read_checkpoint(out).err())??;
+    Some(e.context(format!(
+        "{} holds an unfinished run whose checkpoint cannot be read: --force restarts it",
+        out.display()
+    )))
+}
+
 fn read_checkpoint(out: &Path) -> Result<Checkpoint> {
     let path = out.join(CHECKPOINT);
     let text =
@@ -299,9 +312,12 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
         Folder::Unfinished(Some(k)) => bail!(
             "{d} holds an unfinished run (last checkpoint at step {k}): --resume continues it, --force replaces it"
         ),
-        Folder::Unfinished(None) => {
-            bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
-        }
+        Folder::Unfinished(None) => match unreadable_checkpoint(out) {
+            Some(e) => Err(e),
+            None => {
+                bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
+            }
+        },
     }
 }
 
@@ -500,10 +516,15 @@ fn resumable(out: &Path) -> Result<Option<Outcome>> {
             "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
             out.display()
         ),
-        Folder::Unfinished(None) => bail!(
-            "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
-            out.display()
-        ),
+        Folder::Unfinished(None) => {
+            if let Some(e) = unreadable_checkpoint(out) {
+                return Err(e);
+            }
+            bail!(
+                "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
+                out.display()
+            )
+        }
         Folder::Unfinished(Some(_)) => {}
     }
     Ok(None)
