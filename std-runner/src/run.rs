@@ -263,15 +263,16 @@ pub fn checkpoint_scene(out: &Path) -> Result<Scene> {
     Ok(read_checkpoint(out)?.state.scene)
 }
 
-/// Why `out`'s checkpoint, if there is one, cannot be read (our checkpoints are
-/// written atomically, so this is an edit or damage, never a kill).
-fn unreadable_checkpoint(out: &Path) -> Option<anyhow::Error> {
+/// Why the checkpoint of the unfinished run in `out`, if it has one, cannot be
+/// read (ours are written atomically, so this is an edit or damage, never a
+/// kill), with `advice` on what to do.
+pub(crate) fn unreadable_checkpoint(out: &Path, advice: &str) -> Option<anyhow::Error> {
     let e = out
         .join(CHECKPOINT)
         .exists()
         .then(|| read_checkpoint(out).err())??;
     Some(e.context(format!(
-        "{} holds an unfinished run whose checkpoint cannot be read: --force restarts it",
+        "{} holds an unfinished run whose checkpoint cannot be read: {advice}",
         out.display()
     )))
 }
@@ -312,7 +313,7 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
         Folder::Unfinished(Some(k)) => bail!(
             "{d} holds an unfinished run (last checkpoint at step {k}): --resume continues it, --force replaces it"
         ),
-        Folder::Unfinished(None) => match unreadable_checkpoint(out) {
+        Folder::Unfinished(None) => match unreadable_checkpoint(out, "--force restarts it") {
             Some(e) => Err(e),
             None => {
                 bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
@@ -517,7 +518,7 @@ fn resumable(out: &Path) -> Result<Option<Outcome>> {
             out.display()
         ),
         Folder::Unfinished(None) => {
-            if let Some(e) = unreadable_checkpoint(out) {
+            if let Some(e) = unreadable_checkpoint(out, "--force restarts it") {
                 return Err(e);
             }
             bail!(

@@ -776,8 +776,15 @@ fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
             names.join(", ")
         ),
         Folder::Unfinished(Some(_)) => (true, false),
-        // Killed before its first checkpoint: nothing to keep.
-        Folder::Unfinished(None) => (false, true),
+        // Killed before its first checkpoint: nothing to keep. But a checkpoint
+        // that is there and cannot be read is not ours to replace silently.
+        Folder::Unfinished(None) => {
+            let advice = "remove the folder to run it again";
+            if let Some(e) = crate::run::unreadable_checkpoint(folder, advice) {
+                return Err(e);
+            }
+            (false, true)
+        }
         Folder::Empty => (false, false),
     };
     if resume {

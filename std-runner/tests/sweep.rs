@@ -605,3 +605,49 @@ fn analyze_reduces_a_table_per_point() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A run whose checkpoint cannot be read (an edit or damage: ours are written
+/// atomically) is reported, naming its file, and left as it is; the sweep's other
+/// runs go on, and once the folder is removed the sweep runs it again.
+#[test]
+fn an_unreadable_checkpoint_is_reported_not_replaced() {
+    let d = tmp("unreadable");
+    let f = write(&d, "s.toml", SMALL);
+    let out = d.join("out");
+    let sweep = || {
+        bin()
+            .args(["sweep", f.to_str().unwrap(), "--quiet", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    ok(sweep());
+    let whole = table(&out.join("table.csv"));
+    // Make one run unfinished, with a damaged checkpoint.
+    let run = out.join("shape_index=3.8/kind=cell/index=001");
+    assert!(run.join("checkpoint.json").exists(), "{}", run.display());
+    for e in std::fs::read_dir(&run).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_str().unwrap().to_string();
+        if name != "scene.toml" && name != "checkpoint.json" {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
+    let damaged = "{\"state\": {\"step\": 12, \"x\": [0.5, NaN";
+    std::fs::write(run.join("checkpoint.json"), damaged).unwrap();
+    let o = sweep();
+    let err = String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("checkpoint cannot be read") && err.contains("checkpoint.json"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("checkpoint.json")).unwrap(),
+        damaged
+    );
+    std::fs::remove_dir_all(&run).unwrap();
+    ok(sweep());
+    assert_eq!(table(&out.join("table.csv")), whole);
+    let _ = std::fs::remove_dir_all(&d);
+}
