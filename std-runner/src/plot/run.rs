@@ -258,10 +258,16 @@ fn read_run(dir: &Path) -> Result<RunData> {
             checkpoint_step: Some(_),
             ..
         } => read_checkpoint(dir),
-        Folder::Unfinished(None) => bail!(
-            "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
-            dir.display()
-        ),
+        Folder::Unfinished(None) => {
+            let advice = "nothing to plot";
+            if let Some(e) = crate::run::unreadable_checkpoint(dir, advice) {
+                return Err(e);
+            }
+            bail!(
+                "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
+                dir.display()
+            )
+        }
         Folder::Failed { error, .. } => bail!(
             "the run in {} failed before its first checkpoint ({error}): nothing to plot",
             dir.display()
