@@ -556,8 +556,13 @@ fn move_range<const CAPPED: bool>(
     // fails the comparisons too.
     let mut ok = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
     let mut longest = f64x4::ZERO;
-    for i in (0..x.len()).step_by(4) {
-        let len = (x.len() - i).min(4);
+    // Every column cut to one length: then the compiler drops the bounds checks
+    // of whole blocks' loads and stores (16 instructions per cell-step, callgrind).
+    let n = x.len();
+    let (y, ux, uy) = (&mut y[..n], &mut ux[..n], &mut uy[..n]);
+    let (fx, fy, theta) = (&fx[..n], &fy[..n], &theta[..n]);
+    for i in (0..n).step_by(4) {
+        let len = (n - i).min(4);
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
         // Compiled out for `Passive`, whose speed is the constant 0.
         if v0 != 0.0 {
