@@ -54,13 +54,26 @@ fn stages(c: &mut Criterion) {
         });
         g.bench_function(BenchmarkId::new("measure", n), |b| {
             b.iter(|| {
-                geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap()
+                geometry::measure(
+                    &t.mesh,
+                    &t.bx,
+                    &mut t.cells.view_mut(),
+                    &mut t.sigma,
+                    &mut t.slack,
+                )
+                .unwrap()
             })
         });
         g.bench_function(BenchmarkId::new("measure_reference", n), |b| {
             b.iter(|| {
-                geometry::reference::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma)
-                    .unwrap()
+                geometry::reference::measure(
+                    &t.mesh,
+                    &t.bx,
+                    &mut t.cells.view_mut(),
+                    &mut t.sigma,
+                    &mut t.slack,
+                )
+                .unwrap()
             })
         });
         g.bench_function(BenchmarkId::new("forces", n), |b| {

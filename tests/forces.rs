@@ -166,6 +166,7 @@ fn simd_kernels_match_reference_bit_for_bit() {
             t.cells.fx.clone(),
             t.cells.fy.clone(),
             t.sigma.clone(),
+            t.slack.clone(),
         );
         let e = t.evaluate().unwrap();
         assert_eq!(e.to_bits(), e_ref.to_bits());
@@ -174,6 +175,7 @@ fn simd_kernels_match_reference_bit_for_bit() {
         assert_eq!(reference.2, t.cells.fx);
         assert_eq!(reference.3, t.cells.fy);
         assert_eq!(reference.4, t.sigma);
+        assert_eq!(reference.5, t.slack);
     }
 }
 
@@ -192,15 +194,16 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
         let f64_cells = t.cells.clone();
         let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
         let mut reference = t.cells.clone();
-        let mut sigma_ref = t.sigma.clone();
-        geometry::reference::measure_f32(mesh, bx, &mut reference.view_mut(), &mut sigma_ref)
-            .unwrap();
+        let (mut sigma_ref, mut slack_ref) = (t.sigma.clone(), t.slack.clone());
+        let view = &mut reference.view_mut();
+        geometry::reference::measure_f32(mesh, bx, view, &mut sigma_ref, &mut slack_ref).unwrap();
         forces::reference::forces_f32(mesh, bx, moduli, &mut reference.view_mut(), &sigma_ref)
             .unwrap();
         let mut fast = t.cells.clone();
-        let mut sigma = t.sigma.clone();
+        let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
         let (view, none) = (&mut fast.view_mut(), &mut Split::none());
-        geometry::measure_on(&Serial, none, Precision::F32, mesh, bx, view, &mut sigma).unwrap();
+        let f32 = Precision::F32;
+        geometry::measure_on(&Serial, none, f32, mesh, bx, view, &mut sigma, &mut slack).unwrap();
         forces::forces_on(
             &Serial,
             none,
@@ -213,7 +216,7 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
         )
         .unwrap();
         assert_eq!(fast, reference, "seed {seed}");
-        assert_eq!(sigma, sigma_ref, "seed {seed}");
+        assert_eq!((sigma, slack), (sigma_ref, slack_ref), "seed {seed}");
         // The force scale: the largest force term a cell's triangles add, about
         // |α| + |β| per unit length of edge.
         let scale = (0..n)

@@ -21,8 +21,12 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-fn sigma_bits(s: &[[f64; 4]]) -> Vec<[u64; 4]> {
-    s.iter().map(|r| r.map(f64::to_bits)).collect()
+/// Each triangle's three σ and its slack, as bits.
+fn record_bits(t: &Tissue) -> Vec<[u64; 4]> {
+    let records = t.sigma.iter().zip(&t.slack);
+    records
+        .map(|(r, &s)| [r[0], r[1], r[2], s].map(f64::to_bits))
+        .collect()
 }
 
 /// Equal slices, or a failure naming the first difference (not thousands of values).
@@ -65,9 +69,9 @@ fn assert_identical(a: &Tissue, b: &Tissue, what: &str) {
         &format!("{what}: perimeter"),
     );
     assert_same(
-        &sigma_bits(&a.sigma),
-        &sigma_bits(&b.sigma),
-        &format!("{what}: sigma"),
+        &record_bits(a),
+        &record_bits(b),
+        &format!("{what}: records"),
     );
 }
 
@@ -81,6 +85,7 @@ fn updated(p: &Points, moves: &[(f64, f64)], stack: usize) -> (Tissue, RepairRep
         &t.bx,
         &mut t.cells.view_mut(),
         &mut t.sigma,
+        &mut t.slack,
         &mut vec![0; stack],
     )
     .unwrap_or_else(|e| panic!("update with a stack of {stack}: {e}"));
@@ -103,7 +108,14 @@ fn reference(p: &Points, moves: &[(f64, f64)]) -> (Tissue, RepairReport) {
         .repair(&t.bx, &t.cells.x, &t.cells.y, &mut vec![0; large(p)])
         .unwrap();
     assert_eq!(report.passes, 1, "the reference's stack overflowed");
-    geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
+    geometry::measure(
+        &t.mesh,
+        &t.bx,
+        &mut t.cells.view_mut(),
+        &mut t.sigma,
+        &mut t.slack,
+    )
+    .unwrap();
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&rebuilt(&t).unwrap()));
     (t, report)
@@ -141,14 +153,21 @@ fn gaussian(n: usize, amp: f64, rng: &mut Rng) -> Vec<(f64, f64)> {
 fn uncertain_edges(p: &Points, moves: &[(f64, f64)]) -> usize {
     let mut t = p.tissue(3.8);
     shift(&mut t, moves);
-    geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
+    geometry::measure(
+        &t.mesh,
+        &t.bx,
+        &mut t.cells.view_mut(),
+        &mut t.sigma,
+        &mut t.slack,
+    )
+    .unwrap();
     let adj = t.mesh.adjacency();
     let mut count = 0;
+    let flat = t.sigma.as_flattened();
     for (tri, r) in t.sigma.iter().enumerate() {
         for m in 0..3 {
             let h = adj[tri][m] as usize;
-            let s = t.sigma[h / 3];
-            if 3 * tri + m < h && r[m] + s[h % 3] <= r[3] + s[3] {
+            if 3 * tri + m < h && r[m] + flat[h] <= t.slack[tri] + t.slack[h / 3] {
                 count += 1;
             }
         }
@@ -205,6 +224,7 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
                 &t.bx,
                 &mut t.cells.view_mut(),
                 &mut t.sigma,
+                &mut t.slack,
                 &mut stack,
             )
         } else {
@@ -219,8 +239,14 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
         assert!(!t.mesh.is_ready(), "{what}");
         // Refused, not measured on the non-Delaunay triangulation.
         let area = t.cells.area.clone();
-        let e =
-            geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap_err();
+        let e = geometry::measure(
+            &t.mesh,
+            &t.bx,
+            &mut t.cells.view_mut(),
+            &mut t.sigma,
+            &mut t.slack,
+        )
+        .unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
         assert_same(
             &bits(&t.cells.area),
@@ -237,6 +263,7 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
             &t.bx,
             &mut t.cells.view_mut(),
             &mut t.sigma,
+            &mut t.slack,
             &mut stack,
         )
         .unwrap_err();
@@ -257,7 +284,14 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
             .unwrap();
         assert_eq!(r.flips, 0, "{what}");
         // The cells sit on the sites of a lattice of unit cells again.
-        geometry::measure(&t.mesh, &t.bx, &mut t.cells.view_mut(), &mut t.sigma).unwrap();
+        geometry::measure(
+            &t.mesh,
+            &t.bx,
+            &mut t.cells.view_mut(),
+            &mut t.sigma,
+            &mut t.slack,
+        )
+        .unwrap();
         for (i, a) in t.cells.area.iter().enumerate() {
             assert!((a - 1.0).abs() < 1e-9, "{what}: cell {i} area {a}");
         }
@@ -319,13 +353,20 @@ fn overflowing_flip_stack_falls_back_to_repair() {
             let (area, perimeter, sigma) = (
                 bits(&a.cells.area),
                 bits(&a.cells.perimeter),
-                sigma_bits(&a.sigma),
+                record_bits(&a),
             );
-            geometry::measure(&a.mesh, &a.bx, &mut a.cells.view_mut(), &mut a.sigma).unwrap();
+            geometry::measure(
+                &a.mesh,
+                &a.bx,
+                &mut a.cells.view_mut(),
+                &mut a.sigma,
+                &mut a.slack,
+            )
+            .unwrap();
             assert_same(&area, &bits(&a.cells.area), &format!("{what}: area"));
             let again = bits(&a.cells.perimeter);
             assert_same(&perimeter, &again, &format!("{what}: perimeter"));
-            assert_same(&sigma, &sigma_bits(&a.sigma), &format!("{what}: sigma"));
+            assert_same(&sigma, &record_bits(&a), &format!("{what}: records"));
             for i in 0..a.len() {
                 assert!((a.cells.area[i] - c.cells.area[i]).abs() < 1e-12, "{what}");
                 assert!(

@@ -17,7 +17,8 @@ struct Host {
     cells: Cells<Vec<f64>>,
     motion: Motion<Vec<f64>>,
     mesh: Mesh<Vec<[u32; 3]>, Vec<u32>>,
-    sigma: Vec<[f64; 4]>,
+    sigma: Vec<[f64; 3]>,
+    slack: Vec<f64>,
     stack: Vec<u32>,
     predictor: Vec<f64>,
     points: Vec<PlanarPoint>,
@@ -55,7 +56,8 @@ impl Host {
                 vec![0; s.cells],
             )
             .unwrap(),
-            sigma: vec![[0.0; 4]; s.triangles],
+            sigma: vec![[0.0; 3]; s.triangles],
+            slack: vec![0.0; s.triangles],
             stack: vec![0; s.stack],
             predictor: vec![0.0; s.predictor],
             points: vec![PlanarPoint::default(); s.build.points],
@@ -74,6 +76,7 @@ impl Host {
     ) -> Result<confluent_core::StepReport, StepError> {
         let mut ws = Workspace {
             sigma: &mut self.sigma,
+            slack: &mut self.slack,
             stack: &mut self.stack,
             predictor: &mut self.predictor,
             build: BuildWorkspace::new(
@@ -143,7 +146,8 @@ fn the_step_is_its_stages() {
                 .unwrap();
         }
         let c = &mut h.cells.view_mut();
-        update::update(&mut h.mesh, &p.bx, c, &mut h.sigma, &mut h.stack).unwrap();
+        let (sigma, slack) = (&mut h.sigma, &mut h.slack);
+        update::update(&mut h.mesh, &p.bx, c, sigma, slack, &mut h.stack).unwrap();
         forces::forces(&h.mesh, &p.bx, &Moduli::default(), c, &h.sigma).unwrap();
         c.fx[0] += 0.7;
         let m = &mut h.motion.view_mut();

@@ -147,7 +147,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
         let moduli = Moduli::default();
         for precision in [Precision::F64, Precision::F32] {
             let mut serial = fresh();
-            let mut sigma = vec![[0.0; 4]; 2 * n];
+            let (mut sigma, mut slack) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
             let none = &mut Split::none();
             geometry::measure_on(
                 &Serial,
@@ -157,6 +157,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                 &bx,
                 &mut serial.view_mut(),
                 &mut sigma,
+                &mut slack,
             )
             .unwrap();
             forces::forces_on(
@@ -177,7 +178,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                     let mut list = vec![Deferred::default(); deferred];
                     let mut split = Split::new(&mut first, &mut list);
                     let mut cells = fresh();
-                    let mut sig = vec![[0.0; 4]; 2 * n];
+                    let (mut sig, mut sl) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
                     let par = Reversed(parts);
                     geometry::measure_on(
                         &par,
@@ -187,6 +188,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &bx,
                         &mut cells.view_mut(),
                         &mut sig,
+                        &mut sl,
                     )
                     .unwrap();
                     forces::forces_on(
@@ -209,14 +211,14 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                     let what = format!(
                         "{precision:?}, n {n}, shuffled {shuffled}, {parts} parts, {deferred} deferred"
                     );
-                    assert_eq!(sig, sigma, "{what}");
+                    assert_eq!((&sig, &sl), (&sigma, &slack), "{what}");
                     assert_eq!(cells, serial, "{what}");
                 }
             }
         }
         // Too short a `first` is refused by name.
         let (mut first, mut list) = (vec![0u32; n], vec![Deferred::default(); 64]);
-        let mut sigma = vec![[0.0; 4]; 2 * n];
+        let (mut sigma, mut slack) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
         let e = geometry::measure_on(
             &Reversed(2),
             &mut Split::new(&mut first, &mut list),
@@ -225,6 +227,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
             &bx,
             &mut fresh().view_mut(),
             &mut sigma,
+            &mut slack,
         )
         .unwrap_err();
         assert!(e.to_string().contains("first triangle"), "{e}");
@@ -254,7 +257,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
     let mut split = Split::new(&mut first, &mut list);
     let par = Reversed(3);
     let moduli = Moduli::default();
-    let mut sigma = vec![[0.0; 4]; 2 * n];
+    let (mut sigma, mut slack) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
     let mut stack = vec![0u32; 3 * n];
     let mut flips = 0;
     for round in 0..40 {
@@ -269,6 +272,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
                 &bx,
                 &mut cells.view_mut(),
                 &mut sigma,
+                &mut slack,
                 &mut stack,
             )
         } else {
@@ -280,6 +284,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
                 &bx,
                 &mut cells.view_mut(),
                 &mut sigma,
+                &mut slack,
                 &mut stack,
             )
         };
@@ -349,7 +354,8 @@ fn update_error(
     let sizes = SplitSizes::for_cells(n);
     let mut first = vec![0u32; sizes.first];
     let mut list = vec![Deferred::default(); sizes.deferred];
-    let (mut sigma, mut stack) = (vec![[0.0; 4]; 2 * n], vec![0u32; 3 * n]);
+    let (mut sigma, mut slack) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
+    let mut stack = vec![0u32; 3 * n];
     let e = update::update_on(
         par,
         &mut Split::new(&mut first, &mut list),
@@ -358,6 +364,7 @@ fn update_error(
         &bx,
         &mut cells.view_mut(),
         &mut sigma,
+        &mut slack,
         &mut stack,
     );
     format!("{:?}", e.unwrap_err())

@@ -97,7 +97,7 @@ unsafe fn force_block<R: Lanes>(
     p0: &[f64],
     area: &[f64],
     perimeter: &[f64],
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
     t0: usize,
     unit: f64,
     mut add: impl FnMut(u32, f64, f64),
@@ -106,16 +106,12 @@ unsafe fn force_block<R: Lanes>(
     // unchecked.
     let (tri, adj) = (&tri[t0..t0 + R::N], &adj[t0..t0 + R::N]);
     // SAFETY (the shape, `cell` and `twin`): the caller's promise. A half-edge
-    // `h = 3 t + m` is `sigma[t][m]`, the flat index `4 t + m = h + h / 3`, below
-    // `4 sigma.len()` for `h < 3 sigma.len()`.
+    // `h = 3 t + m` is `sigma[t][m]`, the flat index `h`.
     let sh = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
     let v = |l: usize, k: usize| tri[l][k] as usize;
     let cell = |col: &[f64], l: usize, k: usize| unsafe { *col.get_unchecked(v(l, k)) };
     let flat = sigma.as_flattened();
-    let twin = |l: usize, m: usize| {
-        let h = adj[l][m] as usize;
-        unsafe { *flat.get_unchecked(h + h / 3) }
-    };
+    let twin = |l: usize, m: usize| unsafe { *flat.get_unchecked(adj[l][m] as usize) };
     let two_ka = R::splat(2.0 * moduli.area);
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = moduli.preferred_area;
@@ -187,7 +183,7 @@ fn force_range<R: Lanes>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &CellsRef<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
     range: Range<usize>,
     far: bool,
     mut add: impl FnMut(u32, f64, f64),
@@ -254,17 +250,15 @@ fn prefetch_block(
     tri: &[[u32; 3]],
     adj: &[[u32; 3]],
     cols: [*const f64; 5],
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
     t: usize,
     n: usize,
 ) {
     let flat = sigma.as_flattened();
     for &h in adj.get(t..t + n).into_iter().flatten().flatten() {
-        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h + h / 3`; these
-        // ahead of the checked chunk are unchecked, so the sum wraps rather
-        // than overflow on a 32-bit target.
-        let h = h as usize;
-        prefetch(flat.as_ptr(), h.wrapping_add(h / 3));
+        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h`; these ahead of
+        // the checked chunk are unchecked, which a prefetch allows.
+        prefetch(flat.as_ptr(), h as usize);
     }
     prefetch_corners(tri, t, n, cols);
 }
@@ -295,9 +289,9 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
-    check(mesh, cells, sigma)?;
+    check(mesh, cells, sigma, None)?;
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
@@ -360,7 +354,7 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
     match precision {
         Precision::F64 => {
@@ -379,12 +373,12 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
         return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
     }
-    check(mesh, cells, sigma)?;
+    check(mesh, cells, sigma, None)?;
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (first, deferred) = split.scratch(mesh)?;
@@ -437,7 +431,7 @@ pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
     forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma)
 }
@@ -452,7 +446,7 @@ pub mod reference {
         bx: &PeriodicBox,
         moduli: &Moduli,
         cells: &mut CellsMut<'_>,
-        sigma: &[[f64; 4]],
+        sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
         forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma)
     }
@@ -464,7 +458,7 @@ pub mod reference {
         bx: &PeriodicBox,
         moduli: &Moduli,
         cells: &mut CellsMut<'_>,
-        sigma: &[[f64; 4]],
+        sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
         forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma)
     }
@@ -488,9 +482,9 @@ mod tests {
         let p0: [f64; C] = core::array::from_fn(|i| 3.5 + 0.01 * i as f64);
         let area: [f64; C] = core::array::from_fn(|i| 0.8 + 0.01 * i as f64);
         let perimeter: [f64; C] = core::array::from_fn(|i| 3.6 + 0.02 * i as f64);
-        let sigma: [[f64; 4]; T] = core::array::from_fn(|t| {
+        let sigma: [[f64; 3]; T] = core::array::from_fn(|t| {
             let s = t as f64 / T as f64;
-            [s - 0.3, 0.2 - s, 0.5 * s, 1e-9]
+            [s - 0.3, 0.2 - s, 0.5 * s]
         });
         let cells = Cells {
             x: &x[..],

@@ -12,13 +12,15 @@
 //! circumcentre is stored, no periodic image of one is ever needed, and zero-length
 //! Voronoi edges (co-circular cells) are an ordinary `σ + σ' = 0`, not a 0/0.
 //!
-//! Triangle `t` stores `sigma[t] = [σ_0, σ_1, σ_2, slack]`, `σ_m` for its edge `m`
-//! (from vertex `m` to `m + 1`), and `slack`, a rigorous bound on the error of each
-//! `σ_m` against the exact value for the canonical-frame coordinates the predicates
-//! use (infinite when the triangle is nearly flat or spans nearly half the box). An
-//! edge whose computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is
-//! certainly locally Delaunay, so [`crate::update`] needs the exact predicates only
-//! for the rare edges within rounding of co-circular.
+//! Triangle `t` stores `sigma[t] = [σ_0, σ_1, σ_2]`, `σ_m` for its edge `m` (from
+//! vertex `m` to `m + 1`), so that flattened, `sigma` is indexed by half-edge
+//! (`3 t + m`, the mesh's numbering): a twin's σ is one load, with no index
+//! arithmetic. `slack[t]` is a rigorous bound on the error of each `σ_m` against the
+//! exact value for the canonical-frame coordinates the predicates use (infinite
+//! when the triangle is nearly flat or spans nearly half the box). An edge whose
+//! computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is certainly
+//! locally Delaunay, so [`crate::update`] needs the exact predicates only for the
+//! rare edges within rounding of co-circular.
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -293,7 +295,7 @@ pub(crate) fn index_error(
 }
 
 /// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
-/// and handing each corner's perimeter and area terms to `add(cell, dp, da)`, in
+/// and `slack[t - base]`, and handing each corner's perimeter and area terms to `add(cell, dp, da)`, in
 /// ascending triangle order.
 ///
 /// # Safety
@@ -307,13 +309,15 @@ unsafe fn measure_block<R: Lanes>(
     x: &[f64],
     y: &[f64],
     t0: usize,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
     base: usize,
     mut add: impl FnMut(u32, f64, f64),
 ) {
     // The block's own records, bounds-checked once (as in the force kernel).
     let tri = &tri[t0..t0 + R::N];
-    let sigma = &mut sigma[t0 - base..t0 - base + R::N];
+    let block = t0 - base..t0 - base + R::N;
+    let (sigma, slack) = (&mut sigma[block.clone()], &mut slack[block]);
     // SAFETY: the caller's promise.
     let c = contribution(&unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }, bx);
     let (record, dp, da) = (
@@ -322,7 +326,8 @@ unsafe fn measure_block<R: Lanes>(
         c.da.map(R::widen),
     );
     for l in 0..R::N {
-        sigma[l] = record.map(|r| r[l]);
+        sigma[l] = [record[0][l], record[1][l], record[2][l]];
+        slack[l] = record[3][l];
         for (k, &v) in tri[l].iter().enumerate() {
             add(v, dp[k][l], da[k][l]);
         }
@@ -397,7 +402,8 @@ fn measure_range<R: Lanes>(
     y: &[f64],
     range: Range<usize>,
     sums: Option<[*const f64; 2]>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
     mut add: impl FnMut(u32, f64, f64),
 ) -> Result<(), MeshError> {
     // One length for both columns (see `forces::force_range`).
@@ -416,10 +422,10 @@ fn measure_range<R: Lanes>(
             if let Some([p, a]) = sums {
                 prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
             }
-            unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, base, &mut add) };
+            unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, slack, base, &mut add) };
         }
         for t in full..end {
-            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, base, &mut add) };
+            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, base, &mut add) };
         }
     }
     Ok(())
@@ -429,9 +435,10 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
 ) -> Result<(), MeshError> {
-    check(mesh, cells, sigma)?;
+    check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let tri = mesh.triangles();
     let Cells {
@@ -456,6 +463,7 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         0..tri.len(),
         sums,
         sigma,
+        slack,
         |v, dp, da| unsafe {
             *perimeter.get_unchecked_mut(v as usize) += dp;
             *area.get_unchecked_mut(v as usize) += da;
@@ -467,6 +475,7 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
 /// share of `split`'s deferred list overflows. `precision` picks the kernels'
 /// arithmetic: [`Precision::F64`] is [`measure`].
+#[allow(clippy::too_many_arguments)]
 pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     split: &mut Split<'_>,
@@ -474,26 +483,33 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
 ) -> Result<(), MeshError> {
     match precision {
-        Precision::F64 => measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma),
-        Precision::F32 => measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma),
+        Precision::F64 => {
+            measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma, slack)
+        }
+        Precision::F32 => {
+            measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma, slack)
+        }
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
     split: &mut Split<'_>,
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
-        return measure_with::<R, T, C>(mesh, bx, cells, sigma);
+        return measure_with::<R, T, C>(mesh, bx, cells, sigma, slack);
     }
-    check(mesh, cells, sigma)?;
+    check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let (first, deferred) = split.scratch(mesh)?;
     let tri = mesh.triangles();
@@ -508,11 +524,12 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     area.fill(0.0);
     perimeter.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
-    let mut rest = &mut *sigma;
+    let (mut rest, mut rest_slack) = (&mut *sigma, &mut *slack);
     let mut jobs = parallel::parts(&ranges, deferred, |r| {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
-        rest = more;
-        mine
+        let (mine_slack, more_slack) = core::mem::take(&mut rest_slack).split_at_mut(r.len());
+        (rest, rest_slack) = (more, more_slack);
+        (mine, mine_slack)
     });
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
@@ -521,23 +538,24 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // Made in the job: the closure must be `Sync`, a pointer is not.
             let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
             let range = job.range.clone();
-            let sig = core::mem::take(&mut job.extra);
+            let (sig, sl) = core::mem::take(&mut job.extra);
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
             // SAFETY (`add`): its cell is below x.len() (`measure_range`), the
             // length of `first` and of the columns `s` writes (`check`). A part
             // that finds a bad index falls back to the serial kernel, which
             // reports it.
-            let checked = measure_range::<R>(tri, bx, x, y, range, sums, sig, |v, dp, da| unsafe {
-                s.add(v, dp, da)
-            });
+            let checked =
+                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, |v, dp, da| unsafe {
+                    s.add(v, dp, da)
+                });
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
-            job.extra = sig;
+            job.extra = (sig, sl);
         });
     }
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
         split.fell_back();
-        return measure_with::<R, T, C>(mesh, bx, cells, sigma);
+        return measure_with::<R, T, C>(mesh, bx, cells, sigma, slack);
     }
     Ok(())
 }
@@ -572,10 +590,13 @@ pub(crate) fn check_lanes<R: Real>(bx: &PeriodicBox, cells: usize) -> Result<(),
     Ok(())
 }
 
+/// The cells and records fit the mesh; `slack` is checked when given (the force
+/// kernel reads `sigma` alone).
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     cells: &CellsMut<'_>,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
+    slack: Option<&[f64]>,
 ) -> Result<(), MeshError> {
     mesh.check_built()?;
     let n = cells.len()?;
@@ -586,19 +607,27 @@ pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             found: n,
         });
     }
-    if sigma.len() != mesh.triangles().len() {
-        return Err(MeshError::BufferLength {
-            buffer: "sigma",
-            expected: mesh.triangles().len(),
-            found: sigma.len(),
-        });
+    for (buffer, found) in [
+        ("sigma", Some(sigma.len())),
+        ("slack", slack.map(<[f64]>::len)),
+    ] {
+        match found {
+            Some(found) if found != mesh.triangles().len() => {
+                return Err(MeshError::BufferLength {
+                    buffer,
+                    expected: mesh.triangles().len(),
+                    found,
+                });
+            }
+            _ => {}
+        }
     }
     Ok(())
 }
 
 /// Computes every cell's Voronoi `area` and `perimeter` from its position, and the
-/// per-triangle record `sigma` (see the module notes; `sigma.len()` = triangles =
-/// `2N`) that the force kernel and [`crate::update`] read.
+/// per-triangle records `sigma` and `slack` (see the module notes; each as long as
+/// the mesh has triangles, `2N`) that the force kernel and [`crate::update`] read.
 ///
 /// SIMD over four triangles at a time; bit-identical to [`reference::measure`].
 /// The mesh must be Delaunay for these positions (call `repair` first after a move).
@@ -606,9 +635,10 @@ pub fn measure<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
 ) -> Result<(), MeshError> {
-    measure_with::<f64x4, T, C>(mesh, bx, cells, sigma)
+    measure_with::<f64x4, T, C>(mesh, bx, cells, sigma, slack)
 }
 
 /// Scalar reference versions of the geometry kernels.
@@ -620,9 +650,10 @@ pub mod reference {
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
         cells: &mut CellsMut<'_>,
-        sigma: &mut [[f64; 4]],
+        sigma: &mut [[f64; 3]],
+        slack: &mut [f64],
     ) -> Result<(), MeshError> {
-        measure_with::<f64, T, C>(mesh, bx, cells, sigma)
+        measure_with::<f64, T, C>(mesh, bx, cells, sigma, slack)
     }
 
     /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
@@ -631,9 +662,10 @@ pub mod reference {
         mesh: &Mesh<T, C>,
         bx: &PeriodicBox,
         cells: &mut CellsMut<'_>,
-        sigma: &mut [[f64; 4]],
+        sigma: &mut [[f64; 3]],
+        slack: &mut [f64],
     ) -> Result<(), MeshError> {
-        measure_with::<f32, T, C>(mesh, bx, cells, sigma)
+        measure_with::<f32, T, C>(mesh, bx, cells, sigma, slack)
     }
 }
 
@@ -698,21 +730,22 @@ pub(crate) mod tests {
             }
             let run = |lanes: usize, far: bool| {
                 let mut terms = [(0u32, 0u64, 0u64); 3 * T];
-                let mut sigma = [[0.0; 4]; T];
+                let (mut sigma, mut slack) = ([[0.0; 3]; T], [0.0; T]);
                 let mut k = 0;
                 let add = |c: u32, dp: f64, da: f64| {
                     terms[k] = (c, dp.to_bits(), da.to_bits());
                     k += 1;
                 };
                 let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
-                let sig = &mut sigma[range.clone()];
+                let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let done = match lanes {
-                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, add),
-                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, add),
+                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, sl, add),
+                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, sl, add),
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());
-                (terms, sigma.map(|r| r.map(f64::to_bits)))
+                let bits = sigma.map(|r| r.map(f64::to_bits));
+                (terms, bits, slack.map(f64::to_bits))
             };
             for lanes in [4, 8] {
                 assert!(
@@ -746,7 +779,7 @@ pub(crate) mod tests {
         // The kernel refuses such triangles with its error, before measuring.
         let (x, y) = ([0.5, 1.5, 0.5, 1.5], [0.5, 0.5, 1.5, 1.5]);
         let bx = PeriodicBox::new(2.0, 2.0).unwrap();
-        let mut sigma = [[0.0; 4]; 3];
+        let (mut sigma, mut slack) = ([[0.0; 3]; 3], [0.0; 3]);
         let mut calls = 0;
         let r = measure_range::<f64>(
             &tri,
@@ -756,15 +789,15 @@ pub(crate) mod tests {
             0..3,
             None,
             &mut sigma,
+            &mut slack,
             |_, _, _| calls += 1,
         );
         assert_eq!(
             (r, calls),
             (Err(invalid("vertex index out of range", 1)), 0)
         );
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, &mut sigma, |_, _, _| {
-            calls += 1
-        });
+        let (sig, sl) = (&mut sigma, &mut slack);
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, |_, _, _| calls += 1);
         assert_eq!((r, calls), (Ok(()), 9));
     }
 

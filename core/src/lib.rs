@@ -64,12 +64,14 @@
 //! }
 //! let mut motion = Motion { theta: [0.0; N], dx: [0.0; N], dy: [0.0; N] };
 //! let mut mesh = Mesh::new(N, [[0; 3]; S.triangles], [[0; 3]; S.triangles], [0; N])?;
-//! let (mut sigma, mut stack) = ([[0.0; 4]; S.triangles], [0; S.stack]);
+//! let (mut sigma, mut slack) = ([[0.0; 3]; S.triangles], [0.0; S.triangles]);
+//! let mut stack = [0; S.stack];
 //! let mut points = vec![PlanarPoint::default(); S.build.points];
 //! let (mut tri, mut adj) = (vec![[0; 3]; S.build.triangles], vec![[0; 3]; S.build.triangles]);
 //! let (mut bstack, mut edges) = (vec![0; S.build.stack], vec![(0, 0); S.build.edges]);
 //! let mut ws = Workspace {
 //!     sigma: &mut sigma,
+//!     slack: &mut slack,
 //!     stack: &mut stack,
 //!     predictor: &mut [],
 //!     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),

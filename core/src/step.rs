@@ -35,14 +35,14 @@ use core::fmt;
 /// ```
 /// use confluent_core::step::StepSizes;
 /// const SIZES: StepSizes = StepSizes::for_cells(1024);
-/// let sigma = [[0.0f64; 4]; SIZES.triangles];
+/// let sigma = [[0.0f64; 3]; SIZES.triangles];
 /// assert_eq!(sigma.len(), 2048);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StepSizes {
     /// Per-cell columns and the mesh's per-cell buffer.
     pub cells: usize,
-    /// The mesh's triangle and adjacency buffers, and `sigma`.
+    /// The mesh's triangle and adjacency buffers, `sigma` and `slack`.
     pub triangles: usize,
     /// The flip stack.
     pub stack: usize,
@@ -86,9 +86,13 @@ impl StepSizes {
 
 /// The scratch a step works in, lent by the host for the duration of the step.
 pub struct Workspace<'a> {
-    /// Per-triangle Voronoi records ([`crate::geometry`]), `StepSizes::triangles` long.
+    /// Per-triangle Voronoi records ([`crate::geometry`]), `StepSizes::triangles` long:
+    /// each triangle's `σ` by edge, so that flattened they are indexed by half-edge.
     /// After a step they describe the geometry the forces were computed from.
-    pub sigma: &'a mut [[f64; 4]],
+    pub sigma: &'a mut [[f64; 3]],
+    /// The bound on the error of each triangle's `σ` ([`crate::geometry`]),
+    /// `StepSizes::triangles` long.
+    pub slack: &'a mut [f64],
     /// The flip stack, `StepSizes::stack` long (any length works; a short one costs
     /// extra passes).
     pub stack: &'a mut [u32],
@@ -249,12 +253,14 @@ impl core::error::Error for StepError {
 /// let mut mesh =
 ///     Mesh::new(n, vec![[0; 3]; s.triangles], vec![[0; 3]; s.triangles], vec![0; s.cells])
 ///         .unwrap();
-/// let (mut sigma, mut stack) = (vec![[0.0; 4]; s.triangles], vec![0; s.stack]);
+/// let (mut sigma, mut slack) = (vec![[0.0; 3]; s.triangles], vec![0.0; s.triangles]);
+/// let mut stack = vec![0; s.stack];
 /// let mut points = vec![PlanarPoint::default(); s.build.points];
 /// let (mut tri, mut adj) = (vec![[0; 3]; s.build.triangles], vec![[0; 3]; s.build.triangles]);
 /// let (mut bstack, mut edges) = (vec![0; s.build.stack], vec![(0, 0); s.build.edges]);
 /// let mut ws = Workspace {
 ///     sigma: &mut sigma,
+///     slack: &mut slack,
 ///     stack: &mut stack,
 ///     predictor: &mut [],
 ///     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
@@ -581,12 +587,16 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         |mesh: &mut Mesh<T, C>, cells: &mut CellsMut<'_>, ws: &mut Workspace<'_>| match filter {
             MeshFilter::Certified => {
                 let split = &mut ws.split;
-                update_on(par, split, precision, mesh, bx, cells, ws.sigma, ws.stack)
+                let (sigma, slack) = (&mut *ws.sigma, &mut *ws.slack);
+                update_on(
+                    par, split, precision, mesh, bx, cells, sigma, slack, ws.stack,
+                )
             }
             MeshFilter::Exact => {
                 let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
                 let split = &mut ws.split;
-                geometry::measure_on(par, split, precision, mesh, bx, cells, ws.sigma)?;
+                let (sigma, slack) = (&mut *ws.sigma, &mut *ws.slack);
+                geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
                 Ok(r)
             }
         };
@@ -595,8 +605,8 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         // The certified update measured every triangle before it found the inverted
         // one: a triangle with a finite slack is certainly positively oriented. The
         // exact repair checks before it measures, so there every triangle is suspect.
-        let sigma = &*ws.sigma;
-        let suspect = |t: usize| filter == MeshFilter::Exact || !sigma[t][3].is_finite();
+        let slack = &*ws.slack;
+        let suspect = |t: usize| filter == MeshFilter::Exact || !slack[t].is_finite();
         if let Ok(patches) = mesh.recover(bx, cells.x, cells.y, suspect) {
             // Any failure of the mended mesh goes to the rebuild. So does one whose
             // cells' areas do not sum to the box's: a valid mesh covers it once,

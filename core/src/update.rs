@@ -38,7 +38,7 @@ const MAX_FAN: usize = 64;
 const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 
 /// Repairs the mesh for the cells' current positions and measures `area`,
-/// `perimeter` and the per-triangle records `sigma`.
+/// `perimeter` and the per-triangle records `sigma` and `slack`.
 ///
 /// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller mends the
 /// mesh ([`Mesh::recover`]) or rebuilds it, then calls `update` again. The mesh is unchanged, or, when a flip would
@@ -51,7 +51,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
     let f64 = Precision::F64;
@@ -63,6 +64,7 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         bx,
         cells,
         sigma,
+        slack,
         stack,
     )
 }
@@ -81,11 +83,12 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &mut Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 4]],
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
     check_positions_on(par, mesh, bx, cells.x, cells.y)?;
-    geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
+    geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
     let before = mesh.edits();
     let Cells {
         x,
@@ -104,13 +107,13 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let check = |t: usize| oriented(bx, x, y, tri[t]);
-    let scan = match candidates_on(par, sigma, adj, candidates, &check) {
+    let scan = match candidates_on(par, sigma, slack, adj, candidates, &check) {
         Some(scan) => scan,
         None => {
             if par.parts() > 1 {
                 split.fell_back();
             }
-            candidates_in(sigma, adj, 0..sigma.len(), candidates, &check)
+            candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check)
         }
     };
     if let Some(triangle) = scan.inverted {
@@ -136,16 +139,16 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         // flip's cascade; so had an edge whose lower side moved.
         if h == last
             || h > twin
-            || sigma[t as usize][3].is_nan()
-            || certain(sigma, t as usize, m, twin)
+            || slack[t as usize].is_nan()
+            || certain(sigma[t as usize][m], slack[t as usize], sigma, slack, twin)
         {
             continue;
         }
         last = h;
         report.exact_tests += 1;
         lawson.legalize(h, |t, u| {
-            sigma[t as usize][3] = f64::NAN;
-            sigma[u as usize][3] = f64::NAN;
+            slack[t as usize] = f64::NAN;
+            slack[u as usize] = f64::NAN;
             marked.push(t);
             marked.push(u);
         })?;
@@ -173,10 +176,12 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         && few
         && marked.list().is_some_and(|list| match precision {
             Precision::F64 => {
-                refresh::<f64, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
+                let records = (&mut *sigma, &mut *slack);
+                refresh::<f64, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
             }
             Precision::F32 => {
-                refresh::<f32, T, C>(mesh, bx, x, y, sigma, area, perimeter, first, list)
+                let records = (&mut *sigma, &mut *slack);
+                refresh::<f32, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
             }
         });
     if refreshed {
@@ -186,7 +191,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             split.set_current(mesh);
         }
     } else {
-        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma)?;
+        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
     }
     Ok(report)
 }
@@ -289,7 +294,8 @@ impl Scan {
 /// edge certain here that a flip later rewrote was tested by that flip's cascade.
 #[inline(always)]
 fn candidates_in(
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
+    slack: &[f64],
     adj: &[[u32; 3]],
     range: Range<usize>,
     out: &mut [u32],
@@ -297,12 +303,17 @@ fn candidates_in(
 ) -> Scan {
     let mut scan = Scan::EMPTY;
     let base = range.start;
-    for (i, rt) in sigma[range].iter().enumerate() {
-        if rt[0] > rt[3] && rt[1] > rt[3] && rt[2] > rt[3] {
+    // One index over columns of one length: the hot loop carries a single
+    // induction variable.
+    let records = &sigma[range.clone()];
+    let slacks = &slack[range][..records.len()];
+    for i in 0..records.len() {
+        let (rt, st) = (records[i], slacks[i]);
+        if rt[0] > st && rt[1] > st && rt[2] > st {
             continue;
         }
         let t = base + i;
-        if !rt[3].is_finite() {
+        if !st.is_finite() {
             scan.tested += 1;
             if !check(t) {
                 scan.inverted = Some(t as u32);
@@ -310,11 +321,11 @@ fn candidates_in(
             }
         }
         for m in 0..3 {
-            if rt[m] > rt[3] {
+            if rt[m] > st {
                 continue;
             }
             let twin = adj[t][m];
-            if certain(sigma, t, m, twin) {
+            if certain(rt[m], st, sigma, slack, twin) {
                 continue;
             }
             if scan.count == out.len() {
@@ -329,14 +340,13 @@ fn candidates_in(
     scan
 }
 
-/// Whether the edge of half-edge `m` of triangle `t`, whose twin is `twin`, is
-/// certainly locally Delaunay: its Voronoi length exceeds both slacks. (Symmetric
-/// in the two sides; a NaN slack, the mark of a triangle a flip rewrote, is never
-/// certain.)
+/// Whether an edge whose one side has σ `s` and slack `st`, and whose other side
+/// is half-edge `twin`, is certainly locally Delaunay: its Voronoi length exceeds
+/// both slacks. (Symmetric in the two sides; a NaN slack, the mark of a triangle
+/// a flip rewrote, is never certain.)
 #[inline(always)]
-fn certain(sigma: &[[f64; 4]], t: usize, m: usize, twin: u32) -> bool {
-    let (rt, ru) = (sigma[t], sigma[(twin / 3) as usize]);
-    rt[m] + ru[(twin % 3) as usize] > rt[3] + ru[3]
+fn certain(s: f64, st: f64, sigma: &[[f64; 3]], slack: &[f64], twin: u32) -> bool {
+    s + sigma.as_flattened()[twin as usize] > st + slack[(twin / 3) as usize]
 }
 
 /// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
@@ -346,7 +356,8 @@ fn certain(sigma: &[[f64; 4]], t: usize, m: usize, twin: u32) -> bool {
 /// overflowed: the serial scan then decides, as it would have.
 fn candidates_on<P: Parallel>(
     par: &P,
-    sigma: &[[f64; 4]],
+    sigma: &[[f64; 3]],
+    slack: &[f64],
     adj: &[[u32; 3]],
     out: &mut [u32],
     check: &(impl Fn(usize) -> bool + Sync),
@@ -364,7 +375,7 @@ fn candidates_on<P: Parallel>(
         let _ = jobs.push((r, mine, None));
     }
     par.each(&mut jobs, |(r, mine, scan)| {
-        *scan = Some(candidates_in(sigma, adj, r.clone(), mine, check));
+        *scan = Some(candidates_in(sigma, slack, adj, r.clone(), mine, check));
     });
     // A job the host's pool did not run (against the contract of `each`) leaves
     // its share unscanned: the serial scan then decides.
@@ -401,7 +412,7 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     x: &[f64],
     y: &[f64],
-    sigma: &mut [[f64; 4]],
+    (sigma, slack): (&mut [[f64; 3]], &mut [f64]),
     area: &mut [f64],
     perimeter: &mut [f64],
     mut first: Option<&mut [u32]>,
@@ -413,11 +424,12 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // triangles was summed once per triangle before: a third of the refresh).
     for &t in marked {
         let t = t as usize;
-        if !sigma[t][3].is_nan() {
+        if !slack[t].is_nan() {
             continue;
         }
         let record = contribution(&load_shape::<R>(tri, bx, x, y, t), bx).record;
-        sigma[t] = record.map(|r| r.widen()[0]);
+        let [s0, s1, s2, st] = record.map(|r| r.widen()[0]);
+        (sigma[t], slack[t]) = ([s0, s1, s2], st);
         for &v in &tri[t] {
             area[v as usize] = f64::NAN;
         }

@@ -57,7 +57,9 @@ pub struct Tissue {
     /// The triangulation.
     pub mesh: OwnedMesh,
     /// Per-triangle half Voronoi edges (see `confluent_core::geometry`).
-    pub sigma: Vec<[f64; 4]>,
+    pub sigma: Vec<[f64; 3]>,
+    /// The error bound of each triangle's σ ([`confluent_core::geometry`]).
+    pub slack: Vec<f64>,
     /// Elastic moduli.
     pub moduli: Moduli,
     build: BuildBuffers,
@@ -107,7 +109,8 @@ impl Tissue {
             bx,
             cells,
             mesh,
-            sigma: vec![[0.0; 4]; sizes.triangles],
+            sigma: vec![[0.0; 3]; sizes.triangles],
+            slack: vec![0.0; sizes.triangles],
             moduli,
             build: BuildBuffers::default(),
             stack: vec![0; sizes.stack],
@@ -157,6 +160,7 @@ impl Tissue {
     fn parts(&mut self) -> (&mut OwnedMesh, CellsMut<'_>, Workspace<'_>) {
         let ws = Workspace {
             sigma: &mut self.sigma,
+            slack: &mut self.slack,
             stack: &mut self.stack,
             predictor: &mut self.predictor,
             build: self.build.workspace(),
@@ -342,7 +346,8 @@ impl Tissue {
     /// it is (no repair); returns the total energy.
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         let cells = &mut self.cells.view_mut();
-        geometry::reference::measure(&self.mesh, &self.bx, cells, &mut self.sigma)?;
+        let (sigma, slack) = (&mut self.sigma, &mut self.slack);
+        geometry::reference::measure(&self.mesh, &self.bx, cells, sigma, slack)?;
         forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells, &self.sigma)?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
@@ -350,7 +355,13 @@ impl Tissue {
     /// Total energy at the current positions with the current mesh (measures only).
     pub fn energy(&mut self) -> Result<f64, MeshError> {
         let cells = &mut self.cells.view_mut();
-        geometry::measure(&self.mesh, &self.bx, cells, &mut self.sigma)?;
+        geometry::measure(
+            &self.mesh,
+            &self.bx,
+            cells,
+            &mut self.sigma,
+            &mut self.slack,
+        )?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
