@@ -2,7 +2,7 @@
 //! touched, and a finished run is never changed.
 
 use confluent::config::Scene;
-use confluent::run::{Folder, Outcome, RunOptions, checkpoint, inspect, run};
+use confluent::run::{Folder, Outcome, RunOptions, Saved, checkpoint, inspect, run};
 use confluent::simulation::Simulation;
 use std::path::{Path, PathBuf};
 
@@ -90,7 +90,7 @@ fn a_run_killed_at_the_end_resumes_to_the_same_outputs() {
     }
     assert!(matches!(
         inspect(&cut).unwrap(),
-        Folder::Unfinished(Some(501))
+        Folder::Unfinished(Saved::At(501))
     ));
     run(Scene::default(), &opts(&cut, true, false)).unwrap();
     for f in [
@@ -182,11 +182,7 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
         run(bad.clone(), &opts(&d, false, false)).err().unwrap()
     );
     assert!(e.contains("blew up"), "{e}");
-    let Folder::Failed {
-        error,
-        checkpoint_step,
-    } = inspect(&d).unwrap()
-    else {
+    let Folder::Failed { error, checkpoint } = inspect(&d).unwrap() else {
         panic!("not marked failed")
     };
     assert!(
@@ -194,8 +190,8 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
         "{e}"
     );
     assert_eq!(
-        checkpoint_step,
-        Some(100),
+        checkpoint,
+        Saved::At(100),
         "the last good checkpoint is kept"
     );
     let again = format!(
@@ -254,6 +250,13 @@ fn an_unfinished_run_needs_resume_or_force() {
     // A checkpoint that cannot be read is named with the reason, for --resume and
     // for a fresh run alike, never taken for a missing one.
     std::fs::write(d2.join("checkpoint.json"), "{\"state\": {\"step\": NaN").unwrap();
+    let Folder::Unfinished(Saved::Unreadable(why)) = inspect(&d2).unwrap() else {
+        panic!("a damaged checkpoint read as {:?}", inspect(&d2).unwrap())
+    };
+    assert!(
+        why.starts_with("parsing ") && why.contains("checkpoint.json"),
+        "{why}"
+    );
     for resume in [true, false] {
         let e = format!(
             "{:#}",

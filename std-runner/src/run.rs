@@ -153,15 +153,35 @@ pub enum Folder {
     Failed {
         /// The error.
         error: String,
-        /// The step of the last checkpoint, where `--resume` continues (none: no
-        /// checkpoint was written).
-        checkpoint_step: Option<u64>,
+        /// Its last checkpoint.
+        checkpoint: Saved,
     },
-    /// A run under way or killed: `Some(step)` of its last checkpoint, `None` when it
-    /// was stopped before writing one.
-    Unfinished(Option<u64>),
+    /// A run under way or killed, and its last checkpoint.
+    Unfinished(Saved),
     /// Files that no run of ours writes: never touched.
     Foreign(Vec<String>),
+}
+
+/// The checkpoint a run that did not finish left.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Saved {
+    /// None: the run stopped before writing its first.
+    Nothing,
+    /// One at this step, where `--resume` continues.
+    At(u64),
+    /// A `checkpoint.json` that cannot be read, and why (naming the file). Ours
+    /// are written atomically, so this is an edit or damage, never a kill.
+    Unreadable(String),
+}
+
+impl Saved {
+    /// The step of a readable checkpoint.
+    pub fn step(&self) -> Option<u64> {
+        match self {
+            Saved::At(k) => Some(*k),
+            _ => None,
+        }
+    }
 }
 
 #[derive(Serialize, serde::Deserialize)]
@@ -171,7 +191,9 @@ struct Failure {
     checkpoint_step: Option<u64>,
 }
 
-fn checkpoint_step(out: &Path) -> Option<u64> {
+/// What `out`'s checkpoint holds: its step, read from the file's head (the rest
+/// is checked where a run resumes from it).
+fn saved(out: &Path) -> Saved {
     #[derive(serde::Deserialize)]
     struct Head {
         state: StepOnly,
@@ -180,10 +202,16 @@ fn checkpoint_step(out: &Path) -> Option<u64> {
     struct StepOnly {
         step: u64,
     }
-    let text = std::fs::read_to_string(out.join(CHECKPOINT)).ok()?;
-    serde_json::from_str::<Head>(&text)
-        .ok()
-        .map(|h| h.state.step)
+    let path = out.join(CHECKPOINT);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Saved::Nothing,
+        Err(e) => return Saved::Unreadable(format!("reading {}: {e}", path.display())),
+    };
+    match serde_json::from_str::<Head>(&text) {
+        Ok(h) => Saved::At(h.state.step),
+        Err(e) => Saved::Unreadable(format!("parsing {}: {e}", path.display())),
+    }
 }
 
 /// Looks at what `out` holds.
@@ -229,12 +257,10 @@ pub fn inspect(out: &Path) -> Result<Folder> {
             .unwrap_or_else(|_| "unknown (failed.json is unreadable)".into());
         return Ok(Folder::Failed {
             error,
-            checkpoint_step: checkpoint_step(out),
+            checkpoint: saved(out),
         });
     }
-    Ok(Folder::Unfinished(
-        has(CHECKPOINT).then(|| checkpoint_step(out)).flatten(),
-    ))
+    Ok(Folder::Unfinished(saved(out)))
 }
 
 /// Removes the files of a failed or unfinished run (only files a run writes, and
@@ -263,18 +289,13 @@ pub fn checkpoint_scene(out: &Path) -> Result<Scene> {
     Ok(read_checkpoint(out)?.state.scene)
 }
 
-/// Why the checkpoint of the unfinished run in `out`, if it has one, cannot be
-/// read (ours are written atomically, so this is an edit or damage, never a
-/// kill), with `advice` on what to do.
-pub(crate) fn unreadable_checkpoint(out: &Path, advice: &str) -> Option<anyhow::Error> {
-    let e = out
-        .join(CHECKPOINT)
-        .exists()
-        .then(|| read_checkpoint(out).err())??;
-    Some(e.context(format!(
-        "{} holds an unfinished run whose checkpoint cannot be read: {advice}",
+/// The error for the run in `out` whose checkpoint cannot be read (`why`, from
+/// [`Saved::Unreadable`]), with `advice` on what to do.
+pub(crate) fn unreadable_checkpoint(out: &Path, why: &str, advice: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{} holds a run whose checkpoint cannot be read ({why}): {advice}",
         out.display()
-    )))
+    )
 }
 
 fn read_checkpoint(out: &Path) -> Result<Checkpoint> {
@@ -310,15 +331,15 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
         Folder::Failed { error, .. } => {
             bail!("{d} holds a run that failed ({error}): --force replaces it")
         }
-        Folder::Unfinished(Some(k)) => bail!(
+        Folder::Unfinished(Saved::At(k)) => bail!(
             "{d} holds an unfinished run (last checkpoint at step {k}): --resume continues it, --force replaces it"
         ),
-        Folder::Unfinished(None) => match unreadable_checkpoint(out, "--force restarts it") {
-            Some(e) => Err(e),
-            None => {
-                bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
-            }
-        },
+        Folder::Unfinished(Saved::Unreadable(why)) => {
+            Err(unreadable_checkpoint(out, &why, "--force restarts it"))
+        }
+        Folder::Unfinished(Saved::Nothing) => {
+            bail!("{d} holds a run stopped before its first checkpoint: --force restarts it")
+        }
     }
 }
 
@@ -396,12 +417,13 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         if let Err(e) = ran.and(written) {
             progress.finish();
             record_failure(out, sim.step, &e);
-            let kept = match checkpoint_step(out) {
-                Some(k) => format!("its last checkpoint, at step {k}, is kept"),
-                None if sim.scene.run.checkpoint_every == 0 => {
+            let kept = match saved(out) {
+                Saved::At(k) => format!("its last checkpoint, at step {k}, is kept"),
+                Saved::Unreadable(why) => format!("its checkpoint cannot be read: {why}"),
+                Saved::Nothing if sim.scene.run.checkpoint_every == 0 => {
                     "no checkpoint was written (run.checkpoint_every = 0)".into()
                 }
-                None => "it failed before its first checkpoint".into(),
+                Saved::Nothing => "it failed before its first checkpoint".into(),
             };
             return Err(e.context(format!(
                 "the run in {} failed ({kept}; failed.json records the error)",
@@ -517,16 +539,14 @@ fn resumable(out: &Path) -> Result<Option<Outcome>> {
             "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
             out.display()
         ),
-        Folder::Unfinished(None) => {
-            if let Some(e) = unreadable_checkpoint(out, "--force restarts it") {
-                return Err(e);
-            }
-            bail!(
-                "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
-                out.display()
-            )
+        Folder::Unfinished(Saved::Unreadable(why)) => {
+            return Err(unreadable_checkpoint(out, &why, "--force restarts it"));
         }
-        Folder::Unfinished(Some(_)) => {}
+        Folder::Unfinished(Saved::Nothing) => bail!(
+            "{} has no checkpoint to resume from (the run stopped before writing one): --force restarts it",
+            out.display()
+        ),
+        Folder::Unfinished(Saved::At(_)) => {}
     }
     Ok(None)
 }
@@ -536,7 +556,7 @@ fn record_failure(out: &Path, step: u64, e: &anyhow::Error) {
     let f = Failure {
         error: format!("{e:#}"),
         failed_at_step: step,
-        checkpoint_step: checkpoint_step(out),
+        checkpoint_step: saved(out).step(),
     };
     if let Ok(text) = serde_json::to_string_pretty(&f) {
         let _ = write_atomic(&out.join(FAILED), text.as_bytes());

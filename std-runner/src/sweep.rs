@@ -15,7 +15,7 @@
 
 use crate::config::Scene;
 use crate::output::{is_temporary_of, write_new};
-use crate::run::{Folder, Outcome, RunOptions, inspect};
+use crate::run::{Folder, Outcome, RunOptions, Saved, inspect};
 use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use std::io::{IsTerminal, Write};
@@ -775,15 +775,13 @@ fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
             folder.display(),
             names.join(", ")
         ),
-        Folder::Unfinished(Some(_)) => (true, false),
-        // Killed before its first checkpoint: nothing to keep. But a checkpoint
-        // that is there and cannot be read is not ours to replace silently.
-        Folder::Unfinished(None) => {
+        Folder::Unfinished(Saved::At(_)) => (true, false),
+        // Killed before its first checkpoint: nothing to keep.
+        Folder::Unfinished(Saved::Nothing) => (false, true),
+        // But a checkpoint that cannot be read is not ours to replace silently.
+        Folder::Unfinished(Saved::Unreadable(why)) => {
             let advice = "remove the folder to run it again";
-            if let Some(e) = crate::run::unreadable_checkpoint(folder, advice) {
-                return Err(e);
-            }
-            (false, true)
+            return Err(crate::run::unreadable_checkpoint(folder, &why, advice));
         }
         Folder::Empty => (false, false),
     };

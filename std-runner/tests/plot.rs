@@ -164,6 +164,23 @@ fn folders_that_are_not_runs_are_refused_by_name() {
     assert!(stderr(plot(&[&foreign])).contains("is empty: not a run folder"));
     std::fs::write(foreign.join("scene.toml"), "").unwrap();
     assert!(stderr(plot(&[&foreign])).contains("has no checkpoint yet: nothing to plot"));
+    // A damaged checkpoint is named as such, for an unfinished run and for a
+    // failed one, not taken for a missing one.
+    std::fs::write(foreign.join("checkpoint.json"), "{\"state\": ").unwrap();
+    for failed in [false, true] {
+        if failed {
+            let record = r#"{"error": "blew up", "failed_at_step": 7, "checkpoint_step": null}"#;
+            std::fs::write(foreign.join("failed.json"), record).unwrap();
+        }
+        let e = stderr(plot(&[&foreign]));
+        assert!(
+            e.contains("checkpoint cannot be read (parsing")
+                && e.contains("checkpoint.json")
+                && e.contains("nothing to plot")
+                && !e.contains("before its first checkpoint"),
+            "failed {failed}: {e}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&foreign);
 }
 

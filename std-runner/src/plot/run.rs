@@ -10,7 +10,7 @@
 use super::{Axis, Chart, ColorScale, Corner, Point, Series, TissueView, save, voronoi_polygons};
 use crate::config::Scene;
 use crate::output::{read_npy_f64, read_npy_i32};
-use crate::run::{Folder, PLOTS, inspect};
+use crate::run::{Folder, PLOTS, Saved, inspect};
 use crate::simulation::{Sample, fit_diffusion};
 use anyhow::{Context, Result, bail};
 use confluent_core::PeriodicBox;
@@ -253,21 +253,24 @@ fn read_run(dir: &Path) -> Result<RunData> {
                 "; no scene.toml"
             }
         ),
-        Folder::Unfinished(Some(_))
+        Folder::Unfinished(Saved::At(_))
         | Folder::Failed {
-            checkpoint_step: Some(_),
+            checkpoint: Saved::At(_),
             ..
         } => read_checkpoint(dir),
-        Folder::Unfinished(None) => {
-            let advice = "nothing to plot";
-            if let Some(e) = crate::run::unreadable_checkpoint(dir, advice) {
-                return Err(e);
-            }
-            bail!(
-                "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
-                dir.display()
-            )
-        }
+        Folder::Unfinished(Saved::Unreadable(why))
+        | Folder::Failed {
+            checkpoint: Saved::Unreadable(why),
+            ..
+        } => Err(crate::run::unreadable_checkpoint(
+            dir,
+            &why,
+            "nothing to plot",
+        )),
+        Folder::Unfinished(Saved::Nothing) => bail!(
+            "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
+            dir.display()
+        ),
         Folder::Failed { error, .. } => bail!(
             "the run in {} failed before its first checkpoint ({error}): nothing to plot",
             dir.display()
