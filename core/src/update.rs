@@ -308,7 +308,8 @@ fn candidates_in(
     let records = &sigma[range.clone()];
     let slacks = &slack[range][..records.len()];
     for i in 0..records.len() {
-        let (rt, st) = (records[i], slacks[i]);
+        // By reference: a copy of the record went through the stack.
+        let (rt, st) = (&records[i], slacks[i]);
         if rt[0] > st && rt[1] > st && rt[2] > st {
             continue;
         }
