@@ -295,8 +295,9 @@ pub(crate) fn index_error(
 }
 
 /// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
-/// and `slack[t - base]`, and handing each corner's perimeter and area terms to `add(cell, dp, da)`, in
-/// ascending triangle order.
+/// and `slack[t - base]`, handing each corner's perimeter and area terms to
+/// `add(cell, dp, da)`, in ascending triangle order, and each triangle with a σ
+/// not above its slack to `suspect(t)`, ascending too.
 ///
 /// # Safety
 ///
@@ -313,6 +314,7 @@ unsafe fn measure_block<R: Lanes>(
     slack: &mut [f64],
     base: usize,
     mut add: impl FnMut(u32, f64, f64),
+    suspect: &mut impl FnMut(usize),
 ) {
     // The block's own records, bounds-checked once (as in the force kernel).
     let tri = &tri[t0..t0 + R::N];
@@ -320,6 +322,14 @@ unsafe fn measure_block<R: Lanes>(
     let (sigma, slack) = (&mut sigma[block.clone()], &mut slack[block]);
     // SAFETY: the caller's promise.
     let c = contribution(&unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }, bx);
+    // What the update's scan of the records would find, from the registers: a
+    // no-op `suspect` compiles this out.
+    let [s0, s1, s2, st] = c.record;
+    let mut suspects = !(s0.above(st) & s1.above(st) & s2.above(st)) & ((1 << R::N) - 1);
+    while suspects != 0 {
+        suspect(t0 + suspects.trailing_zeros() as usize);
+        suspects &= suspects - 1;
+    }
     let (record, dp, da) = (
         c.record.map(R::widen),
         c.dp.map(R::widen),
@@ -405,6 +415,7 @@ fn measure_range<R: Lanes>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
     mut add: impl FnMut(u32, f64, f64),
+    mut suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
     // One length for both columns (see `forces::force_range`).
     let n = x.len();
@@ -422,10 +433,24 @@ fn measure_range<R: Lanes>(
             if let Some([p, a]) = sums {
                 prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
             }
-            unsafe { measure_block::<R>(tri, bx, x, y, t0, sigma, slack, base, &mut add) };
+            unsafe {
+                measure_block::<R>(
+                    tri,
+                    bx,
+                    x,
+                    y,
+                    t0,
+                    sigma,
+                    slack,
+                    base,
+                    &mut add,
+                    &mut suspect,
+                )
+            };
         }
         for t in full..end {
-            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, base, &mut add) };
+            let (a, s) = (&mut add, &mut suspect);
+            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, base, a, s) };
         }
     }
     Ok(())
@@ -437,6 +462,19 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+) -> Result<(), MeshError> {
+    measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, |_| {})
+}
+
+/// [`measure`] in one part, listing each triangle with a σ not above its slack
+/// to `suspect`, in ascending order.
+fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
+    suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
@@ -468,7 +506,34 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             *perimeter.get_unchecked_mut(v as usize) += dp;
             *area.get_unchecked_mut(v as usize) += da;
         },
+        suspect,
     )
+}
+
+/// [`measure`] in `precision` (serial), writing to `list` the triangles with a σ
+/// not above their slack, ascending: those the update's scan of the records
+/// would stop at. Their number, or `None` if they did not fit (`list` then
+/// holds the first of them).
+pub(crate) fn measure_listing<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    precision: Precision,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    (sigma, slack): (&mut [[f64; 3]], &mut [f64]),
+    list: &mut [u32],
+) -> Result<Option<usize>, MeshError> {
+    let mut count = 0;
+    let push = |t: usize| {
+        if let Some(slot) = list.get_mut(count) {
+            *slot = t as u32;
+        }
+        count += 1;
+    };
+    match precision {
+        Precision::F64 => measure_serial::<f64x4, T, C>(mesh, bx, cells, sigma, slack, push),
+        Precision::F32 => measure_serial::<f32x8, T, C>(mesh, bx, cells, sigma, slack, push),
+    }?;
+    Ok((count <= list.len()).then_some(count))
 }
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
@@ -544,10 +609,8 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // length of `first` and of the columns `s` writes (`check`). A part
             // that finds a bad index falls back to the serial kernel, which
             // reports it.
-            let checked =
-                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, |v, dp, da| unsafe {
-                    s.add(v, dp, da)
-                });
+            let add = |v, dp, da| unsafe { s.add(v, dp, da) };
+            let checked = measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, |_| {});
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
             job.extra = (sig, sl);
         });
@@ -713,7 +776,9 @@ pub(crate) mod tests {
     /// The prefetching geometry kernel gives the same records and the same
     /// perimeter and area terms in the same order, for both lane widths, over
     /// whole meshes and over parts whose prefetches run past their end (into
-    /// triangles of vertices out of range) or the mesh's.
+    /// triangles of vertices out of range) or the mesh's; and either lists as
+    /// suspects exactly the triangles of its records with a σ not above the
+    /// slack, ascending (most of these random triangles, not all).
     #[test]
     fn prefetching_gives_the_same_geometry() {
         const C: usize = 40;
@@ -731,19 +796,31 @@ pub(crate) mod tests {
             let run = |lanes: usize, far: bool| {
                 let mut terms = [(0u32, 0u64, 0u64); 3 * T];
                 let (mut sigma, mut slack) = ([[0.0; 3]; T], [0.0; T]);
-                let mut k = 0;
+                let (mut k, mut suspects, mut listed) = (0, [0usize; T], 0);
                 let add = |c: u32, dp: f64, da: f64| {
                     terms[k] = (c, dp.to_bits(), da.to_bits());
                     k += 1;
                 };
+                let suspect = |t: usize| {
+                    suspects[listed] = t;
+                    listed += 1;
+                };
                 let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let done = match lanes {
-                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, sl, add),
-                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, sl, add),
+                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, sl, add, suspect),
+                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, sl, add, suspect),
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());
+                let mut expected = range
+                    .clone()
+                    .filter(|&t| !sigma[t].iter().all(|&s| s > slack[t]));
+                assert!(
+                    suspects[..listed].iter().copied().eq(&mut expected),
+                    "{lanes} lanes, {range:?}: suspects"
+                );
+                assert!(0 < listed && listed < range.len(), "{listed} suspects");
                 let bits = sigma.map(|r| r.map(f64::to_bits));
                 (terms, bits, slack.map(f64::to_bits))
             };
@@ -791,13 +868,15 @@ pub(crate) mod tests {
             &mut sigma,
             &mut slack,
             |_, _, _| calls += 1,
+            |_| {},
         );
         assert_eq!(
             (r, calls),
             (Err(invalid("vertex index out of range", 1)), 0)
         );
         let (sig, sl) = (&mut sigma, &mut slack);
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, |_, _, _| calls += 1);
+        let add = |_, _, _| calls += 1;
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, add, |_| {});
         assert_eq!((r, calls), (Ok(()), 9));
     }
 

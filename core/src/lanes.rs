@@ -223,6 +223,9 @@ pub(crate) trait Lanes: Real {
     /// `value - base * unit` per lane in f64, then rounded to the lanes'
     /// precision: a small excess (a relaxed cell's `A - A_0`) keeps f64's digits.
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self;
+    /// A bit per lane, lane `l` at bit `l`: whether `self > bound` there (not
+    /// where either is NaN).
+    fn above(self, bound: Self) -> u32;
 }
 
 impl Lanes for f64 {
@@ -249,6 +252,10 @@ impl Lanes for f64 {
     #[inline(always)]
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
         value(0) - base(0) * unit
+    }
+    #[inline(always)]
+    fn above(self, bound: Self) -> u32 {
+        u32::from(self > bound)
     }
 }
 
@@ -277,6 +284,10 @@ impl Lanes for f64x4 {
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
         Self::gather(value) - Self::gather(base) * f64x4::splat(unit)
     }
+    #[inline(always)]
+    fn above(self, bound: Self) -> u32 {
+        self.simd_gt(bound).to_bitmask()
+    }
 }
 
 impl Lanes for f32 {
@@ -303,6 +314,10 @@ impl Lanes for f32 {
     #[inline(always)]
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {
         (value(0) - base(0) * unit) as f32
+    }
+    #[inline(always)]
+    fn above(self, bound: Self) -> u32 {
+        u32::from(self > bound)
     }
 }
 
@@ -352,6 +367,10 @@ impl Lanes for f32x8 {
         let hi = f64x4::new([value(4), value(5), value(6), value(7)])
             - f64x4::new([base(4), base(5), base(6), base(7)]) * unit;
         narrow(lo.to_array(), hi.to_array())
+    }
+    #[inline(always)]
+    fn above(self, bound: Self) -> u32 {
+        self.simd_gt(bound).to_bitmask()
     }
 }
 

@@ -26,7 +26,6 @@ use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
 use crate::parallel::{self, Parallel, Serial, Split};
 use crate::periodic::PeriodicBox;
-use core::ops::Range;
 
 /// Largest fan refreshed locally after a flip; larger ones trigger a full measure.
 const MAX_FAN: usize = 64;
@@ -88,7 +87,16 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
     check_positions_on(par, mesh, bx, cells.x, cells.y)?;
-    geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
+    // The scan's candidates take the first half of `stack`, the Lawson driver the
+    // rest; until the flips, that rest holds the serial measure's suspects.
+    let half = stack.len() / 2;
+    let suspects = if par.parts() <= 1 {
+        let list = &mut stack[half..];
+        geometry::measure_listing(precision, mesh, bx, cells, (sigma, slack), list)?
+    } else {
+        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
+        None
+    };
     let before = mesh.edits();
     let Cells {
         x,
@@ -102,12 +110,17 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         passes: 1,
         ..RepairReport::default()
     };
-    // One pass over the records (split over the parts) checks the triangles of
-    // non-finite slack exactly and lists the candidate edges (`candidates_in`).
-    let (candidates, stack) = stack.split_at_mut(stack.len() / 2);
+    // The suspects the measure listed, or one pass over the records (split over
+    // the parts), check the triangles of non-finite slack exactly and list the
+    // candidate edges (`candidates_in`).
+    let (candidates, stack) = stack.split_at_mut(half);
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let check = |t: usize| oriented(bx, x, y, tri[t]);
-    let scan = match candidates_on(par, sigma, slack, adj, candidates, &check) {
+    let listed = suspects.map(|count| {
+        let suspects = stack[..count].iter().map(|&t| t as usize);
+        candidates_in(sigma, slack, adj, suspects, candidates, &check)
+    });
+    let scan = match listed.or_else(|| candidates_on(par, sigma, slack, adj, candidates, &check)) {
         Some(scan) => scan,
         None => {
             if par.parts() > 1 {
@@ -279,8 +292,10 @@ impl Scan {
     };
 }
 
-/// The scan of the records of triangles `range` before any flip, in one pass over
-/// their own records, sequentially.
+/// The scan of the records of `triangles` (ascending) before any flip, in one
+/// pass over their own records, sequentially: every triangle of a range, or the
+/// suspects the serial measure listed, those of a σ not above their slack (the
+/// others it would skip).
 ///
 /// Triangles of non-finite slack (nearly flat, inverted, or with an edge near the
 /// length limit) go to `check`, the exact test: checking them makes every
@@ -297,23 +312,19 @@ fn candidates_in(
     sigma: &[[f64; 3]],
     slack: &[f64],
     adj: &[[u32; 3]],
-    range: Range<usize>,
+    triangles: impl Iterator<Item = usize>,
     out: &mut [u32],
     check: &impl Fn(usize) -> bool,
 ) -> Scan {
     let mut scan = Scan::EMPTY;
-    let base = range.start;
-    // One index over columns of one length: the hot loop carries a single
-    // induction variable.
-    let records = &sigma[range.clone()];
-    let slacks = &slack[range][..records.len()];
-    for i in 0..records.len() {
+    // Columns of one length: one bound for both.
+    let slack = &slack[..sigma.len()];
+    for t in triangles {
         // By reference: a copy of the record went through the stack.
-        let (rt, st) = (&records[i], slacks[i]);
+        let (rt, st) = (&sigma[t], slack[t]);
         if rt[0] > st && rt[1] > st && rt[2] > st {
             continue;
         }
-        let t = base + i;
         if !st.is_finite() {
             scan.tested += 1;
             if !check(t) {
