@@ -45,7 +45,8 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     ) else {
         return -2.0;
     };
-    let mut sigma = [[0.0f64; 4]; S.triangles];
+    let mut sigma = [[0.0f64; 3]; S.triangles];
+    let mut slack = [0.0f64; S.triangles];
     let mut stack = [0u32; S.stack];
     let mut pts = [PlanarPoint::default(); S.build.points];
     let mut tri = [[0u32; 3]; S.build.triangles];
@@ -54,6 +55,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     let mut edges = [(0u64, 0u32); S.build.edges];
     let mut ws = Workspace {
         sigma: &mut sigma,
+        slack: &mut slack,
         stack: &mut stack,
         predictor: &mut [],
         build: BuildWorkspace::new(&mut pts, &mut tri, &mut adj, &mut bstack, &mut edges),
