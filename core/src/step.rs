@@ -91,10 +91,12 @@ pub struct Workspace<'a> {
     /// After a step they describe the geometry the forces were computed from.
     pub sigma: &'a mut [[f64; 3]],
     /// The bound on the error of each triangle's `σ` ([`crate::geometry`]),
-    /// `StepSizes::triangles` long.
+    /// `StepSizes::triangles` long; after a step, that of the geometry the forces
+    /// were computed from.
     pub slack: &'a mut [f64],
     /// The flip stack, `StepSizes::stack` long (any length works; a short one costs
-    /// extra passes).
+    /// extra passes, and the scan of every record when its back half cannot hold
+    /// the triangles the geometry kernel lists for the update, about a third).
     pub stack: &'a mut [u32],
     /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
     /// step ignores it (pass `&mut []`).

@@ -42,7 +42,9 @@ const REFRESH_TRIANGLES_PER_FLIP: usize = 128;
 /// Errors as [`Mesh::repair`]: on [`MeshError::Inverted`] the caller mends the
 /// mesh ([`Mesh::recover`]) or rebuilds it, then calls `update` again. The mesh is unchanged, or, when a flip would
 /// have made an edge spanning half the box, left unbuilt. `stack` is scratch of any
-/// length (`3 * cells` never overflows in practice).
+/// length (`3 * cells` never overflows in practice; its back half holds, until
+/// the flips, the triangles the geometry kernel lists for the scan, about a
+/// third of them, and a shorter one scans every record instead).
 // Out of line: inlined into the step's mesh stage it split its flip refresh out
 // and cost 3 instructions more per cell-step (callgrind).
 #[inline(never)]

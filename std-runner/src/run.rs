@@ -170,7 +170,9 @@ pub enum Saved {
     /// One at this step, where `--resume` continues.
     At(u64),
     /// A `checkpoint.json` that cannot be read, and why (naming the file). Ours
-    /// are written atomically, so this is an edit or damage, never a kill.
+    /// are written atomically, so this is an edit or damage, never a kill. Only
+    /// the file's syntax and its step are read here: the rest is checked where
+    /// a run resumes from it.
     Unreadable(String),
 }
 

@@ -177,6 +177,7 @@ fn folders_that_are_not_runs_are_refused_by_name() {
             e.contains("checkpoint cannot be read (parsing")
                 && e.contains("checkpoint.json")
                 && e.contains("nothing to plot")
+                && e.contains("blew up") == failed
                 && !e.contains("before its first checkpoint"),
             "failed {failed}: {e}"
         );

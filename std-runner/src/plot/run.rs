@@ -258,14 +258,18 @@ fn read_run(dir: &Path) -> Result<RunData> {
             checkpoint: Saved::At(_),
             ..
         } => read_checkpoint(dir),
-        Folder::Unfinished(Saved::Unreadable(why))
-        | Folder::Failed {
-            checkpoint: Saved::Unreadable(why),
-            ..
-        } => Err(crate::run::unreadable_checkpoint(
+        Folder::Unfinished(Saved::Unreadable(why)) => Err(crate::run::unreadable_checkpoint(
             dir,
             &why,
             "nothing to plot",
+        )),
+        Folder::Failed {
+            error,
+            checkpoint: Saved::Unreadable(why),
+        } => Err(crate::run::unreadable_checkpoint(
+            dir,
+            &why,
+            &format!("it failed ({error}); nothing to plot"),
         )),
         Folder::Unfinished(Saved::Nothing) => bail!(
             "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
