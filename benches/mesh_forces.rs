@@ -53,16 +53,7 @@ fn stages(c: &mut Criterion) {
             })
         });
         g.bench_function(BenchmarkId::new("measure", n), |b| {
-            b.iter(|| {
-                geometry::measure(
-                    &t.mesh,
-                    &t.bx,
-                    &mut t.cells.view_mut(),
-                    &mut t.sigma,
-                    &mut t.slack,
-                )
-                .unwrap()
-            })
+            b.iter(|| t.measure().unwrap())
         });
         g.bench_function(BenchmarkId::new("measure_reference", n), |b| {
             b.iter(|| {

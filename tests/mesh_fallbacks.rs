@@ -5,7 +5,7 @@
 
 use confluent::Tissue;
 use confluent_core::mesh::RepairReport;
-use confluent_core::{MeshError, PeriodicBox, geometry, update};
+use confluent_core::{MeshError, PeriodicBox, update};
 use confluent_suite::{Points, Rng, mesh_triangles, rebuilt};
 
 /// Moves cell `i` by `moves[i]` and wraps it.
@@ -108,14 +108,7 @@ fn reference(p: &Points, moves: &[(f64, f64)]) -> (Tissue, RepairReport) {
         .repair(&t.bx, &t.cells.x, &t.cells.y, &mut vec![0; large(p)])
         .unwrap();
     assert_eq!(report.passes, 1, "the reference's stack overflowed");
-    geometry::measure(
-        &t.mesh,
-        &t.bx,
-        &mut t.cells.view_mut(),
-        &mut t.sigma,
-        &mut t.slack,
-    )
-    .unwrap();
+    t.measure().unwrap();
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&rebuilt(&t).unwrap()));
     (t, report)
@@ -153,14 +146,7 @@ fn gaussian(n: usize, amp: f64, rng: &mut Rng) -> Vec<(f64, f64)> {
 fn uncertain_edges(p: &Points, moves: &[(f64, f64)]) -> usize {
     let mut t = p.tissue(3.8);
     shift(&mut t, moves);
-    geometry::measure(
-        &t.mesh,
-        &t.bx,
-        &mut t.cells.view_mut(),
-        &mut t.sigma,
-        &mut t.slack,
-    )
-    .unwrap();
+    t.measure().unwrap();
     let adj = t.mesh.adjacency();
     let mut count = 0;
     let flat = t.sigma.as_flattened();
@@ -239,14 +225,7 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
         assert!(!t.mesh.is_ready(), "{what}");
         // Refused, not measured on the non-Delaunay triangulation.
         let area = t.cells.area.clone();
-        let e = geometry::measure(
-            &t.mesh,
-            &t.bx,
-            &mut t.cells.view_mut(),
-            &mut t.sigma,
-            &mut t.slack,
-        )
-        .unwrap_err();
+        let e = t.measure().unwrap_err();
         assert!(matches!(e, MeshError::Invalid { .. }), "{what}: {e}");
         assert_same(
             &bits(&t.cells.area),
@@ -284,14 +263,7 @@ fn too_many_flips_leave_the_mesh_unbuilt_until_a_build() {
             .unwrap();
         assert_eq!(r.flips, 0, "{what}");
         // The cells sit on the sites of a lattice of unit cells again.
-        geometry::measure(
-            &t.mesh,
-            &t.bx,
-            &mut t.cells.view_mut(),
-            &mut t.sigma,
-            &mut t.slack,
-        )
-        .unwrap();
+        t.measure().unwrap();
         for (i, a) in t.cells.area.iter().enumerate() {
             assert!((a - 1.0).abs() < 1e-9, "{what}: cell {i} area {a}");
         }
@@ -355,14 +327,7 @@ fn overflowing_flip_stack_falls_back_to_repair() {
                 bits(&a.cells.perimeter),
                 record_bits(&a),
             );
-            geometry::measure(
-                &a.mesh,
-                &a.bx,
-                &mut a.cells.view_mut(),
-                &mut a.sigma,
-                &mut a.slack,
-            )
-            .unwrap();
+            a.measure().unwrap();
             assert_same(&area, &bits(&a.cells.area), &format!("{what}: area"));
             let again = bits(&a.cells.perimeter);
             assert_same(&perimeter, &again, &format!("{what}: perimeter"));

@@ -352,8 +352,9 @@ impl Tissue {
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
-    /// Total energy at the current positions with the current mesh (measures only).
-    pub fn energy(&mut self) -> Result<f64, MeshError> {
+    /// Measures areas, perimeters and the records (SIMD kernel) on the mesh as it
+    /// is (no repair).
+    pub fn measure(&mut self) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
         geometry::measure(
             &self.mesh,
@@ -361,7 +362,12 @@ impl Tissue {
             cells,
             &mut self.sigma,
             &mut self.slack,
-        )?;
+        )
+    }
+
+    /// Total energy at the current positions with the current mesh (measures only).
+    pub fn energy(&mut self) -> Result<f64, MeshError> {
+        self.measure()?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
