@@ -11,6 +11,7 @@ pub mod gsd;
 pub mod io;
 pub mod movie;
 pub mod output;
+pub mod pages;
 pub mod plot;
 pub mod reproduce;
 pub mod run;

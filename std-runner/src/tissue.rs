@@ -12,6 +12,7 @@ use confluent_core::step::{
 };
 use confluent_core::{Cells, CellsMut, MeshError, Moduli, PeriodicBox, Precision, forces};
 
+use crate::pages;
 use crate::threads::Pool;
 
 /// Growable scratch for mesh builds.
@@ -91,29 +92,29 @@ impl Tissue {
         let sizes = StepSizes::for_cells(n);
         let mesh = Mesh::new(
             n,
-            vec![[0; 3]; sizes.triangles],
-            vec![[0; 3]; sizes.triangles],
-            vec![0; sizes.cells],
+            pages::filled(sizes.triangles, [0; 3]),
+            pages::filled(sizes.triangles, [0; 3]),
+            pages::filled(sizes.cells, 0),
         )?;
         let cells = Cells {
-            x,
-            y,
-            p0,
-            area: vec![0.0; n],
-            perimeter: vec![0.0; n],
-            fx: vec![0.0; n],
-            fy: vec![0.0; n],
+            x: pages::copied(&x),
+            y: pages::copied(&y),
+            p0: pages::copied(&p0),
+            area: pages::filled(n, 0.0),
+            perimeter: pages::filled(n, 0.0),
+            fx: pages::filled(n, 0.0),
+            fy: pages::filled(n, 0.0),
         };
         cells.len()?;
         let mut t = Self {
             bx,
             cells,
             mesh,
-            sigma: vec![[0.0; 3]; sizes.triangles],
-            slack: vec![0.0; sizes.triangles],
+            sigma: pages::filled(sizes.triangles, [0.0; 3]),
+            slack: pages::filled(sizes.triangles, 0.0),
             moduli,
             build: BuildBuffers::default(),
-            stack: vec![0; sizes.stack],
+            stack: pages::filled(sizes.stack, 0),
             predictor: Vec::new(),
             rebuilds: 0,
             recoveries: 0,
@@ -135,8 +136,8 @@ impl Tissue {
             return Ok(());
         }
         let sizes = SplitSizes::for_cells(self.len());
-        self.first = vec![u32::MAX; sizes.first];
-        self.deferred = vec![Deferred::default(); sizes.deferred];
+        self.first = pages::filled(sizes.first, u32::MAX);
+        self.deferred = pages::filled(sizes.deferred, Deferred::default());
         self.pool = Some(Pool::new(threads)?);
         Ok(())
     }
@@ -322,7 +323,7 @@ impl Tissue {
     ) -> Result<StepReport, StepError> {
         let n = self.len();
         if stepper.dynamics().integrator == Integrator::Heun && self.predictor.len() != 5 * n {
-            self.predictor = vec![0.0; StepSizes::for_cells(n).predictor];
+            self.predictor = pages::filled(StepSizes::for_cells(n).predictor, 0.0);
         }
         let pool = self.pool.clone();
         let report = self.with_room(|mesh, cells, ws| match &pool {

@@ -66,9 +66,9 @@ impl Simulation {
         Ok(Self {
             tissue,
             motion: Motion {
-                theta,
-                dx: vec![0.0; n],
-                dy: vec![0.0; n],
+                theta: crate::pages::copied(&theta),
+                dx: crate::pages::filled(n, 0.0),
+                dy: crate::pages::filled(n, 0.0),
             },
             substrate,
             substrate_disk,
