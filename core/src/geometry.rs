@@ -510,30 +510,81 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     )
 }
 
-/// [`measure`] in `precision` (serial), writing to `list` the triangles with a σ
-/// not above their slack, ascending: those the update's scan of the records
-/// would stop at. Their number, or `None` if they did not fit (`list` then
-/// holds the first of them).
-pub(crate) fn measure_listing<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+/// The triangles with a σ not above their slack, as a measure listed them for
+/// the update's scan (those it would stop at), ascending, one list per part the
+/// measure ran in: part `p`'s at `list[p * share..]`.
+pub(crate) struct Suspects {
+    /// Room for each part's list.
+    pub share: usize,
+    /// Each part's number of suspects, or `None` if they did not fit its share
+    /// (its list then holds the first of them). One entry: a serial measure,
+    /// whose list is all of `list`.
+    pub counts: heapless::Vec<Option<usize>, { parallel::MAX_PARTS }>,
+}
+
+/// A sink for one part's suspects: `list`, until it is full, and their count.
+struct Listing<'a> {
+    list: &'a mut [u32],
+    count: usize,
+}
+
+impl Listing<'_> {
+    #[inline(always)]
+    fn push(&mut self, t: usize) {
+        if let Some(slot) = self.list.get_mut(self.count) {
+            *slot = t as u32;
+        }
+        self.count += 1;
+    }
+
+    fn count(&self) -> Option<usize> {
+        (self.count <= self.list.len()).then_some(self.count)
+    }
+}
+
+/// [`measure_on`], listing in `list` the triangles of each part with a σ not
+/// above their slack ([`Suspects`]): serial for one part, as `measure_on` is,
+/// and if the split fell back to the serial kernel.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn measure_listing<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    par: &P,
+    split: &mut Split<'_>,
     precision: Precision,
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
     (sigma, slack): (&mut [[f64; 3]], &mut [f64]),
     list: &mut [u32],
-) -> Result<Option<usize>, MeshError> {
-    let mut count = 0;
-    let push = |t: usize| {
-        if let Some(slot) = list.get_mut(count) {
-            *slot = t as u32;
-        }
-        count += 1;
-    };
+) -> Result<Suspects, MeshError> {
     match precision {
-        Precision::F64 => measure_serial::<f64x4, T, C>(mesh, bx, cells, sigma, slack, push),
-        Precision::F32 => measure_serial::<f32x8, T, C>(mesh, bx, cells, sigma, slack, push),
-    }?;
-    Ok((count <= list.len()).then_some(count))
+        Precision::F64 => {
+            measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma, slack, list)
+        }
+        Precision::F32 => {
+            measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma, slack, list)
+        }
+    }
+}
+
+/// [`measure_serial`] listing every suspect in `list`: one part.
+fn measure_serial_listing<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    sigma: &mut [[f64; 3]],
+    slack: &mut [f64],
+    list: &mut [u32],
+) -> Result<Suspects, MeshError> {
+    let share = list.len();
+    let mut sink = Listing { list, count: 0 };
+    if share == 0 {
+        measure_with::<R, T, C>(mesh, bx, cells, sigma, slack)?;
+    } else {
+        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, |t| sink.push(t))?;
+    }
+    let mut counts = heapless::Vec::new();
+    let _ = counts.push(if share == 0 { None } else { sink.count() });
+    Ok(Suspects { share, counts })
 }
 
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
@@ -551,14 +602,17 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
 ) -> Result<(), MeshError> {
-    match precision {
-        Precision::F64 => {
-            measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma, slack)
-        }
-        Precision::F32 => {
-            measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma, slack)
-        }
-    }
+    measure_listing(
+        par,
+        split,
+        precision,
+        mesh,
+        bx,
+        cells,
+        (sigma, slack),
+        &mut [],
+    )?;
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -570,9 +624,10 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
-) -> Result<(), MeshError> {
+    list: &mut [u32],
+) -> Result<Suspects, MeshError> {
     if par.parts() <= 1 {
-        return measure_with::<R, T, C>(mesh, bx, cells, sigma, slack);
+        return measure_serial_listing::<R, T, C>(mesh, bx, cells, sigma, slack, list);
     }
     check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
@@ -589,12 +644,21 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     area.fill(0.0);
     perimeter.fill(0.0);
     let ranges = parallel::ranges(tri.len(), par.parts(), 4);
-    let (mut rest, mut rest_slack) = (&mut *sigma, &mut *slack);
+    let share = list.len() / ranges.len();
+    let (mut rest, mut rest_slack, mut rest_list) = (&mut *sigma, &mut *slack, &mut *list);
     let mut jobs = parallel::parts(&ranges, deferred, |r| {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
         let (mine_slack, more_slack) = core::mem::take(&mut rest_slack).split_at_mut(r.len());
-        (rest, rest_slack) = (more, more_slack);
-        (mine, mine_slack)
+        let (mine_list, more_list) = core::mem::take(&mut rest_list).split_at_mut(share);
+        (rest, rest_slack, rest_list) = (more, more_slack, more_list);
+        (
+            mine,
+            mine_slack,
+            Listing {
+                list: mine_list,
+                count: 0,
+            },
+        )
     });
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
@@ -603,24 +667,33 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // Made in the job: the closure must be `Sync`, a pointer is not.
             let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
             let range = job.range.clone();
-            let (sig, sl) = core::mem::take(&mut job.extra);
+            let (sig, sl, sink) = &mut job.extra;
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
             // SAFETY (`add`): its cell is below x.len() (`measure_range`), the
             // length of `first` and of the columns `s` writes (`check`). A part
             // that finds a bad index falls back to the serial kernel, which
             // reports it.
             let add = |v, dp, da| unsafe { s.add(v, dp, da) };
-            let checked = measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, |_| {});
+            // Without room for a list, the kernel skips the suspects' test.
+            let checked = if share == 0 {
+                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, |_| {})
+            } else {
+                let push = |t| sink.push(t);
+                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, push)
+            };
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
-            job.extra = (sig, sl);
         });
     }
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
         split.fell_back();
-        return measure_with::<R, T, C>(mesh, bx, cells, sigma, slack);
+        return measure_serial_listing::<R, T, C>(mesh, bx, cells, sigma, slack, list);
     }
-    Ok(())
+    let counts = jobs
+        .iter()
+        .map(|j| if share == 0 { None } else { j.extra.2.count() })
+        .collect();
+    Ok(Suspects { share, counts })
 }
 
 /// Refuses lengths the f32 kernels cannot keep accurate (`R` f32 lanes only; a

@@ -21,7 +21,7 @@
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
-use crate::geometry::{self, Precision, contribution, load_shape};
+use crate::geometry::{self, Precision, Suspects, contribution, load_shape};
 use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
 use crate::parallel::{self, Parallel, Serial, Split};
@@ -71,8 +71,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 }
 
 /// [`update`] with its measures split into `par.parts()` ranges of triangles run at
-/// once ([`geometry::measure_on`]), and the scan of the records split the same way
-/// (`candidates_on`): the same mesh and bits. The certification of the uncertain
+/// once ([`geometry::measure_on`]), and the scan of the suspects each part listed
+/// split the same way (`candidates_on`): the same mesh and bits. The certification of the uncertain
 /// edges and the flips stay serial; they are a small part of the update.
 /// `precision` picks the geometry kernels' arithmetic (the mesh is the same).
 #[inline(never)]
@@ -90,15 +90,13 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 ) -> Result<RepairReport, MeshError> {
     check_positions_on(par, mesh, bx, cells.x, cells.y)?;
     // The scan's candidates take the first half of `stack`, the Lawson driver the
-    // rest; until the flips, that rest holds the serial measure's suspects.
+    // rest; until the flips, that rest holds the measure's suspects, a share
+    // for each of its parts.
     let half = stack.len() / 2;
-    let suspects = if par.parts() <= 1 {
-        let list = &mut stack[half..];
-        geometry::measure_listing(precision, mesh, bx, cells, (sigma, slack), list)?
-    } else {
-        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
-        None
-    };
+    let list = &mut stack[half..];
+    let records = (&mut *sigma, &mut *slack);
+    let suspects =
+        geometry::measure_listing(par, split, precision, mesh, bx, cells, records, list)?;
     let before = mesh.edits();
     let Cells {
         x,
@@ -112,24 +110,25 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         passes: 1,
         ..RepairReport::default()
     };
-    // The suspects the measure listed, or one pass over the records (split over
-    // the parts), check the triangles of non-finite slack exactly and list the
-    // candidate edges (`candidates_in`).
+    // The suspects the measure listed (or, where a part's list overflowed, that
+    // part's records) check the triangles of non-finite slack exactly and list
+    // the candidate edges (`candidates_in`), in the measure's parts.
     let (candidates, stack) = stack.split_at_mut(half);
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let check = |t: usize| oriented(bx, x, y, tri[t]);
-    let listed = suspects.map(|count| {
-        let suspects = stack[..count].iter().map(|&t| t as usize);
-        candidates_in(sigma, slack, adj, suspects, candidates, &check)
-    });
-    let scan = match listed.or_else(|| candidates_on(par, sigma, slack, adj, candidates, &check)) {
-        Some(scan) => scan,
-        None => {
-            if par.parts() > 1 {
+    let listed = Listed {
+        list: stack,
+        suspects: &suspects,
+    };
+    let scan = match (suspects.counts.len(), listed.part(0)) {
+        (1, Some(list)) => candidates_listed(sigma, slack, adj, list, candidates, &check),
+        (1, None) => candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check),
+        _ => candidates_on(par, sigma, slack, adj, &listed, candidates, &check).unwrap_or_else(
+            || {
                 split.fell_back();
-            }
-            candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check)
-        }
+                candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check)
+            },
+        ),
     };
     if let Some(triangle) = scan.inverted {
         return Err(MeshError::Inverted { triangle });
@@ -354,6 +353,22 @@ fn candidates_in(
     scan
 }
 
+/// [`candidates_in`] over the triangles of `list`.
+// Out of line: inlined into `update_on`, its loop kept its bounds and columns
+// on the stack (3 instructions more per cell-step, callgrind).
+#[inline(never)]
+fn candidates_listed(
+    sigma: &[[f64; 3]],
+    slack: &[f64],
+    adj: &[[u32; 3]],
+    list: &[u32],
+    out: &mut [u32],
+    check: &impl Fn(usize) -> bool,
+) -> Scan {
+    let triangles = list.iter().map(|&t| t as usize);
+    candidates_in(sigma, slack, adj, triangles, out, check)
+}
+
 /// Whether an edge whose one side has σ `s` and slack `st`, and whose other side
 /// is half-edge `twin`, is certainly locally Delaunay: its Voronoi length exceeds
 /// both slacks. (Symmetric in the two sides; a NaN slack, the mark of a triangle
@@ -361,6 +376,22 @@ fn candidates_in(
 #[inline(always)]
 fn certain(s: f64, st: f64, sigma: &[[f64; 3]], slack: &[f64], twin: u32) -> bool {
     s + sigma.as_flattened()[twin as usize] > st + slack[(twin / 3) as usize]
+}
+
+/// The suspects a measure listed, by part, in the list they were written to.
+struct Listed<'a> {
+    list: &'a [u32],
+    suspects: &'a Suspects,
+}
+
+impl Listed<'_> {
+    /// Part `p`'s suspects, or `None` if they did not fit its share of the list
+    /// (its scan then visits all its triangles: the same scan, since the list
+    /// holds exactly the triangles `candidates_in` does not skip).
+    fn part(&self, p: usize) -> Option<&[u32]> {
+        let start = p * self.suspects.share;
+        self.suspects.counts[p].map(|count| &self.list[start..start + count])
+    }
 }
 
 /// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
@@ -373,28 +404,33 @@ fn candidates_on<P: Parallel>(
     sigma: &[[f64; 3]],
     slack: &[f64],
     adj: &[[u32; 3]],
+    listed: &Listed<'_>,
     out: &mut [u32],
     check: &(impl Fn(usize) -> bool + Sync),
 ) -> Option<Scan> {
-    if par.parts() <= 1 {
+    let ranges = parallel::ranges(sigma.len(), par.parts(), 4);
+    // The measure's parts, or it fell back to one.
+    if par.parts() <= 1 || ranges.len() != listed.suspects.counts.len() {
         return None;
     }
-    let ranges = parallel::ranges(sigma.len(), par.parts(), 4);
     let share = out.len() / ranges.len();
     let mut jobs = heapless::Vec::<_, { parallel::MAX_PARTS }>::new();
     let mut rest = &mut *out;
-    for r in ranges {
+    for (p, r) in ranges.into_iter().enumerate() {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(share);
         rest = more;
-        let _ = jobs.push((r, mine, None));
+        let _ = jobs.push((p, r, mine, None));
     }
-    par.each(&mut jobs, |(r, mine, scan)| {
-        *scan = Some(candidates_in(sigma, slack, adj, r.clone(), mine, check));
+    par.each(&mut jobs, |(p, r, mine, scan)| {
+        *scan = Some(match listed.part(*p) {
+            Some(list) => candidates_listed(sigma, slack, adj, list, mine, check),
+            None => candidates_in(sigma, slack, adj, r.clone(), mine, check),
+        });
     });
     // A job the host's pool did not run (against the contract of `each`) leaves
     // its share unscanned: the serial scan then decides.
     let scans: heapless::Vec<Scan, { parallel::MAX_PARTS }> =
-        jobs.iter().map_while(|j| j.2).collect();
+        jobs.iter().map_while(|j| j.3).collect();
     let all_ran = scans.len() == jobs.len();
     drop(jobs);
     if !all_ran {
