@@ -316,73 +316,99 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
 /// A split update lists each part's suspects in its share of the flip stack's
 /// back half, or scans that part's records where they do not fit: either way it
 /// gives the serial update's mesh and bits. Stacks of `3 N` (every list fits),
-/// 60 entries a part (none does) and 200 a part (about as many as a part lists).
+/// 60 entries a part (none does) and 200 a part (about as many as a part lists);
+/// both precisions; and a deferred list too short for a seam, where the split
+/// measure falls back to the serial kernel and its one list.
 #[test]
 fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
     let pts = Points::hexagonal(40, 50);
     let (bx, x0, y0) = (pts.bx, pts.x, pts.y);
     let n = x0.len();
-    for parts in [2, 3, 7] {
-        for stack_len in [3 * n, 2 * parts * 60, 2 * parts * 200] {
-            let mut rng = Rng::new(9);
-            let (mut x, mut y) = (x0.clone(), y0.clone());
+    let cases = [2, 3, 7].into_iter().flat_map(|parts| {
+        [3 * n, 2 * parts * 60, 2 * parts * 200]
+            .into_iter()
+            .flat_map(move |stack| {
+                let full = SplitSizes::for_cells(n).deferred;
+                [
+                    (Precision::F64, full),
+                    (Precision::F32, full),
+                    (Precision::F64, 16),
+                ]
+                .map(|(precision, deferred)| (parts, stack, precision, deferred))
+            })
+    });
+    for (parts, stack_len, precision, deferred) in cases {
+        let mut rng = Rng::new(9);
+        let (mut x, mut y) = (x0.clone(), y0.clone());
+        for i in 0..n {
+            (x[i], y[i]) = bx.wrap(
+                x[i] + 0.6 * (rng.uniform() - 0.5),
+                y[i] + 0.6 * (rng.uniform() - 0.5),
+            );
+        }
+        let (mut serial_mesh, mut split_mesh) = (built(bx, &x, &y), built(bx, &x, &y));
+        let sz = SplitSizes::for_cells(n);
+        let mut first = vec![0u32; sz.first];
+        let mut list = vec![Deferred::default(); deferred];
+        let mut split = Split::new(&mut first, &mut list);
+        let records = || (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
+        let ((mut sigma, mut slack), (mut sig, mut sl)) = (records(), records());
+        let (mut stack, mut short) = (vec![0u32; 3 * n], vec![0u32; stack_len]);
+        let mut flips = 0;
+        for round in 0..12 {
+            let (mut serial, mut cells) = (cells_at(&x, &y), cells_at(&x, &y));
+            let r = update::update_on(
+                &Serial,
+                &mut Split::none(),
+                precision,
+                &mut serial_mesh,
+                &bx,
+                &mut serial.view_mut(),
+                &mut sigma,
+                &mut slack,
+                &mut stack,
+            )
+            .unwrap();
+            let s = update::update_on(
+                &Reversed(parts),
+                &mut split,
+                precision,
+                &mut split_mesh,
+                &bx,
+                &mut cells.view_mut(),
+                &mut sig,
+                &mut sl,
+                &mut short,
+            )
+            .unwrap();
+            let what = format!(
+                "{parts} parts, a stack of {stack_len}, {precision:?}, {deferred} deferred, round {round}"
+            );
+            assert_eq!((r.flips, r.passes), (s.flips, s.passes), "{what}");
+            assert_eq!(split_mesh.triangles(), serial_mesh.triangles(), "{what}");
+            let bits = |v: &[[f64; 3]]| v.iter().flatten().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&sig), bits(&sigma), "{what}");
+            let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&sl), bits(&slack), "{what}");
+            assert_eq!(cells, serial, "{what}");
+            flips += r.flips;
             for i in 0..n {
                 (x[i], y[i]) = bx.wrap(
-                    x[i] + 0.6 * (rng.uniform() - 0.5),
-                    y[i] + 0.6 * (rng.uniform() - 0.5),
+                    x[i] + 0.05 * (rng.uniform() - 0.5),
+                    y[i] + 0.05 * (rng.uniform() - 0.5),
                 );
             }
-            let (mut serial_mesh, mut split_mesh) = (built(bx, &x, &y), built(bx, &x, &y));
-            let sz = SplitSizes::for_cells(n);
-            let mut first = vec![0u32; sz.first];
-            let mut list = vec![Deferred::default(); sz.deferred];
-            let mut split = Split::new(&mut first, &mut list);
-            let records = || (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
-            let ((mut sigma, mut slack), (mut sig, mut sl)) = (records(), records());
-            let (mut stack, mut short) = (vec![0u32; 3 * n], vec![0u32; stack_len]);
-            let mut flips = 0;
-            for round in 0..12 {
-                let (mut serial, mut cells) = (cells_at(&x, &y), cells_at(&x, &y));
-                let r = update::update(
-                    &mut serial_mesh,
-                    &bx,
-                    &mut serial.view_mut(),
-                    &mut sigma,
-                    &mut slack,
-                    &mut stack,
-                )
-                .unwrap();
-                let s = update::update_on(
-                    &Reversed(parts),
-                    &mut split,
-                    Precision::F64,
-                    &mut split_mesh,
-                    &bx,
-                    &mut cells.view_mut(),
-                    &mut sig,
-                    &mut sl,
-                    &mut short,
-                )
-                .unwrap();
-                let what = format!("{parts} parts, a stack of {stack_len}, round {round}");
-                assert_eq!((r.flips, r.passes), (s.flips, s.passes), "{what}");
-                assert_eq!(split_mesh.triangles(), serial_mesh.triangles(), "{what}");
-                let bits =
-                    |v: &[[f64; 3]]| v.iter().flatten().map(|f| f.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&sig), bits(&sigma), "{what}");
-                let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&sl), bits(&slack), "{what}");
-                assert_eq!(cells, serial, "{what}");
-                flips += r.flips;
-                for i in 0..n {
-                    (x[i], y[i]) = bx.wrap(
-                        x[i] + 0.05 * (rng.uniform() - 0.5),
-                        y[i] + 0.05 * (rng.uniform() - 0.5),
-                    );
-                }
-            }
-            assert!(flips > 5, "the moves should flip edges: {flips}");
         }
+        assert!(flips > 5, "the moves should flip edges: {flips}");
+        // Every round split (the lists, not a serial scan, were compared),
+        // unless the deferred list cannot hold a seam.
+        let fell_back = split.fallbacks() > 0;
+        assert_eq!(
+            fell_back,
+            deferred == 16,
+            "{parts} parts, {stack_len}: {}",
+            split.fallbacks()
+        );
     }
 }
 

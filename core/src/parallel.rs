@@ -234,6 +234,8 @@ pub(crate) struct Part<'a, X> {
     pub extra: X,
     pub deferred: &'a mut [Deferred],
     pub count: usize,
+    /// Whether its deferred list overflowed, or its kernel found a bad index;
+    /// true until its job ran.
     pub overflow: bool,
 }
 
@@ -314,7 +316,10 @@ pub(crate) fn parts<'a, X>(
             extra: extra(r),
             deferred: mine,
             count: 0,
-            overflow: false,
+            // Until its job runs (which sets it): a part a host's pool skipped,
+            // against the contract of `each`, sends the kernel to its serial
+            // fallback instead of leaving its sums, records and list stale.
+            overflow: true,
         });
     }
     out

@@ -96,7 +96,8 @@ pub struct Workspace<'a> {
     pub slack: &'a mut [f64],
     /// The flip stack, `StepSizes::stack` long (any length works; a short one costs
     /// extra passes, and the scan of every record when its back half cannot hold
-    /// the triangles the geometry kernel lists for the update, about a third).
+    /// the triangles the geometry kernel lists for the update, about a third; in
+    /// a split step, of a part's records when its share cannot hold its list).
     pub stack: &'a mut [u32],
     /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
     /// step ignores it (pass `&mut []`).

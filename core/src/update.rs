@@ -122,6 +122,8 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     let scan = match (suspects.counts.len(), listed.part(0)) {
         (1, Some(list)) => candidates_listed(sigma, slack, adj, list, candidates, &check),
+        // A serial measure, or a split one that fell back to serial (counted
+        // there): the scan of its list is serial too.
         (1, None) => candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check),
         _ => candidates_on(par, sigma, slack, adj, &listed, candidates, &check).unwrap_or_else(
             || {
@@ -295,8 +297,8 @@ impl Scan {
 
 /// The scan of the records of `triangles` (ascending) before any flip, in one
 /// pass over their own records, sequentially: every triangle of a range, or the
-/// suspects the serial measure listed, those of a σ not above their slack (the
-/// others it would skip).
+/// suspects the measure listed (all of a serial one's, or one part's of a split
+/// one), those of a σ not above their slack (the others it would skip).
 ///
 /// Triangles of non-finite slack (nearly flat, inverted, or with an edge near the
 /// length limit) go to `check`, the exact test: checking them makes every
@@ -394,11 +396,13 @@ impl Listed<'_> {
     }
 }
 
-/// [`candidates_in`] over `par.parts()` ranges of triangles at once, each into its
+/// [`candidates_in`] over the split measure's parts at once (each part's listed
+/// suspects, or its range of triangles where they did not fit), each into its
 /// share of `out`, then packed to the front (the list is sorted next, so its order
 /// does not matter), with the first inverted triangle of the lowest range that
-/// found one, as the serial scan stops at. `None` for one part, or if a share
-/// overflowed: the serial scan then decides, as it would have.
+/// found one, as the serial scan stops at. `None` for one part, for parts other
+/// than the measure's, or if a share overflowed: the serial scan then decides,
+/// as it would have.
 fn candidates_on<P: Parallel>(
     par: &P,
     sigma: &[[f64; 3]],
@@ -409,7 +413,8 @@ fn candidates_on<P: Parallel>(
     check: &(impl Fn(usize) -> bool + Sync),
 ) -> Option<Scan> {
     let ranges = parallel::ranges(sigma.len(), par.parts(), 4);
-    // The measure's parts, or it fell back to one.
+    // Only over the parts the measure listed for (the caller sends a measure
+    // that fell back to one part to the serial scan).
     if par.parts() <= 1 || ranges.len() != listed.suspects.counts.len() {
         return None;
     }

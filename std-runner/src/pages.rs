@@ -5,14 +5,18 @@
 //! page walks as well as on memory. Linux can back anonymous memory by 2 MiB
 //! pages; with transparent huge pages in `madvise` mode, the default of many
 //! distributions, only regions that ask for them get them. A 10^6-cell step took
-//! 7% less time with them (docs/benchmarks.md). The advice changes no value, so
+//! 4-9% less time with them (docs/benchmarks.md). The advice changes no value, so
 //! results keep their bits; where it is refused or unsupported the buffer is
 //! an ordinary one.
 
-/// The smallest buffer advised: a huge page's span, below which none fits.
+/// The span of a huge page: the advice covers the whole ones inside a buffer.
+#[cfg(target_os = "linux")]
 const HUGE_PAGE: usize = 2 << 20;
 
-/// `n` copies of `value`, in memory advised for huge pages before its first touch.
+/// `n` copies of `value`, in memory advised for huge pages before it is filled
+/// (a fresh mapping, for a buffer above the allocator's mmap threshold, is then
+/// backed by huge pages as it is first touched; memory the allocator reuses is
+/// collapsed into them later, by the kernel's `khugepaged`, if at all).
 pub fn filled<T: Clone>(n: usize, value: T) -> Vec<T> {
     let mut v = Vec::with_capacity(n);
     advise(v.as_mut_ptr() as *mut u8, n * size_of::<T>());
@@ -40,7 +44,7 @@ fn advise(start: *mut u8, len: usize) {
         // a refusal (no THP in this kernel) leaves ordinary pages.
         unsafe {
             libc::madvise(
-                first as *mut libc::c_void,
+                start.wrapping_add(first - from).cast::<libc::c_void>(),
                 last - first,
                 libc::MADV_HUGEPAGE,
             );

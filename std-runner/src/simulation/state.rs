@@ -181,9 +181,9 @@ impl Simulation {
         Ok(Self {
             tissue,
             motion: Motion {
-                theta: state.theta,
-                dx: state.dx,
-                dy: state.dy,
+                theta: crate::pages::copied(&state.theta),
+                dx: crate::pages::copied(&state.dx),
+                dy: crate::pages::copied(&state.dy),
             },
             substrate,
             substrate_disk,
