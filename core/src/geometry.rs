@@ -537,8 +537,10 @@ impl Listing<'_> {
         self.count += 1;
     }
 
+    /// The number listed, or `None` if they did not fit, or if there was no
+    /// room at all (the kernel then skips the suspects' test: nothing listed).
     fn count(&self) -> Option<usize> {
-        (self.count <= self.list.len()).then_some(self.count)
+        (!self.list.is_empty() && self.count <= self.list.len()).then_some(self.count)
     }
 }
 
@@ -583,7 +585,7 @@ fn measure_serial_listing<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, |t| sink.push(t))?;
     }
     let mut counts = heapless::Vec::new();
-    let _ = counts.push(if share == 0 { None } else { sink.count() });
+    let _ = counts.push(sink.count());
     Ok(Suspects { share, counts })
 }
 
@@ -689,10 +691,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         split.fell_back();
         return measure_serial_listing::<R, T, C>(mesh, bx, cells, sigma, slack, list);
     }
-    let counts = jobs
-        .iter()
-        .map(|j| if share == 0 { None } else { j.extra.2.count() })
-        .collect();
+    let counts = jobs.iter().map(|j| j.extra.2.count()).collect();
     Ok(Suspects { share, counts })
 }
 
