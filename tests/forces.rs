@@ -184,6 +184,7 @@ fn simd_kernels_match_reference_bit_for_bit() {
 /// perimeters to a few f32 roundings, forces to a few roundings of their terms.
 #[test]
 fn f32_kernels_match_their_reference_and_f64_to_rounding() {
+    use confluent_core::geometry::{ShapeRow, shape_rows};
     use confluent_core::parallel::{Serial, Split};
     use confluent_core::{Precision, forces, geometry};
     let (mut geometry_err, mut force_err) = (0.0f64, 0.0f64);
@@ -203,7 +204,10 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
         let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
         let (view, none) = (&mut fast.view_mut(), &mut Split::none());
         let f32 = Precision::F32;
-        geometry::measure_on(&Serial, none, f32, mesh, bx, view, &mut sigma, &mut slack).unwrap();
+        let mut shapes = vec![ShapeRow::default(); shape_rows(sigma.len())];
+        let (sigma_slack, shapes_mut) = ((&mut sigma, &mut slack), &mut shapes);
+        let (sg, sl) = sigma_slack;
+        geometry::measure_on(&Serial, none, f32, mesh, bx, view, sg, sl, shapes_mut).unwrap();
         forces::forces_on(
             &Serial,
             none,
@@ -213,6 +217,7 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
             moduli,
             view,
             &sigma,
+            &shapes,
         )
         .unwrap();
         assert_eq!(fast, reference, "seed {seed}");

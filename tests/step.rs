@@ -1,14 +1,16 @@
 //! Core's step against its own stages, and the step's guarantees to a host: a
 //! retry after a too-small workspace continues exactly, and a host's force counts
-//! once per step.
+//! once per step, and the shape cache changes no bit.
 
 use confluent_core::dynamics::{Active, Fixed, Motion, Passive, integrate};
+use confluent_core::geometry::ShapeRow;
 use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::parallel::Split;
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::StepError;
 use confluent_core::{
-    Cells, Dynamics, Integrator, MeshError, Moduli, StepSizes, Stepper, Workspace, forces, update,
+    Cells, Dynamics, Integrator, MeshError, Moduli, Precision, StepSizes, Stepper, Workspace,
+    forces, update,
 };
 use confluent_suite::{Points, Rng};
 
@@ -20,6 +22,7 @@ struct Host {
     sigma: Vec<[f64; 3]>,
     slack: Vec<f64>,
     stack: Vec<u32>,
+    shapes: Vec<ShapeRow>,
     predictor: Vec<f64>,
     points: Vec<PlanarPoint>,
     tri: Vec<[u32; 3]>,
@@ -59,6 +62,7 @@ impl Host {
             sigma: vec![[0.0; 3]; s.triangles],
             slack: vec![0.0; s.triangles],
             stack: vec![0; s.stack],
+            shapes: vec![ShapeRow::default(); s.shapes],
             predictor: vec![0.0; s.predictor],
             points: vec![PlanarPoint::default(); s.build.points],
             tri: vec![[0; 3]; s.build.triangles],
@@ -78,6 +82,7 @@ impl Host {
             sigma: &mut self.sigma,
             slack: &mut self.slack,
             stack: &mut self.stack,
+            shapes: &mut self.shapes,
             predictor: &mut self.predictor,
             build: BuildWorkspace::new(
                 &mut self.points,
@@ -159,6 +164,44 @@ fn the_step_is_its_stages() {
     assert_eq!(host.motion, by_hand.motion);
     assert_eq!(host.mesh.triangles(), by_hand.mesh.triangles());
     assert_eq!(host.mesh.adjacency(), by_hand.mesh.adjacency());
+}
+
+/// The shape cache the geometry keeps for the forces changes no bit: steps with
+/// one and without, for either integrator and precision, give the same cells
+/// and motion, through flips and the refresh of the triangles they rewrite.
+#[test]
+fn the_shape_cache_changes_no_bit() {
+    let p = points();
+    let n = p.len();
+    for integrator in [Integrator::Euler, Integrator::Heun] {
+        for precision in [Precision::F64, Precision::F32] {
+            let dynamics = Dynamics {
+                integrator,
+                ..DYNAMICS
+            };
+            let stepper = Stepper::new(p.bx, Moduli::default(), dynamics, Fixed, ACTIVE)
+                .with_precision(precision);
+            let (mut cached, mut fresh) = (Host::new(&p, 9 * n), Host::new(&p, 9 * n));
+            assert!(
+                !cached.shapes.is_empty(),
+                "StepSizes gives {n} cells a cache"
+            );
+            fresh.shapes.clear();
+            let (mut r1, mut r2) = (
+                Stream::new(1, 0, Purpose::Noise),
+                Stream::new(1, 0, Purpose::Noise),
+            );
+            let mut flips = 0;
+            for step in 0..150 {
+                flips += cached.step(&stepper, &mut r1, 0.0).unwrap().flips;
+                fresh.step(&stepper, &mut r2, 0.0).unwrap();
+                let what = format!("{integrator:?}, {precision:?}, step {step}");
+                assert_eq!(cached.cells, fresh.cells, "{what}");
+                assert_eq!(cached.motion, fresh.motion, "{what}");
+            }
+            assert!(flips > 20, "{flips} flips");
+        }
+    }
 }
 
 /// A build workspace too small for the images fails the step before any cell

@@ -6,6 +6,7 @@ use confluent::Tissue;
 use confluent::config::Scene;
 use confluent::simulation::Simulation;
 use confluent::tissue::OwnedMesh;
+use confluent_core::geometry::{ShapeRow, shape_rows};
 use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
 use confluent_core::{Cells, Moduli, PeriodicBox, Precision, forces, geometry, update};
 use confluent_suite::{Points, Rng};
@@ -158,6 +159,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                 &mut serial.view_mut(),
                 &mut sigma,
                 &mut slack,
+                &mut [],
             )
             .unwrap();
             forces::forces_on(
@@ -169,6 +171,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                 &moduli,
                 &mut serial.view_mut(),
                 &sigma,
+                &[],
             )
             .unwrap();
             let split_sizes = SplitSizes::for_cells(n);
@@ -179,6 +182,8 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                     let mut split = Split::new(&mut first, &mut list);
                     let mut cells = fresh();
                     let (mut sig, mut sl) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
+                    // The split kernels through the shape cache, the serial without.
+                    let mut shapes = vec![ShapeRow::default(); shape_rows(2 * n)];
                     let par = Reversed(parts);
                     geometry::measure_on(
                         &par,
@@ -189,6 +194,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &mut cells.view_mut(),
                         &mut sig,
                         &mut sl,
+                        &mut shapes,
                     )
                     .unwrap();
                     forces::forces_on(
@@ -200,6 +206,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &moduli,
                         &mut cells.view_mut(),
                         &sig,
+                        &shapes,
                     )
                     .unwrap();
                     if deferred == 16 {
@@ -228,6 +235,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
             &mut fresh().view_mut(),
             &mut sigma,
             &mut slack,
+            &mut [],
         )
         .unwrap_err();
         assert!(e.to_string().contains("first triangle"), "{e}");
@@ -259,6 +267,8 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
     let moduli = Moduli::default();
     let (mut sigma, mut slack) = (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
     let mut stack = vec![0u32; 3 * n];
+    // Through the shape cache, which the flips' refresh keeps current.
+    let mut shapes = vec![ShapeRow::default(); shape_rows(2 * n)];
     let mut flips = 0;
     for round in 0..40 {
         let mut cells = cells_at(&x, &y);
@@ -273,6 +283,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
                 &mut cells.view_mut(),
                 &mut sigma,
                 &mut slack,
+                &mut shapes,
                 &mut stack,
             )
         } else {
@@ -285,6 +296,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
                 &mut cells.view_mut(),
                 &mut sigma,
                 &mut slack,
+                &mut shapes,
                 &mut stack,
             )
         };
@@ -300,6 +312,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             &moduli,
             &mut cells.view_mut(),
             &sigma,
+            &shapes,
         )
         .unwrap();
         assert_eq!(cells, serial, "round {round}");
@@ -354,6 +367,8 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
         let records = || (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
         let ((mut sigma, mut slack), (mut sig, mut sl)) = (records(), records());
         let (mut stack, mut short) = (vec![0u32; 3 * n], vec![0u32; stack_len]);
+        // The split update through the shape cache, the serial without.
+        let mut shapes = vec![ShapeRow::default(); shape_rows(2 * n)];
         let mut flips = 0;
         for round in 0..12 {
             let (mut serial, mut cells) = (cells_at(&x, &y), cells_at(&x, &y));
@@ -366,6 +381,7 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &mut serial.view_mut(),
                 &mut sigma,
                 &mut slack,
+                &mut [],
                 &mut stack,
             )
             .unwrap();
@@ -378,6 +394,7 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &mut cells.view_mut(),
                 &mut sig,
                 &mut sl,
+                &mut shapes,
                 &mut short,
             )
             .unwrap();
@@ -391,6 +408,36 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
             let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&sl), bits(&slack), "{what}");
             assert_eq!(cells, serial, "{what}");
+            // The forces from the cache the split update kept, as from none.
+            let moduli = Moduli::default();
+            let (c, s) = (&mut serial.view_mut(), &mut Split::none());
+            forces::forces_on(
+                &Serial,
+                s,
+                precision,
+                &serial_mesh,
+                &bx,
+                &moduli,
+                c,
+                &sigma,
+                &[],
+            )
+            .unwrap();
+            let c = &mut cells.view_mut();
+            let p = &Reversed(parts);
+            forces::forces_on(
+                p,
+                &mut split,
+                precision,
+                &split_mesh,
+                &bx,
+                &moduli,
+                c,
+                &sig,
+                &shapes,
+            )
+            .unwrap();
+            assert_eq!(cells, serial, "{what}: forces");
             flips += r.flips;
             for i in 0..n {
                 (x[i], y[i]) = bx.wrap(
@@ -464,6 +511,7 @@ fn update_error(
         &mut cells.view_mut(),
         &mut sigma,
         &mut slack,
+        &mut [],
         &mut stack,
     );
     format!("{:?}", e.unwrap_err())

@@ -22,8 +22,9 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    AHEAD, CHUNK, Precision, check, check_lanes, index_error, indices_below, load_shape_unchecked,
-    prefetch, prefetch_corners, prefetches,
+    AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
+    check_lanes, index_error, indices_below, load_shape_unchecked, prefetch, prefetch_corners,
+    prefetches,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -78,7 +79,9 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
         .sum()
 }
 
-/// The forces of triangles `t0..t0 + R::N`, each corner's to `add(cell, fx, fy)`.
+/// The forces of triangles `t0..t0 + R::N`, each corner's to `add(cell, fx, fy)`,
+/// from their shape in `rows` (the block's rows of the shape cache) or, if it is
+/// empty, measured afresh.
 ///
 /// # Safety
 ///
@@ -98,6 +101,7 @@ unsafe fn force_block<R: Lanes>(
     area: &[f64],
     perimeter: &[f64],
     sigma: &[[f64; 3]],
+    rows: &[ShapeRow],
     t0: usize,
     unit: f64,
     mut add: impl FnMut(u32, f64, f64),
@@ -107,7 +111,11 @@ unsafe fn force_block<R: Lanes>(
     let (tri, adj) = (&tri[t0..t0 + R::N], &adj[t0..t0 + R::N]);
     // SAFETY (the shape, `cell` and `twin`): the caller's promise. A half-edge
     // `h = 3 t + m` is `sigma[t][m]`, the flat index `h`.
-    let sh = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
+    let sh = if rows.is_empty() {
+        unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }
+    } else {
+        cached_shape::<R>(rows)
+    };
     let v = |l: usize, k: usize| tri[l][k] as usize;
     let cell = |col: &[f64], l: usize, k: usize| unsafe { *col.get_unchecked(v(l, k)) };
     let flat = sigma.as_flattened();
@@ -174,7 +182,8 @@ unsafe fn force_block<R: Lanes>(
 /// is not below `cells.x.len()` or one of its half-edges not below
 /// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
 /// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
-/// forces either way.
+/// forces either way, as with `rows`, the shape cache's blocks from the mesh's
+/// first (or empty: every shape measured afresh).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn force_range<R: Lanes>(
@@ -184,6 +193,7 @@ fn force_range<R: Lanes>(
     moduli: &Moduli,
     cells: &CellsRef<'_>,
     sigma: &[[f64; 3]],
+    rows: &[ShapeRow],
     range: Range<usize>,
     far: bool,
     mut add: impl FnMut(u32, f64, f64),
@@ -204,6 +214,8 @@ fn force_range<R: Lanes>(
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
     let half_edges = 3 * sigma.len();
+    // A cached block is the one of the same triangles.
+    debug_assert!(rows.is_empty() || range.start.is_multiple_of(R::N));
     for start in (range.start..range.end).step_by(CHUNK) {
         let end = (start + CHUNK).min(range.end);
         let (t, a) = (&tri[start..end], &adj[start..end]);
@@ -224,16 +236,34 @@ fn force_range<R: Lanes>(
                     R::N,
                 );
             }
+            let block = match rows {
+                [] => rows,
+                _ => &rows[t0 / R::N * SHAPE_ROWS..],
+            };
             unsafe {
                 force_block::<R>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t0, unit, &mut add,
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, block, t0, unit,
+                    &mut add,
                 )
             };
         }
         for t in full..end {
             unsafe {
                 force_block::<R::Scalar>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, t, unit, &mut add,
+                    tri,
+                    adj,
+                    bx,
+                    moduli,
+                    x,
+                    y,
+                    p0,
+                    area,
+                    perimeter,
+                    sigma,
+                    &[],
+                    t,
+                    unit,
+                    &mut add,
                 )
             };
         }
@@ -290,8 +320,11 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
+    shapes: &[ShapeRow],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, None)?;
+    let rows = shapes.get(1..1 + cached::<R, T, C>(shapes, mesh, mesh.edits()));
+    let rows = rows.unwrap_or_default();
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
@@ -309,6 +342,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         moduli,
         &view,
         sigma,
+        rows,
         0..tri.len(),
         prefetches(tri.len()),
         move |c, x, y| unsafe {
@@ -344,7 +378,9 @@ fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64]
 /// [`forces`] split into `par.parts()` ranges of triangles run at once, with the
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
 /// share of `split`'s deferred list overflows. `precision` picks the kernel's
-/// arithmetic: [`Precision::F64`] is [`forces`].
+/// arithmetic: [`Precision::F64`] is [`forces`]. `shapes`: the shape cache the
+/// measure filled ([`crate::geometry`]), read if stamped for this mesh and
+/// precision, or `&[]`; the same bits either way.
 #[allow(clippy::too_many_arguments)]
 pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
@@ -355,13 +391,15 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
+    shapes: &[ShapeRow],
 ) -> Result<(), MeshError> {
+    let records = (sigma, shapes);
     match precision {
         Precision::F64 => {
-            forces_split::<f64x4, P, T, C>(par, split, mesh, bx, moduli, cells, sigma)
+            forces_split::<f64x4, P, T, C>(par, split, mesh, bx, moduli, cells, records)
         }
         Precision::F32 => {
-            forces_split::<f32x8, P, T, C>(par, split, mesh, bx, moduli, cells, sigma)
+            forces_split::<f32x8, P, T, C>(par, split, mesh, bx, moduli, cells, records)
         }
     }
 }
@@ -373,12 +411,14 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 3]],
+    (sigma, shapes): (&[[f64; 3]], &[ShapeRow]),
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
-        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
     }
     check(mesh, cells, sigma, None)?;
+    let rows = shapes.get(1..1 + cached::<R, T, C>(shapes, mesh, mesh.edits()));
+    let rows = rows.unwrap_or_default();
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (first, deferred) = split.scratch(mesh)?;
@@ -386,7 +426,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (view, fx, fy) = split_forces(cells);
     fx.fill(0.0);
     fy.fill(0.0);
-    let ranges = parallel::ranges(tri.len(), par.parts(), 4);
+    let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
     let far = prefetches(tri.len());
     {
@@ -405,6 +445,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 moduli,
                 &view,
                 sigma,
+                rows,
                 range,
                 far,
                 |c, x, y| unsafe { s.add(c, x, y) },
@@ -415,7 +456,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     if !parallel::finish(&jobs, fx, fy) {
         drop(jobs);
         split.fell_back();
-        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
     }
     Ok(())
 }
@@ -433,7 +474,7 @@ pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
-    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma)
+    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma, &[])
 }
 
 /// Scalar reference versions of the force kernels.
@@ -448,7 +489,7 @@ pub mod reference {
         cells: &mut CellsMut<'_>,
         sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma)
+        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma, &[])
     }
 
     /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
@@ -460,7 +501,7 @@ pub mod reference {
         cells: &mut CellsMut<'_>,
         sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma)
+        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma, &[])
     }
 }
 
@@ -513,8 +554,8 @@ mod tests {
                 };
                 let (r, m) = (range.clone(), &moduli);
                 let done = match lanes {
-                    4 => force_range::<f64x4>(&tri, &adj, &bx, m, &cells, &sigma, r, far, add),
-                    _ => force_range::<f32x8>(&tri, &adj, &bx, m, &cells, &sigma, r, far, add),
+                    4 => force_range::<f64x4>(&tri, &adj, &bx, m, &cells, &sigma, &[], r, far, add),
+                    _ => force_range::<f32x8>(&tri, &adj, &bx, m, &cells, &sigma, &[], r, far, add),
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());

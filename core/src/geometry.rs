@@ -21,6 +21,22 @@
 //! computed Voronoi length `σ + σ'` exceeds the two triangles' slacks is certainly
 //! locally Delaunay, so [`crate::update`] needs the exact predicates only for the
 //! rare edges within rounding of co-circular.
+//!
+//! # The shape cache
+//!
+//! The force kernel needs each triangle's edge vectors, edge lengths, `1/D` and
+//! `σ`: the shape the measure computed. A measure given room for it
+//! ([`shape_rows`] rows of [`ShapeRow`]) keeps them, block by block of the
+//! kernel's lanes, and stamps its first row with the mesh's
+//! [`Mesh::edits`], the triangles and the lanes; a force kernel given the same rows
+//! reads a block's shape back instead of gathering the corners and taking three
+//! square roots and a division again, if the stamp matches, and recomputes it
+//! otherwise: the same bits either way. At N = 1024 this takes about a quarter
+//! off the force kernel; from about 10^5 cells the rows no longer stay in the
+//! caches, and writing and reading them back costs more than it saves
+//! ([`crate::step::StepSizes::for_cells`] gives none there; docs/benchmarks.md).
+//! Like `sigma`, the rows describe the positions they were measured at: moving a
+//! cell without measuring again leaves both stale.
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -30,6 +46,7 @@
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
+pub use crate::lanes::ShapeRow;
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
 use crate::parallel::{self, Column, Parallel, Scatter, Split};
@@ -55,6 +72,103 @@ pub enum Precision {
     /// f32 term under- or overflows ([`crate::mesh::F32_SPACING_MIN`] and the
     /// limits beside it), or the kernels return [`MeshError::F32Range`].
     F32,
+}
+
+/// Rows of the shape cache per block of triangles: `a`, `b`, `|a|²`, `|b|²`,
+/// `1/D`, the three `ℓ_m` and the three `σ_m`.
+pub(crate) const SHAPE_ROWS: usize = 13;
+
+/// The length of a shape cache for a mesh of `triangles` at either precision
+/// (see the module notes): a stamp, then 13 rows per block of four.
+///
+/// ```
+/// use confluent_core::geometry::shape_rows;
+/// assert_eq!(shape_rows(2048), 1 + 13 * 512);
+/// ```
+pub const fn shape_rows(triangles: usize) -> usize {
+    1 + SHAPE_ROWS * (triangles / 4)
+}
+
+/// Ranges of triangles a split kernel's parts start at: a multiple of every
+/// lane count, so that each part's blocks are whole blocks of the cache.
+pub(crate) const PART_ALIGN: usize = 8;
+
+/// The cache's stamp: which measure its rows hold.
+fn stamp(lanes: usize, triangles: usize, edits: u32) -> ShapeRow {
+    const TAG: u64 = u64::from_le_bytes(*b"shapes\0\0");
+    ShapeRow([TAG, lanes as u64, triangles as u64, u64::from(edits)])
+}
+
+/// The rows a measure of `triangles` in `R`'s lanes fills, the stamp cleared
+/// until [`cache_done`]: empty if `shapes` has no room for them.
+pub(crate) fn cache_begin<R: Lanes>(shapes: &mut [ShapeRow], triangles: usize) -> &mut [ShapeRow] {
+    let rows = triangles / R::BLOCK * SHAPE_ROWS;
+    match shapes.split_first_mut() {
+        Some((head, rest)) if rest.len() >= rows => {
+            *head = ShapeRow::default();
+            &mut rest[..rows]
+        }
+        _ => &mut [],
+    }
+}
+
+/// Stamps the rows [`cache_begin`] gave as those of `mesh` as it is now.
+pub(crate) fn cache_done<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    shapes: &mut [ShapeRow],
+    mesh: &Mesh<T, C>,
+) {
+    let triangles = mesh.triangles().len();
+    if !cache_begin::<R>(shapes, triangles).is_empty() {
+        shapes[0] = stamp(R::BLOCK, triangles, mesh.edits());
+    }
+}
+
+/// How many rows after the stamp hold a measure of `mesh` as it was after
+/// `edits`, in `R`'s lanes: 0 if `shapes` holds none.
+pub(crate) fn cached<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    shapes: &[ShapeRow],
+    mesh: &Mesh<T, C>,
+    edits: u32,
+) -> usize {
+    let triangles = mesh.triangles().len();
+    let rows = triangles / R::BLOCK * SHAPE_ROWS;
+    match shapes.split_first() {
+        Some((head, rest)) if *head == stamp(R::BLOCK, triangles, edits) && rest.len() >= rows => {
+            rows
+        }
+        _ => 0,
+    }
+}
+
+/// Writes shape `s` to one block's `rows`: all its lanes, or a scalar's to lane
+/// `lane`.
+#[inline(always)]
+pub(crate) fn cache_shape<R: Lanes>(s: &Shape<R>, rows: &mut [ShapeRow], lane: usize) {
+    let values = [
+        s.a.x, s.a.y, s.b.x, s.b.y, s.aa, s.bb, s.inv_d, s.len[0], s.len[1], s.len[2], s.sigma[0],
+        s.sigma[1], s.sigma[2],
+    ];
+    for (row, v) in rows[..SHAPE_ROWS].iter_mut().zip(values) {
+        v.store(row, lane);
+    }
+}
+
+/// The shape [`cache_shape`] wrote to `rows`, but `d` (NaN: the force kernel
+/// does not use it).
+#[inline(always)]
+pub(crate) fn cached_shape<R: Lanes>(rows: &[ShapeRow]) -> Shape<R> {
+    let r: &[ShapeRow; SHAPE_ROWS] = rows[..SHAPE_ROWS].try_into().unwrap();
+    let v = |i: usize| R::load(&r[i]);
+    Shape {
+        a: V2::new(v(0), v(1)),
+        b: V2::new(v(2), v(3)),
+        aa: v(4),
+        bb: v(5),
+        d: R::splat(f64::NAN),
+        inv_d: v(6),
+        len: [v(7), v(8), v(9)],
+        sigma: [v(10), v(11), v(12)],
+    }
 }
 
 /// Shape of one triangle (or four) from its edge vectors `a = r1 - r0`, `b = r2 - r0`.
@@ -295,7 +409,8 @@ pub(crate) fn index_error(
 }
 
 /// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
-/// and `slack[t - base]`, handing each corner's perimeter and area terms to
+/// and `slack[t - base]` and, if `rows` is not empty, their shape to the block
+/// `(t0 - base) / R::N` of `rows`, handing each corner's perimeter and area terms to
 /// `add(cell, dp, da)`, in ascending triangle order, and each triangle with a σ
 /// not above its slack to `suspect(t)`, ascending too.
 ///
@@ -312,6 +427,7 @@ unsafe fn measure_block<R: Lanes>(
     t0: usize,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+    rows: &mut [ShapeRow],
     base: usize,
     mut add: impl FnMut(u32, f64, f64),
     suspect: &mut impl FnMut(usize),
@@ -321,7 +437,11 @@ unsafe fn measure_block<R: Lanes>(
     let block = t0 - base..t0 - base + R::N;
     let (sigma, slack) = (&mut sigma[block.clone()], &mut slack[block]);
     // SAFETY: the caller's promise.
-    let c = contribution(&unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }, bx);
+    let shape = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
+    if !rows.is_empty() {
+        cache_shape(&shape, &mut rows[(t0 - base) / R::N * SHAPE_ROWS..], 0);
+    }
+    let c = contribution(&shape, bx);
     // What the update's scan of the records would find, from the registers: a
     // no-op `suspect` compiles this out.
     let [s0, s1, s2, st] = c.record;
@@ -403,6 +523,7 @@ pub(crate) fn prefetch_corners<const K: usize>(
 /// prefetch ([`prefetches`]) them and the positions at corners 1 and 2
 /// ([`prefetch_corners`]); the same results either way. (Pointers, unlike the
 /// force kernel's flag: `add` holds these columns.)
+/// `rows`: the range's blocks of the shape cache, from its first, or empty.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
@@ -414,6 +535,7 @@ fn measure_range<R: Lanes>(
     sums: Option<[*const f64; 2]>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+    rows: &mut [ShapeRow],
     mut add: impl FnMut(u32, f64, f64),
     mut suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
@@ -442,15 +564,17 @@ fn measure_range<R: Lanes>(
                     t0,
                     sigma,
                     slack,
+                    rows,
                     base,
                     &mut add,
                     &mut suspect,
                 )
             };
         }
+        // The tail is in no block: the force kernel measures it afresh.
         for t in full..end {
-            let (a, s) = (&mut add, &mut suspect);
-            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, base, a, s) };
+            let (a, s, none) = (&mut add, &mut suspect, &mut []);
+            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, none, base, a, s) };
         }
     }
     Ok(())
@@ -463,17 +587,19 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
 ) -> Result<(), MeshError> {
-    measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, |_| {})
+    measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, &mut [], |_| {})
 }
 
 /// [`measure`] in one part, listing each triangle with a σ not above its slack
-/// to `suspect`, in ascending order.
+/// to `suspect`, in ascending order, and filling the shape cache `shapes` if it
+/// has room.
 fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+    shapes: &mut [ShapeRow],
     suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, Some(slack))?;
@@ -502,12 +628,15 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         sums,
         sigma,
         slack,
+        cache_begin::<R>(shapes, tri.len()),
         |v, dp, da| unsafe {
             *perimeter.get_unchecked_mut(v as usize) += dp;
             *area.get_unchecked_mut(v as usize) += da;
         },
         suspect,
-    )
+    )?;
+    cache_done::<R, T, C>(shapes, mesh);
+    Ok(())
 }
 
 /// The triangles with a σ not above their slack, as a measure listed them for
@@ -555,34 +684,38 @@ pub(crate) fn measure_listing<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    (sigma, slack): (&mut [[f64; 3]], &mut [f64]),
+    records: Records<'_>,
     list: &mut [u32],
 ) -> Result<Suspects, MeshError> {
     match precision {
         Precision::F64 => {
-            measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, sigma, slack, list)
+            measure_split::<f64x4, P, T, C>(par, split, mesh, bx, cells, records, list)
         }
         Precision::F32 => {
-            measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, sigma, slack, list)
+            measure_split::<f32x8, P, T, C>(par, split, mesh, bx, cells, records, list)
         }
     }
 }
+
+/// What a measure writes besides the cells' sums: `sigma`, `slack` and the
+/// shape cache.
+pub(crate) type Records<'a> = (&'a mut [[f64; 3]], &'a mut [f64], &'a mut [ShapeRow]);
 
 /// [`measure_serial`] listing every suspect in `list`: one part.
 fn measure_serial_listing<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 3]],
-    slack: &mut [f64],
+    (sigma, slack, shapes): Records<'_>,
     list: &mut [u32],
 ) -> Result<Suspects, MeshError> {
     let share = list.len();
     let mut sink = Listing { list, count: 0 };
     if share == 0 {
-        measure_with::<R, T, C>(mesh, bx, cells, sigma, slack)?;
+        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, |_| {})?;
     } else {
-        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, |t| sink.push(t))?;
+        let push = |t| sink.push(t);
+        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, push)?;
     }
     let mut counts = heapless::Vec::new();
     let _ = counts.push(sink.count());
@@ -592,7 +725,8 @@ fn measure_serial_listing<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 /// [`measure`] split into `par.parts()` ranges of triangles run at once, with the
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
 /// share of `split`'s deferred list overflows. `precision` picks the kernels'
-/// arithmetic: [`Precision::F64`] is [`measure`].
+/// arithmetic: [`Precision::F64`] is [`measure`]. `shapes`: the shape cache
+/// (module notes) for [`crate::forces::forces_on`], or `&mut []` for none.
 #[allow(clippy::too_many_arguments)]
 pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
@@ -603,17 +737,10 @@ pub fn measure_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+    shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
-    measure_listing(
-        par,
-        split,
-        precision,
-        mesh,
-        bx,
-        cells,
-        (sigma, slack),
-        &mut [],
-    )?;
+    let records = (sigma, slack, shapes);
+    measure_listing(par, split, precision, mesh, bx, cells, records, &mut [])?;
     Ok(())
 }
 
@@ -624,12 +751,12 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
     cells: &mut CellsMut<'_>,
-    sigma: &mut [[f64; 3]],
-    slack: &mut [f64],
+    (sigma, slack, shapes): Records<'_>,
     list: &mut [u32],
 ) -> Result<Suspects, MeshError> {
     if par.parts() <= 1 {
-        return measure_serial_listing::<R, T, C>(mesh, bx, cells, sigma, slack, list);
+        let records = (sigma, slack, shapes);
+        return measure_serial_listing::<R, T, C>(mesh, bx, cells, records, list);
     }
     check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
@@ -645,22 +772,25 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (x, y) = (&**x, &**y);
     area.fill(0.0);
     perimeter.fill(0.0);
-    let ranges = parallel::ranges(tri.len(), par.parts(), 4);
+    let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let share = list.len() / ranges.len();
     let (mut rest, mut rest_slack, mut rest_list) = (&mut *sigma, &mut *slack, &mut *list);
+    let mut rest_rows = cache_begin::<R>(shapes, tri.len());
+    let cache = !rest_rows.is_empty();
     let mut jobs = parallel::parts(&ranges, deferred, |r| {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
         let (mine_slack, more_slack) = core::mem::take(&mut rest_slack).split_at_mut(r.len());
         let (mine_list, more_list) = core::mem::take(&mut rest_list).split_at_mut(share);
-        (rest, rest_slack, rest_list) = (more, more_slack, more_list);
-        (
-            mine,
-            mine_slack,
-            Listing {
-                list: mine_list,
-                count: 0,
-            },
-        )
+        // Each part's whole blocks (its start is one's, `PART_ALIGN`).
+        let blocks = if cache { r.len() / R::N } else { 0 };
+        let (mine_rows, more_rows) =
+            core::mem::take(&mut rest_rows).split_at_mut(blocks * SHAPE_ROWS);
+        (rest, rest_slack, rest_list, rest_rows) = (more, more_slack, more_list, more_rows);
+        let sink = Listing {
+            list: mine_list,
+            count: 0,
+        };
+        (mine, mine_slack, sink, mine_rows)
     });
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
@@ -669,7 +799,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // Made in the job: the closure must be `Sync`, a pointer is not.
             let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
             let range = job.range.clone();
-            let (sig, sl, sink) = &mut job.extra;
+            let (sig, sl, sink, rows) = &mut job.extra;
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
             // SAFETY (`add`): its cell is below x.len() (`measure_range`), the
             // length of `first` and of the columns `s` writes (`check`). A part
@@ -678,10 +808,10 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let add = |v, dp, da| unsafe { s.add(v, dp, da) };
             // Without room for a list, the kernel skips the suspects' test.
             let checked = if share == 0 {
-                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, |_| {})
+                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, rows, add, |_| {})
             } else {
                 let push = |t| sink.push(t);
-                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, add, push)
+                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, rows, add, push)
             };
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
         });
@@ -689,9 +819,12 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     if !parallel::finish(&jobs, perimeter, area) {
         drop(jobs);
         split.fell_back();
-        return measure_serial_listing::<R, T, C>(mesh, bx, cells, sigma, slack, list);
+        let records = (sigma, slack, shapes);
+        return measure_serial_listing::<R, T, C>(mesh, bx, cells, records, list);
     }
     let counts = jobs.iter().map(|j| j.extra.2.count()).collect();
+    drop(jobs);
+    cache_done::<R, T, C>(shapes, mesh);
     Ok(Suspects { share, counts })
 }
 
@@ -880,8 +1013,32 @@ pub(crate) mod tests {
                 let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let done = match lanes {
-                    4 => measure_range::<f64x4>(&tri, &bx, &x, &y, r, sums, sig, sl, add, suspect),
-                    _ => measure_range::<f32x8>(&tri, &bx, &x, &y, r, sums, sig, sl, add, suspect),
+                    4 => measure_range::<f64x4>(
+                        &tri,
+                        &bx,
+                        &x,
+                        &y,
+                        r,
+                        sums,
+                        sig,
+                        sl,
+                        &mut [],
+                        add,
+                        suspect,
+                    ),
+                    _ => measure_range::<f32x8>(
+                        &tri,
+                        &bx,
+                        &x,
+                        &y,
+                        r,
+                        sums,
+                        sig,
+                        sl,
+                        &mut [],
+                        add,
+                        suspect,
+                    ),
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());
@@ -939,6 +1096,7 @@ pub(crate) mod tests {
             None,
             &mut sigma,
             &mut slack,
+            &mut [],
             |_, _, _| calls += 1,
             |_| {},
         );
@@ -948,7 +1106,7 @@ pub(crate) mod tests {
         );
         let (sig, sl) = (&mut sigma, &mut slack);
         let add = |_, _, _| calls += 1;
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, add, |_| {});
+        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, &mut [], add, |_| {});
         assert_eq!((r, calls), (Ok(()), 9));
     }
 

@@ -201,9 +201,37 @@ fn narrow(lo: [f64; 4], hi: [f64; 4]) -> f32x8 {
     ])
 }
 
+/// One row of the shape cache ([`crate::geometry::ShapeRow`]): the bits of four
+/// f64 or eight f32 lanes, aligned as a vector.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(C, align(32))]
+pub struct ShapeRow(pub(crate) [u64; 4]);
+
+impl ShapeRow {
+    /// The row as eight f32 lanes' bits (the layout both f32 kinds share).
+    #[inline(always)]
+    fn halves(self) -> [u32; 8] {
+        // SAFETY: two arrays of plain integers, 32 bytes each.
+        unsafe { core::mem::transmute(self.0) }
+    }
+    #[inline(always)]
+    fn from_halves(h: [u32; 8]) -> Self {
+        // SAFETY: as in `halves`.
+        Self(unsafe { core::mem::transmute::<[u32; 8], [u64; 4]>(h) })
+    }
+}
+
 /// A number type that can be loaded from and stored to `N` scalar lanes.
 pub(crate) trait Lanes: Real {
     const N: usize;
+    /// The lanes of this arithmetic's vector blocks (4 for f64, 8 for f32), for
+    /// scalar and vector alike: a cached shape's block width.
+    const BLOCK: usize;
+    /// The lanes from a row of the shape cache (vectors; a scalar reads lane 0).
+    fn load(row: &ShapeRow) -> Self;
+    /// Writes the lanes to `row` (vectors, `lane` 0), or a scalar to lane `lane`
+    /// of a row of its vector's width.
+    fn store(self, row: &mut ShapeRow, lane: usize);
     /// The one-lane type of the same arithmetic, for a range's tail.
     type Scalar: Lanes<Scalar = Self::Scalar>;
     /// The lanes as f64, indexed by lane.
@@ -230,6 +258,15 @@ pub(crate) trait Lanes: Real {
 
 impl Lanes for f64 {
     const N: usize = 1;
+    const BLOCK: usize = 4;
+    #[inline(always)]
+    fn load(row: &ShapeRow) -> Self {
+        f64::from_bits(row.0[0])
+    }
+    #[inline(always)]
+    fn store(self, row: &mut ShapeRow, lane: usize) {
+        row.0[lane] = self.to_bits();
+    }
     type Scalar = f64;
     type Wide = [f64; 1];
     #[inline(always)]
@@ -261,6 +298,15 @@ impl Lanes for f64 {
 
 impl Lanes for f64x4 {
     const N: usize = 4;
+    const BLOCK: usize = 4;
+    #[inline(always)]
+    fn load(row: &ShapeRow) -> Self {
+        f64x4::new(row.0.map(f64::from_bits))
+    }
+    #[inline(always)]
+    fn store(self, row: &mut ShapeRow, _: usize) {
+        row.0 = self.to_array().map(f64::to_bits);
+    }
     type Scalar = f64;
     type Wide = [f64; 4];
     #[inline(always)]
@@ -292,6 +338,17 @@ impl Lanes for f64x4 {
 
 impl Lanes for f32 {
     const N: usize = 1;
+    const BLOCK: usize = 8;
+    #[inline(always)]
+    fn load(row: &ShapeRow) -> Self {
+        f32::from_bits(row.halves()[0])
+    }
+    #[inline(always)]
+    fn store(self, row: &mut ShapeRow, lane: usize) {
+        let mut h = row.halves();
+        h[lane] = self.to_bits();
+        *row = ShapeRow::from_halves(h);
+    }
     type Scalar = f32;
     type Wide = [f64; 1];
     #[inline(always)]
@@ -323,6 +380,15 @@ impl Lanes for f32 {
 
 impl Lanes for f32x8 {
     const N: usize = 8;
+    const BLOCK: usize = 8;
+    #[inline(always)]
+    fn load(row: &ShapeRow) -> Self {
+        f32x8::new(row.halves().map(f32::from_bits))
+    }
+    #[inline(always)]
+    fn store(self, row: &mut ShapeRow, _: usize) {
+        *row = ShapeRow::from_halves(self.to_array().map(f32::to_bits));
+    }
     type Scalar = f32;
     type Wide = [f64; 8];
     #[inline(always)]

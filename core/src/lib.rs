@@ -46,6 +46,7 @@
 //!
 //! ```
 //! use confluent_core::dynamics::{Fixed, Motion, Passive};
+//! use confluent_core::geometry::ShapeRow;
 //! use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 //! use confluent_core::rng::{Purpose, Stream};
 //! use confluent_core::parallel::Split;
@@ -66,6 +67,7 @@
 //! let mut mesh = Mesh::new(N, [[0; 3]; S.triangles], [[0; 3]; S.triangles], [0; N])?;
 //! let (mut sigma, mut slack) = ([[0.0; 3]; S.triangles], [0.0; S.triangles]);
 //! let mut stack = [0; S.stack];
+//! let mut shapes = [ShapeRow::default(); S.shapes];
 //! let mut points = vec![PlanarPoint::default(); S.build.points];
 //! let (mut tri, mut adj) = (vec![[0; 3]; S.build.triangles], vec![[0; 3]; S.build.triangles]);
 //! let (mut bstack, mut edges) = (vec![0; S.build.stack], vec![(0, 0); S.build.edges]);
@@ -73,6 +75,7 @@
 //!     sigma: &mut sigma,
 //!     slack: &mut slack,
 //!     stack: &mut stack,
+//!     shapes: &mut shapes,
 //!     predictor: &mut [],
 //!     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
 //!     split: Split::none(),

@@ -46,6 +46,9 @@ pub struct StepSizes {
     pub triangles: usize,
     /// The flip stack.
     pub stack: usize,
+    /// The shape cache ([`Workspace::shapes`]): [`geometry::shape_rows`] up to
+    /// [`SHAPE_CACHE_CELLS`] cells, none above.
+    pub shapes: usize,
     /// Heun's scratch ([`Workspace::predictor`]): five columns of the cells' length.
     /// An Euler step takes an empty one.
     pub predictor: usize,
@@ -78,11 +81,22 @@ impl StepSizes {
             cells: layout.cells,
             triangles: layout.triangles,
             stack: 3 * cells,
+            shapes: if cells <= SHAPE_CACHE_CELLS {
+                geometry::shape_rows(layout.triangles)
+            } else {
+                0
+            },
             predictor: 5 * cells,
             build: BuildWorkspace::sizes(cells, planar_points),
         }
     }
 }
+
+/// The most cells [`StepSizes`] gives a shape cache for: above, its rows (104
+/// bytes per triangle) no longer stay in the caches between the geometry and
+/// the forces, and writing and reading them cost more than they save
+/// (docs/benchmarks.md).
+pub const SHAPE_CACHE_CELLS: usize = 1 << 16;
 
 /// The scratch a step works in, lent by the host for the duration of the step.
 pub struct Workspace<'a> {
@@ -99,6 +113,11 @@ pub struct Workspace<'a> {
     /// the triangles the geometry kernel lists for the update, about a third; in
     /// a split step, of a part's records when its share cannot hold its list).
     pub stack: &'a mut [u32],
+    /// The shape cache ([`crate::geometry`]), `StepSizes::shapes` long: the
+    /// geometry keeps each triangle's shape there for the forces, which then do
+    /// not measure it again. Any length works (the same bits): too short, or
+    /// `&mut []`, and the forces measure every shape afresh.
+    pub shapes: &'a mut [geometry::ShapeRow],
     /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
     /// step ignores it (pass `&mut []`).
     pub predictor: &'a mut [f64],
@@ -237,6 +256,7 @@ impl core::error::Error for StepError {
 /// use confluent_core::parallel::Split;
 /// use confluent_core::step::{Dynamics, Integrator, StepSizes, Stepper, Workspace};
 /// use confluent_core::mesh::BuildWorkspace;
+/// use confluent_core::geometry::ShapeRow;
 /// use confluent_core::{Cells, Moduli, PeriodicBox};
 ///
 /// let n = 64;
@@ -258,6 +278,7 @@ impl core::error::Error for StepError {
 ///         .unwrap();
 /// let (mut sigma, mut slack) = (vec![[0.0; 3]; s.triangles], vec![0.0; s.triangles]);
 /// let mut stack = vec![0; s.stack];
+/// let mut shapes = vec![ShapeRow::default(); s.shapes];
 /// let mut points = vec![PlanarPoint::default(); s.build.points];
 /// let (mut tri, mut adj) = (vec![[0; 3]; s.build.triangles], vec![[0; 3]; s.build.triangles]);
 /// let (mut bstack, mut edges) = (vec![0; s.build.stack], vec![(0, 0); s.build.edges]);
@@ -265,6 +286,7 @@ impl core::error::Error for StepError {
 ///     sigma: &mut sigma,
 ///     slack: &mut slack,
 ///     stack: &mut stack,
+///     shapes: &mut shapes,
 ///     predictor: &mut [],
 ///     build: BuildWorkspace::new(&mut points, &mut tri, &mut adj, &mut bstack, &mut edges),
 ///     split: Split::none(),
@@ -401,7 +423,10 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         let mut report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
         let (split, moduli) = (&mut ws.split, &self.moduli);
         let before = split.fallbacks();
-        forces::forces_on(par, split, precision, mesh, bx, moduli, cells, ws.sigma)?;
+        let (sigma, shapes) = (&*ws.sigma, &*ws.shapes);
+        forces::forces_on(
+            par, split, precision, mesh, bx, moduli, cells, sigma, shapes,
+        )?;
         report.serial_fallbacks += ws.split.fallbacks() - before;
         Ok(report)
     }
@@ -591,15 +616,17 @@ pub fn update_mesh_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             MeshFilter::Certified => {
                 let split = &mut ws.split;
                 let (sigma, slack) = (&mut *ws.sigma, &mut *ws.slack);
+                let shapes = &mut *ws.shapes;
                 update_on(
-                    par, split, precision, mesh, bx, cells, sigma, slack, ws.stack,
+                    par, split, precision, mesh, bx, cells, sigma, slack, shapes, ws.stack,
                 )
             }
             MeshFilter::Exact => {
                 let r = mesh.repair(bx, cells.x, cells.y, ws.stack)?;
                 let split = &mut ws.split;
                 let (sigma, slack) = (&mut *ws.sigma, &mut *ws.slack);
-                geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
+                let shapes = &mut *ws.shapes;
+                geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack, shapes)?;
                 Ok(r)
             }
         };

@@ -21,7 +21,10 @@
 
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
-use crate::geometry::{self, Precision, Suspects, contribution, load_shape};
+use crate::geometry::{
+    self, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, Suspects, cache_shape, contribution,
+    load_shape,
+};
 use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
 use crate::parallel::{self, Parallel, Serial, Split};
@@ -66,6 +69,7 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         cells,
         sigma,
         slack,
+        &mut [],
         stack,
     )
 }
@@ -75,6 +79,8 @@ pub fn update<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 /// split the same way (`candidates_on`): the same mesh and bits. The certification of the uncertain
 /// edges and the flips stay serial; they are a small part of the update.
 /// `precision` picks the geometry kernels' arithmetic (the mesh is the same).
+/// `shapes`: the shape cache ([`crate::geometry`]) for [`crate::forces::forces_on`]
+/// to read, or `&mut []`.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
@@ -86,6 +92,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
+    shapes: &mut [ShapeRow],
     stack: &mut [u32],
 ) -> Result<RepairReport, MeshError> {
     check_positions_on(par, mesh, bx, cells.x, cells.y)?;
@@ -94,7 +101,7 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // for each of its parts.
     let half = stack.len() / 2;
     let list = &mut stack[half..];
-    let records = (&mut *sigma, &mut *slack);
+    let records = (&mut *sigma, &mut *slack, &mut *shapes);
     let suspects =
         geometry::measure_listing(par, split, precision, mesh, bx, cells, records, list)?;
     let before = mesh.edits();
@@ -188,16 +195,26 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let kept = first.is_some();
     // A list that overflowed its room (the candidates filled the buffer) means
     // a full measure, as many flips do.
+    // The shape cache the measure filled (stamped before the flips), if any.
+    let rows = match precision {
+        Precision::F64 => geometry::cached::<f64, T, C>(shapes, mesh, before),
+        Precision::F32 => geometry::cached::<f32, T, C>(shapes, mesh, before),
+    };
     let refreshed = !overflow
         && few
-        && marked.list().is_some_and(|list| match precision {
-            Precision::F64 => {
-                let records = (&mut *sigma, &mut *slack);
-                refresh::<f64, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
-            }
-            Precision::F32 => {
-                let records = (&mut *sigma, &mut *slack);
-                refresh::<f32, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
+        && marked.list().is_some_and(|list| {
+            let records = (
+                &mut *sigma,
+                &mut *slack,
+                shapes.get_mut(1..1 + rows).unwrap_or_default(),
+            );
+            match precision {
+                Precision::F64 => {
+                    refresh::<f64, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
+                }
+                Precision::F32 => {
+                    refresh::<f32, T, C>(mesh, bx, x, y, records, area, perimeter, first, list)
+                }
             }
         });
     if refreshed {
@@ -206,8 +223,15 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         if kept {
             split.set_current(mesh);
         }
+        if rows > 0 {
+            match precision {
+                Precision::F64 => geometry::cache_done::<f64, T, C>(shapes, mesh),
+                Precision::F32 => geometry::cache_done::<f32, T, C>(shapes, mesh),
+            }
+        }
     } else {
-        geometry::measure_on(par, split, precision, mesh, bx, cells, sigma, slack)?;
+        let records = (&mut *sigma, &mut *slack, &mut *shapes);
+        geometry::measure_listing(par, split, precision, mesh, bx, cells, records, &mut [])?;
     }
     Ok(report)
 }
@@ -412,7 +436,7 @@ fn candidates_on<P: Parallel>(
     out: &mut [u32],
     check: &(impl Fn(usize) -> bool + Sync),
 ) -> Option<Scan> {
-    let ranges = parallel::ranges(sigma.len(), par.parts(), 4);
+    let ranges = parallel::ranges(sigma.len(), par.parts(), PART_ALIGN);
     // Only over the parts the measure listed for (the caller sends a measure
     // that fell back to one part to the serial scan).
     if par.parts() <= 1 || ranges.len() != listed.suspects.counts.len() {
@@ -457,7 +481,8 @@ fn candidates_on<P: Parallel>(
 }
 
 /// Re-measures the triangles of `marked` whose slack is NaN (those a flip rewrote,
-/// some listed twice) and every cell they touch, summing each cell's contributions
+/// some listed twice), in their records and, if `rows` is not empty, in the
+/// shape cache's, and every cell they touch, summing each cell's contributions
 /// in ascending triangle order exactly as `measure` does, so the bits equal a full
 /// measure whatever the order of `marked`, and sets the `first` (lowest) triangle
 /// of each cell it touches. Returns false if a fan was too large.
@@ -467,7 +492,7 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     x: &[f64],
     y: &[f64],
-    (sigma, slack): (&mut [[f64; 3]], &mut [f64]),
+    (sigma, slack, rows): geometry::Records<'_>,
     area: &mut [f64],
     perimeter: &mut [f64],
     mut first: Option<&mut [u32]>,
@@ -482,7 +507,12 @@ fn refresh<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         if !slack[t].is_nan() {
             continue;
         }
-        let record = contribution(&load_shape::<R>(tri, bx, x, y, t), bx).record;
+        let shape = load_shape::<R>(tri, bx, x, y, t);
+        // A triangle past the last whole block is measured afresh by the forces.
+        if !rows.is_empty() && t < tri.len() / R::BLOCK * R::BLOCK {
+            cache_shape(&shape, &mut rows[t / R::BLOCK * SHAPE_ROWS..], t % R::BLOCK);
+        }
+        let record = contribution(&shape, bx).record;
         let [s0, s1, s2, st] = record.map(|r| r.widen()[0]);
         (sigma[t], slack[t]) = ([s0, s1, s2], st);
         for &v in &tri[t] {

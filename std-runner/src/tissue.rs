@@ -1,7 +1,7 @@
 //! A tissue with its own buffers: the std owner of every slice core borrows.
 
 use confluent_core::dynamics::{Activity, MotionMut, MoveError, ShapeIndex, refresh_on};
-use confluent_core::geometry;
+use confluent_core::geometry::{self, ShapeRow};
 use confluent_core::mesh::{
     BuildReport, BuildWorkspace, Mesh, PlanarPoint, RepairReport, hilbert_key,
 };
@@ -65,6 +65,8 @@ pub struct Tissue {
     pub moduli: Moduli,
     build: BuildBuffers,
     stack: Vec<u32>,
+    /// The shape cache the geometry fills for the forces ([`Workspace::shapes`]).
+    shapes: Vec<ShapeRow>,
     /// Heun's scratch, allocated by the first Heun step.
     predictor: Vec<f64>,
     /// Full rebuilds performed after the first build.
@@ -115,6 +117,7 @@ impl Tissue {
             moduli,
             build: BuildBuffers::default(),
             stack: pages::filled(sizes.stack, 0),
+            shapes: pages::filled(sizes.shapes, ShapeRow::default()),
             predictor: Vec::new(),
             rebuilds: 0,
             recoveries: 0,
@@ -163,6 +166,7 @@ impl Tissue {
             sigma: &mut self.sigma,
             slack: &mut self.slack,
             stack: &mut self.stack,
+            shapes: &mut self.shapes,
             predictor: &mut self.predictor,
             build: self.build.workspace(),
             split: Split::new(&mut self.first, &mut self.deferred),
@@ -253,15 +257,18 @@ impl Tissue {
     /// [`Tissue::forces`] with the kernel in `precision`.
     pub fn forces_with(&mut self, precision: Precision) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
-        let (mesh, bx, moduli, sigma) = (&self.mesh, &self.bx, &self.moduli, &self.sigma);
+        let (mesh, bx, moduli) = (&self.mesh, &self.bx, &self.moduli);
+        let (sigma, shapes) = (&self.sigma, &self.shapes);
         match &self.pool {
             Some(p) => {
                 let split = &mut Split::new(&mut self.first, &mut self.deferred);
-                forces::forces_on(p, split, precision, mesh, bx, moduli, cells, sigma)
+                forces::forces_on(p, split, precision, mesh, bx, moduli, cells, sigma, shapes)
             }
             None => {
-                let split = &mut Split::none();
-                forces::forces_on(&Serial, split, precision, mesh, bx, moduli, cells, sigma)
+                let (split, serial) = (&mut Split::none(), &Serial);
+                forces::forces_on(
+                    serial, split, precision, mesh, bx, moduli, cells, sigma, shapes,
+                )
             }
         }
     }
@@ -348,6 +355,8 @@ impl Tissue {
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         let cells = &mut self.cells.view_mut();
         let (sigma, slack) = (&mut self.sigma, &mut self.slack);
+        // The records no longer match the shape cache's: cleared.
+        self.shapes.fill(ShapeRow::default());
         geometry::reference::measure(&self.mesh, &self.bx, cells, sigma, slack)?;
         forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells, &self.sigma)?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
@@ -357,13 +366,10 @@ impl Tissue {
     /// is (no repair).
     pub fn measure(&mut self) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
-        geometry::measure(
-            &self.mesh,
-            &self.bx,
-            cells,
-            &mut self.sigma,
-            &mut self.slack,
-        )
+        let (sigma, slack, shapes) = (&mut self.sigma, &mut self.slack, &mut self.shapes);
+        let (split, f64) = (&mut Split::none(), Precision::F64);
+        let (mesh, bx) = (&self.mesh, &self.bx);
+        geometry::measure_on(&Serial, split, f64, mesh, bx, cells, sigma, slack, shapes)
     }
 
     /// Total energy at the current positions with the current mesh (measures only).

@@ -3,6 +3,7 @@
 #![no_std]
 
 use confluent_core::dynamics::{Ballistic, Fixed, Motion};
+use confluent_core::geometry::ShapeRow;
 use confluent_core::mesh::{BuildWorkspace, Mesh, PlanarPoint};
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::parallel::Split;
@@ -48,6 +49,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
     let mut sigma = [[0.0f64; 3]; S.triangles];
     let mut slack = [0.0f64; S.triangles];
     let mut stack = [0u32; S.stack];
+    let mut shapes = [ShapeRow::default(); S.shapes];
     let mut pts = [PlanarPoint::default(); S.build.points];
     let mut tri = [[0u32; 3]; S.build.triangles];
     let mut adj = [[0u32; 3]; S.build.triangles];
@@ -57,6 +59,7 @@ pub extern "C" fn confluent_nostd_energy() -> f64 {
         sigma: &mut sigma,
         slack: &mut slack,
         stack: &mut stack,
+        shapes: &mut shapes,
         predictor: &mut [],
         build: BuildWorkspace::new(&mut pts, &mut tri, &mut adj, &mut bstack, &mut edges),
         split: Split::none(),
