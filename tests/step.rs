@@ -9,8 +9,8 @@ use confluent_core::parallel::Split;
 use confluent_core::rng::{Purpose, Stream};
 use confluent_core::step::StepError;
 use confluent_core::{
-    Cells, Dynamics, Integrator, MeshError, Moduli, Precision, StepSizes, Stepper, Workspace,
-    forces, update,
+    Cells, Dynamics, Integrator, MeshError, MeshFilter, Moduli, Precision, StepSizes, Stepper,
+    Workspace, forces, geometry, update,
 };
 use confluent_suite::{Points, Rng};
 
@@ -167,20 +167,30 @@ fn the_step_is_its_stages() {
 }
 
 /// The shape cache the geometry keeps for the forces changes no bit: steps with
-/// one and without, for either integrator and precision, give the same cells
-/// and motion, through flips and the refresh of the triangles they rewrite.
+/// one and without, for either integrator, precision and mesh filter, give the
+/// same cells and motion, through flips and the refresh of the triangles they
+/// rewrite; and the forces did read it. An odd number of cells leaves triangles
+/// past the last whole block (for f64 and f32 lanes), which are not cached.
 #[test]
 fn the_shape_cache_changes_no_bit() {
-    let p = points();
+    let mut p = points();
+    // 255 cells, 510 triangles: tails of 2 (f64) and 6 (f32).
+    p.x.pop();
+    p.y.pop();
     let n = p.len();
-    for integrator in [Integrator::Euler, Integrator::Heun] {
+    let filters = [MeshFilter::Certified, MeshFilter::Exact];
+    for (integrator, filter) in [Integrator::Euler, Integrator::Heun]
+        .into_iter()
+        .flat_map(|i| filters.map(|f| (i, f)))
+    {
         for precision in [Precision::F64, Precision::F32] {
             let dynamics = Dynamics {
                 integrator,
                 ..DYNAMICS
             };
             let stepper = Stepper::new(p.bx, Moduli::default(), dynamics, Fixed, ACTIVE)
-                .with_precision(precision);
+                .with_precision(precision)
+                .with_mesh_filter(filter);
             let (mut cached, mut fresh) = (Host::new(&p, 9 * n), Host::new(&p, 9 * n));
             assert!(
                 !cached.shapes.is_empty(),
@@ -195,7 +205,11 @@ fn the_shape_cache_changes_no_bit() {
             for step in 0..150 {
                 flips += cached.step(&stepper, &mut r1, 0.0).unwrap().flips;
                 fresh.step(&stepper, &mut r2, 0.0).unwrap();
-                let what = format!("{integrator:?}, {precision:?}, step {step}");
+                let what = format!("{integrator:?}, {filter:?}, {precision:?}, step {step}");
+                assert!(
+                    geometry::holds_shapes(&cached.shapes, &cached.mesh, precision),
+                    "{what}: the forces read no cache"
+                );
                 assert_eq!(cached.cells, fresh.cells, "{what}");
                 assert_eq!(cached.motion, fresh.motion, "{what}");
             }

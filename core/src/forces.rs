@@ -114,7 +114,25 @@ unsafe fn force_block<R: Lanes>(
     let sh = if rows.is_empty() {
         unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }
     } else {
-        cached_shape::<R>(rows)
+        let cached = cached_shape::<R>(rows);
+        // A stale block (a cache not from the latest measure) fails every test.
+        #[cfg(debug_assertions)]
+        {
+            let fresh = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
+            let bits = |s: &crate::geometry::Shape<R>| {
+                [s.a.x, s.a.y, s.b.x, s.b.y, s.aa, s.bb, s.inv_d]
+                    .into_iter()
+                    .chain(s.len)
+                    .chain(s.sigma)
+                    .flat_map(|v| {
+                        let w = v.widen();
+                        (0..R::N).map(move |l| w[l].to_bits())
+                    })
+                    .collect::<heapless::Vec<u64, 104>>()
+            };
+            assert!(bits(&cached) == bits(&fresh), "a stale shape cache at {t0}");
+        }
+        cached
     };
     let v = |l: usize, k: usize| tri[l][k] as usize;
     let cell = |col: &[f64], l: usize, k: usize| unsafe { *col.get_unchecked(v(l, k)) };
@@ -378,9 +396,12 @@ fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64]
 /// [`forces`] split into `par.parts()` ranges of triangles run at once, with the
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
 /// share of `split`'s deferred list overflows. `precision` picks the kernel's
-/// arithmetic: [`Precision::F64`] is [`forces`]. `shapes`: the shape cache the
-/// measure filled ([`crate::geometry`]), read if stamped for this mesh and
-/// precision, or `&[]`; the same bits either way.
+/// arithmetic: [`Precision::F64`] is [`forces`]. `shapes`: the shape cache of
+/// the latest measure of these positions ([`crate::geometry`]), or `&[]`; read
+/// if its stamp matches this mesh and precision, and the same bits either way.
+/// A cache from an older measure whose stamp still matches (the positions moved,
+/// the topology did not, and the measure since was given no cache) gives wrong
+/// forces, as an old `sigma` does.
 #[allow(clippy::too_many_arguments)]
 pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,

@@ -31,12 +31,17 @@
 //! [`Mesh::edits`], the triangles and the lanes; a force kernel given the same rows
 //! reads a block's shape back instead of gathering the corners and taking three
 //! square roots and a division again, if the stamp matches, and recomputes it
-//! otherwise: the same bits either way. At N = 1024 this takes about a quarter
-//! off the force kernel; from about 10^5 cells the rows no longer stay in the
+//! otherwise: the same bits either way. At N = 1024 this takes a quarter to a
+//! third off the force kernel (criterion's kernel alone; the bench's force
+//! stage); from about 10^5 cells the rows no longer stay in the
 //! caches, and writing and reading them back costs more than it saves
 //! ([`crate::step::StepSizes::for_cells`] gives none there; docs/benchmarks.md).
-//! Like `sigma`, the rows describe the positions they were measured at: moving a
-//! cell without measuring again leaves both stale.
+//! The stamp knows the topology, not the positions: like `sigma`, the rows
+//! describe the positions they were measured at, so the force kernel must be
+//! given the cache of the latest measure of these positions (or none). A
+//! measure clears the stamp before anything else, even one that then fails; in
+//! debug builds the force kernel checks every block it reads back against a
+//! fresh measure.
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -92,6 +97,30 @@ pub const fn shape_rows(triangles: usize) -> usize {
 /// Ranges of triangles a split kernel's parts start at: a multiple of every
 /// lane count, so that each part's blocks are whole blocks of the cache.
 pub(crate) const PART_ALIGN: usize = 8;
+const _: () = assert!(PART_ALIGN.is_multiple_of(4) && PART_ALIGN.is_multiple_of(8));
+const _: () = assert!(CHUNK.is_multiple_of(PART_ALIGN));
+
+/// Whether `shapes` holds a measure of `mesh` as it is now in `precision`'s
+/// lanes, which [`crate::forces::forces_on`] would read (of the positions last
+/// measured with it).
+pub fn holds_shapes<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    shapes: &[ShapeRow],
+    mesh: &Mesh<T, C>,
+    precision: Precision,
+) -> bool {
+    let rows = match precision {
+        Precision::F64 => cached::<f64, T, C>(shapes, mesh, mesh.edits()),
+        Precision::F32 => cached::<f32, T, C>(shapes, mesh, mesh.edits()),
+    };
+    rows > 0
+}
+
+/// Clears the cache's stamp: what a measure does first.
+fn cache_clear(shapes: &mut [ShapeRow]) {
+    if let Some(head) = shapes.first_mut() {
+        *head = ShapeRow::default();
+    }
+}
 
 /// The cache's stamp: which measure its rows hold.
 fn stamp(lanes: usize, triangles: usize, edits: u32) -> ShapeRow {
@@ -602,6 +631,7 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     shapes: &mut [ShapeRow],
     suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
+    cache_clear(shapes);
     check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let tri = mesh.triangles();
@@ -758,6 +788,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let records = (sigma, slack, shapes);
         return measure_serial_listing::<R, T, C>(mesh, bx, cells, records, list);
     }
+    cache_clear(shapes);
     check(mesh, cells, sigma, Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let (first, deferred) = split.scratch(mesh)?;
