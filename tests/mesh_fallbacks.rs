@@ -1,11 +1,14 @@
 //! The mesh's rare paths, reached through the public API only: the flip budget of a
 //! repair, and the fallbacks of the filtered update (a full candidate list, an
 //! overflowing flip stack, a fan too large to refresh locally, many flips), each of
-//! which must give what the exact path gives.
+//! which must give what the exact path gives, down to the forces read through
+//! the shape cache each fallback keeps.
 
 use confluent::Tissue;
+use confluent_core::geometry::{ShapeRow, holds_shapes, shape_rows};
 use confluent_core::mesh::RepairReport;
-use confluent_core::{MeshError, PeriodicBox, update};
+use confluent_core::parallel::{Serial, Split};
+use confluent_core::{MeshError, PeriodicBox, Precision, forces, update};
 use confluent_suite::{Points, Rng, mesh_triangles, rebuilt};
 
 /// Moves cell `i` by `moves[i]` and wraps it.
@@ -73,23 +76,41 @@ fn assert_identical(a: &Tissue, b: &Tissue, what: &str) {
         &record_bits(b),
         &format!("{what}: records"),
     );
+    assert_same(&bits(&ca.fx), &bits(&cb.fx), &format!("{what}: fx"));
+    assert_same(&bits(&ca.fy), &bits(&cb.fy), &format!("{what}: fy"));
 }
 
 /// The tissue on `p` after `moves`, brought up to date by `update` with a stack of
-/// `stack` entries.
+/// `stack` entries, and its forces from the shape cache the update kept (which
+/// debug builds check block by block against a fresh measure).
 fn updated(p: &Points, moves: &[(f64, f64)], stack: usize) -> (Tissue, RepairReport) {
     let mut t = p.tissue(3.8);
     shift(&mut t, moves);
-    let report = update::update(
+    let mut shapes = vec![ShapeRow::default(); shape_rows(t.sigma.len())];
+    let (serial, f64) = (&Serial, Precision::F64);
+    let report = update::update_on(
+        serial,
+        &mut Split::none(),
+        f64,
         &mut t.mesh,
         &t.bx,
         &mut t.cells.view_mut(),
         &mut t.sigma,
         &mut t.slack,
+        &mut shapes,
         &mut vec![0; stack],
     )
     .unwrap_or_else(|e| panic!("update with a stack of {stack}: {e}"));
     t.validate().unwrap();
+    assert!(
+        holds_shapes(&shapes, &t.mesh, f64),
+        "stack {stack}: no cache"
+    );
+    let (c, none) = (&mut t.cells.view_mut(), &mut Split::none());
+    forces::forces_on(
+        serial, none, f64, &t.mesh, &t.bx, &t.moduli, c, &t.sigma, &shapes,
+    )
+    .unwrap();
     (t, report)
 }
 
@@ -109,6 +130,8 @@ fn reference(p: &Points, moves: &[(f64, f64)]) -> (Tissue, RepairReport) {
         .unwrap();
     assert_eq!(report.passes, 1, "the reference's stack overflowed");
     t.measure().unwrap();
+    let cells = &mut t.cells.view_mut();
+    forces::forces(&t.mesh, &t.bx, &t.moduli, cells, &t.sigma).unwrap();
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&rebuilt(&t).unwrap()));
     (t, report)
