@@ -79,16 +79,16 @@ pub enum Precision {
     F32,
 }
 
-/// Rows of the shape cache per block of triangles: `a`, `b`, `|a|²`, `|b|²`,
-/// `1/D`, the three `ℓ_m` and the three `σ_m`.
-pub(crate) const SHAPE_ROWS: usize = 13;
+/// Rows of the shape cache per block of triangles: `a`, `b`, `1/D`, the three
+/// `ℓ_m` and the three `σ_m` (`|a|²` and `|b|²` are recomputed: the same bits).
+pub(crate) const SHAPE_ROWS: usize = 11;
 
 /// The length of a shape cache for a mesh of `triangles` at either precision
-/// (see the module notes): a stamp, then 13 rows per block of four.
+/// (see the module notes): a stamp, then 11 rows per block of four.
 ///
 /// ```
 /// use confluent_core::geometry::shape_rows;
-/// assert_eq!(shape_rows(2048), 1 + 13 * 512);
+/// assert_eq!(shape_rows(2048), 1 + 11 * 512);
 /// ```
 pub const fn shape_rows(triangles: usize) -> usize {
     1 + SHAPE_ROWS * (triangles / 4)
@@ -174,8 +174,8 @@ pub(crate) fn cached<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 #[inline(always)]
 pub(crate) fn cache_shape<R: Lanes>(s: &Shape<R>, rows: &mut [ShapeRow], lane: usize) {
     let values = [
-        s.a.x, s.a.y, s.b.x, s.b.y, s.aa, s.bb, s.inv_d, s.len[0], s.len[1], s.len[2], s.sigma[0],
-        s.sigma[1], s.sigma[2],
+        s.a.x, s.a.y, s.b.x, s.b.y, s.inv_d, s.len[0], s.len[1], s.len[2], s.sigma[0], s.sigma[1],
+        s.sigma[2],
     ];
     for (row, v) in rows[..SHAPE_ROWS].iter_mut().zip(values) {
         v.store(row, lane);
@@ -188,15 +188,17 @@ pub(crate) fn cache_shape<R: Lanes>(s: &Shape<R>, rows: &mut [ShapeRow], lane: u
 pub(crate) fn cached_shape<R: Lanes>(rows: &[ShapeRow]) -> Shape<R> {
     let r: &[ShapeRow; SHAPE_ROWS] = rows[..SHAPE_ROWS].try_into().unwrap();
     let v = |i: usize| R::load(&r[i]);
+    let (a, b) = (V2::new(v(0), v(1)), V2::new(v(2), v(3)));
     Shape {
-        a: V2::new(v(0), v(1)),
-        b: V2::new(v(2), v(3)),
-        aa: v(4),
-        bb: v(5),
+        a,
+        b,
+        // As `shape` computes them.
+        aa: a.dot(a),
+        bb: b.dot(b),
         d: R::splat(f64::NAN),
-        inv_d: v(6),
-        len: [v(7), v(8), v(9)],
-        sigma: [v(10), v(11), v(12)],
+        inv_d: v(4),
+        len: [v(5), v(6), v(7)],
+        sigma: [v(8), v(9), v(10)],
     }
 }
 

@@ -92,7 +92,7 @@ impl StepSizes {
     }
 }
 
-/// The most cells [`StepSizes`] gives a shape cache for: above, its rows (104
+/// The most cells [`StepSizes`] gives a shape cache for: above, its rows (88
 /// bytes per triangle) no longer stay in the caches between the geometry and
 /// the forces, and writing and reading them cost more than they save
 /// (docs/benchmarks.md).
