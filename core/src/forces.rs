@@ -265,23 +265,12 @@ fn force_range<R: Lanes>(
                 )
             };
         }
+        // The tail is in no block of the cache: measured afresh.
+        let none: &[ShapeRow] = &[];
         for t in full..end {
             unsafe {
                 force_block::<R::Scalar>(
-                    tri,
-                    adj,
-                    bx,
-                    moduli,
-                    x,
-                    y,
-                    p0,
-                    area,
-                    perimeter,
-                    sigma,
-                    &[],
-                    t,
-                    unit,
-                    &mut add,
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, none, t, unit, &mut add,
                 )
             };
         }
@@ -341,8 +330,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     shapes: &[ShapeRow],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, None)?;
-    let rows = shapes.get(1..1 + cached::<R, T, C>(shapes, mesh, mesh.edits()));
-    let rows = rows.unwrap_or_default();
+    let rows = cached::<R, T, C>(shapes, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
@@ -438,8 +426,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
     }
     check(mesh, cells, sigma, None)?;
-    let rows = shapes.get(1..1 + cached::<R, T, C>(shapes, mesh, mesh.edits()));
-    let rows = rows.unwrap_or_default();
+    let rows = cached::<R, T, C>(shapes, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (first, deferred) = split.scratch(mesh)?;

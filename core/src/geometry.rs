@@ -112,7 +112,7 @@ pub fn holds_shapes<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         Precision::F64 => cached::<f64, T, C>(shapes, mesh, mesh.edits()),
         Precision::F32 => cached::<f32, T, C>(shapes, mesh, mesh.edits()),
     };
-    rows > 0
+    !rows.is_empty()
 }
 
 /// Clears the cache's stamp: what a measure does first.
@@ -128,17 +128,12 @@ fn stamp(lanes: usize, triangles: usize, edits: u32) -> ShapeRow {
     ShapeRow([TAG, lanes as u64, triangles as u64, u64::from(edits)])
 }
 
-/// The rows a measure of `triangles` in `R`'s lanes fills, the stamp cleared
-/// until [`cache_done`]: empty if `shapes` has no room for them.
+/// The rows after the stamp a measure of `triangles` in `R`'s lanes fills
+/// (after [`cache_clear`]), if `shapes` has room for them; otherwise empty.
 pub(crate) fn cache_begin<R: Lanes>(shapes: &mut [ShapeRow], triangles: usize) -> &mut [ShapeRow] {
-    let rows = triangles / R::BLOCK * SHAPE_ROWS;
-    match shapes.split_first_mut() {
-        Some((head, rest)) if rest.len() >= rows => {
-            *head = ShapeRow::default();
-            &mut rest[..rows]
-        }
-        _ => &mut [],
-    }
+    shapes
+        .get_mut(1..1 + triangles / R::BLOCK * SHAPE_ROWS)
+        .unwrap_or_default()
 }
 
 /// Stamps the rows [`cache_begin`] gave as those of `mesh` as it is now.
@@ -152,20 +147,19 @@ pub(crate) fn cache_done<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
 }
 
-/// How many rows after the stamp hold a measure of `mesh` as it was after
-/// `edits`, in `R`'s lanes: 0 if `shapes` holds none.
-pub(crate) fn cached<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
-    shapes: &[ShapeRow],
+/// The rows after the stamp that hold a measure of `mesh` as it was after
+/// `edits`, in `R`'s lanes: empty if `shapes` holds none.
+pub(crate) fn cached<'s, R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    shapes: &'s [ShapeRow],
     mesh: &Mesh<T, C>,
     edits: u32,
-) -> usize {
+) -> &'s [ShapeRow] {
     let triangles = mesh.triangles().len();
-    let rows = triangles / R::BLOCK * SHAPE_ROWS;
-    match shapes.split_first() {
-        Some((head, rest)) if *head == stamp(R::BLOCK, triangles, edits) && rest.len() >= rows => {
-            rows
-        }
-        _ => 0,
+    match shapes.first() {
+        Some(head) if *head == stamp(R::BLOCK, triangles, edits) => shapes
+            .get(1..1 + triangles / R::BLOCK * SHAPE_ROWS)
+            .unwrap_or_default(),
+        _ => &[],
     }
 }
 
@@ -1045,32 +1039,13 @@ pub(crate) mod tests {
                 };
                 let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
+                let rows: &mut [ShapeRow] = &mut [];
                 let done = match lanes {
                     4 => measure_range::<f64x4>(
-                        &tri,
-                        &bx,
-                        &x,
-                        &y,
-                        r,
-                        sums,
-                        sig,
-                        sl,
-                        &mut [],
-                        add,
-                        suspect,
+                        &tri, &bx, &x, &y, r, sums, sig, sl, rows, add, suspect,
                     ),
                     _ => measure_range::<f32x8>(
-                        &tri,
-                        &bx,
-                        &x,
-                        &y,
-                        r,
-                        sums,
-                        sig,
-                        sl,
-                        &mut [],
-                        add,
-                        suspect,
+                        &tri, &bx, &x, &y, r, sums, sig, sl, rows, add, suspect,
                     ),
                 };
                 assert_eq!(done, Ok(()));

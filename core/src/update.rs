@@ -197,8 +197,8 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // a full measure, as many flips do.
     // The shape cache the measure filled (stamped before the flips), if any.
     let rows = match precision {
-        Precision::F64 => geometry::cached::<f64, T, C>(shapes, mesh, before),
-        Precision::F32 => geometry::cached::<f32, T, C>(shapes, mesh, before),
+        Precision::F64 => geometry::cached::<f64, T, C>(shapes, mesh, before).len(),
+        Precision::F32 => geometry::cached::<f32, T, C>(shapes, mesh, before).len(),
     };
     let refreshed = !overflow
         && few

@@ -355,8 +355,10 @@ impl Tissue {
     pub fn evaluate_reference(&mut self) -> Result<f64, MeshError> {
         let cells = &mut self.cells.view_mut();
         let (sigma, slack) = (&mut self.sigma, &mut self.slack);
-        // The records no longer match the shape cache's: cleared.
-        self.shapes.fill(ShapeRow::default());
+        // The records no longer match the shape cache's: its stamp cleared.
+        if let Some(stamp) = self.shapes.first_mut() {
+            *stamp = ShapeRow::default();
+        }
         geometry::reference::measure(&self.mesh, &self.bx, cells, sigma, slack)?;
         forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells, &self.sigma)?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
