@@ -233,7 +233,10 @@ fn homogeneous_tissue_solid_and_fluid() {
         last(&solid) < 0.2,
         "caged cells move less than a cell radius"
     );
-    assert!(d_fluid > 10.0 * se_fluid && d_fluid > 20.0 * d_solid.abs());
+    // Over seeds 1-10 the solid's D ranged from -1e-5 to 7e-5 and the fluid's
+    // from 8e-4 to 1.05e-3 (`confluent run` with this scene, both generators of
+    // the polarity noise): a tenfold gap holds for every pair.
+    assert!(d_fluid > 10.0 * se_fluid && d_fluid > 10.0 * d_solid.abs());
     assert!(
         last(&fluid) > 1.0,
         "fluid cells travel more than a cell size"
@@ -641,12 +644,13 @@ fn blow_up_is_an_error() {
 /// A fluid tissue driven hard (p0 = 4, v0 = 0.5) at dt = 0.01 now and then pushes
 /// two centres almost on top of each other, and their forces of order 1 / distance
 /// throw them apart: the error names the pair and their distance, and the time step
-/// (at dt = 0.005 the same runs go through). Seeds 12 and 7 blow up within 2 x 10^4
-/// steps on an FMA build (at production steps 3021 and 19866); the trajectory is
-/// chaotic, so another build's may not, and further seeds are tried.
+/// (at dt = 0.005 the same runs go through). Seed 47 blows up within 2 x 10^4
+/// steps on an FMA build (at production step 15012; 8 seeds of 1-160, and 14 with
+/// the noise stream before `f944afc`); the trajectory is chaotic, so another
+/// build's may not, and further seeds are tried.
 #[test]
 fn centres_pushed_together_are_named() {
-    let seeds = [12, 7].into_iter().chain(1..40);
+    let seeds = [47].into_iter().chain(1..40);
     for seed in seeds {
         let seed = format!("run.seed={seed}");
         let sets = [

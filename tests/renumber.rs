@@ -220,8 +220,11 @@ fn frames_and_hosts_see_the_scene_numbering() {
         let (a, b) = (&w[0], &w[1]);
         for i in 0..a.x.len() {
             let (dx, dy) = bx.min_image(b.x[i] - a.x[i], b.y[i] - a.y[i]);
+            // Half the mean spacing (1 here): a renumbering that reached the
+            // frames would show another cell, at least about 0.7 away. (Fluid
+            // cells near T1s move up to 0.27 in five steps: 12 seeds.)
             assert!(
-                dx.hypot(dy) < 0.2,
+                dx.hypot(dy) < 0.5,
                 "cell {i} jumped {} between frames",
                 dx.hypot(dy)
             );

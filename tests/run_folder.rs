@@ -185,13 +185,17 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
     let Folder::Failed { error, checkpoint } = inspect(&d).unwrap() else {
         panic!("not marked failed")
     };
-    assert!(
-        e.ends_with(&error) && e.contains("last checkpoint, at step 100, is kept"),
-        "{e}"
-    );
+    // Where it blows up depends on the noise; the checkpoint kept is the last
+    // one before, at a multiple of 100.
+    let kept: u64 = e
+        .split_once("last checkpoint, at step ")
+        .and_then(|(_, rest)| rest.split_once(", is kept"))
+        .and_then(|(step, _)| step.parse().ok())
+        .unwrap_or_else(|| panic!("{e}"));
+    assert!(e.ends_with(&error) && kept > 0 && kept % 100 == 0, "{e}");
     assert_eq!(
         checkpoint,
-        Saved::At(100),
+        Saved::At(kept),
         "the last good checkpoint is kept"
     );
     let again = format!(

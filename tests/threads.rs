@@ -530,3 +530,68 @@ fn cells_at(x: &[f64], y: &[f64]) -> Cells<Vec<f64>> {
         fy: vec![0.0; n],
     }
 }
+
+/// The split move, polarities included, against the serial one over several
+/// noise blocks (the last one short), the parts run in reverse; and the
+/// polarities' noise of any range, even one starting inside a block, against
+/// the same cells' noise drawn whole.
+#[test]
+fn split_moves_draw_the_serial_noise() {
+    use confluent_core::dynamics::{Active, Activity, Motion, integrate, integrate_on};
+    use confluent_core::rng::{NOISE_BLOCK, Purpose, Stream};
+    let n = 2 * NOISE_BLOCK + 1234;
+    let bx = PeriodicBox::new(100.0, 101.0).unwrap();
+    let mut rng = Rng::new(17);
+    let col = |rng: &mut Rng, s: f64| (0..n).map(|_| s * rng.uniform()).collect::<Vec<f64>>();
+    let mut cells = cells_at(&col(&mut rng, 100.0), &col(&mut rng, 100.0));
+    cells.fx = col(&mut rng, 1.0);
+    cells.fy = col(&mut rng, 1.0);
+    let motion = Motion {
+        theta: col(&mut rng, 6.0),
+        dx: vec![0.0; n],
+        dy: vec![0.0; n],
+    };
+    let act = Active {
+        v0: 0.4,
+        rotational_diffusion: 0.9,
+    };
+    let (dt, mu) = (0.01, 1.0);
+    let (mut serial_cells, mut serial) = (cells.clone(), motion.clone());
+    let mut noise = Stream::new(5, 1, Purpose::Noise);
+    let (mut c, mut m) = (serial_cells.view_mut(), serial.view_mut());
+    integrate(&bx, &mut c, &mut m, &act, dt, mu, &mut noise.clone()).unwrap();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for parts in [2, 3, 5, 7] {
+        let (mut split_cells, mut split) = (cells.clone(), motion.clone());
+        let (mut c, mut m) = (split_cells.view_mut(), split.view_mut());
+        let inf = f64::INFINITY;
+        let par = Reversed(parts);
+        integrate_on(
+            &par,
+            &bx,
+            &mut c,
+            &mut m,
+            &act,
+            dt,
+            mu,
+            inf,
+            &mut noise.clone(),
+        )
+        .unwrap();
+        assert_eq!(bits(&split.theta), bits(&serial.theta), "{parts} parts");
+        assert_eq!(bits(&split.dx), bits(&serial.dx), "{parts} parts");
+        assert_eq!(bits(&split_cells.x), bits(&serial_cells.x), "{parts} parts");
+    }
+    let key = noise.bits();
+    let mut whole = motion.theta.clone();
+    act.rotate(&mut whole, 0, dt, key);
+    for cuts in [[1, 4095], [4096, 4097], [100, 9000], [5000, n]] {
+        let mut theta = motion.theta.clone();
+        let (head, tail) = theta.split_at_mut(cuts[1]);
+        let (head, middle) = head.split_at_mut(cuts[0]);
+        act.rotate(middle, cuts[0], dt, key);
+        act.rotate(tail, cuts[1], dt, key);
+        act.rotate(head, 0, dt, key);
+        assert_eq!(bits(&theta), bits(&whole), "cut at {cuts:?}");
+    }
+}

@@ -15,7 +15,7 @@ use crate::error::LengthError;
 use crate::mesh::Buffer;
 use crate::parallel::{self, Parallel, Serial};
 use crate::periodic::PeriodicBox;
-use crate::rng::Stream;
+use crate::rng::{NOISE_BLOCK, Stream, block_stream};
 use core::fmt;
 use core::sync::atomic::{AtomicU64, Ordering};
 use wide::f64x4;
@@ -359,12 +359,17 @@ impl ShapeIndex for RememberedTiles<'_> {
     }
 }
 
-/// Self-propulsion and rotational noise.
-pub trait Activity {
+/// Self-propulsion and rotational noise (`Sync`: the split move rotates
+/// ranges of polarities at once).
+pub trait Activity: Sync {
     /// Self-propulsion speed `v0`.
     fn speed(&self) -> f64;
-    /// Advances the polarities `theta` by one step's noise.
-    fn rotate(&self, theta: &mut [f64], dt: f64, rng: &mut Stream);
+    /// Advances the polarities `theta`, those of cells `first..first +
+    /// theta.len()`, by one step's noise. `key` is the step's: drawn once from
+    /// the run's noise stream, the same for every range of cells, so that each
+    /// cell's noise may depend on its index and `key` alone, and any split of
+    /// the cells gives the same bits ([`crate::rng::hashed_normals`]).
+    fn rotate(&self, theta: &mut [f64], first: usize, dt: f64, key: u64);
 }
 
 /// No self-propulsion: cells move only under forces.
@@ -377,7 +382,7 @@ impl Activity for Passive {
         0.0
     }
     #[inline(always)]
-    fn rotate(&self, _: &mut [f64], _: f64, _: &mut Stream) {}
+    fn rotate(&self, _: &mut [f64], _: usize, _: f64, _: u64) {}
 }
 
 /// Self-propulsion at speed `v0` with fixed polarities (no rotational noise).
@@ -393,7 +398,7 @@ impl Activity for Ballistic {
         self.v0
     }
     #[inline(always)]
-    fn rotate(&self, _: &mut [f64], _: f64, _: &mut Stream) {}
+    fn rotate(&self, _: &mut [f64], _: usize, _: f64, _: u64) {}
 }
 
 /// Self-propulsion at `v0` with rotational diffusion `D_r` (the SPV model).
@@ -410,12 +415,25 @@ impl Activity for Active {
     fn speed(&self) -> f64 {
         self.v0
     }
-    // Inlined into the integrator, the generator's state stays in registers.
+    /// Cell `i`'s Gaussian deviate is the `i % 4096`-th ziggurat draw of
+    /// [`block_stream`]`(key, i / 4096)`: so the ranges of a split move draw
+    /// their own blocks, and a range that starts inside a block draws (and
+    /// drops) the block's deviates before it.
     #[inline(always)]
-    fn rotate(&self, theta: &mut [f64], dt: f64, rng: &mut Stream) {
+    fn rotate(&self, theta: &mut [f64], first: usize, dt: f64, key: u64) {
         let amp = libm::sqrt(2.0 * self.rotational_diffusion * dt);
-        for t in theta.iter_mut() {
-            *t += amp * rng.normal();
+        let mut i = 0;
+        while i < theta.len() {
+            let (block, skip) = ((first + i) / NOISE_BLOCK, (first + i) % NOISE_BLOCK);
+            let mut noise = block_stream(key, block as u64);
+            for _ in 0..skip {
+                noise.normal();
+            }
+            let take = (NOISE_BLOCK - skip).min(theta.len() - i);
+            for t in &mut theta[i..i + take] {
+                *t += amp * noise.normal();
+            }
+            i += take;
         }
     }
 }
@@ -729,9 +747,33 @@ fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
             limit,
         });
     }
-    activity.rotate(theta, dt, rng);
+    rotate_on(par, activity, theta, dt, rng.bits());
     let l = longest.as_array();
     Ok(libm::sqrt(l[0].max(l[1]).max(l[2]).max(l[3])))
+}
+
+/// The polarities' step, in ranges of whole noise blocks ([`NOISE_BLOCK`],
+/// so that no block is drawn twice): the same bits for any split.
+fn rotate_on<P: Parallel, A: Activity>(
+    par: &P,
+    activity: &A,
+    theta: &mut [f64],
+    dt: f64,
+    key: u64,
+) {
+    if par.parts() == 1 {
+        return activity.rotate(theta, 0, dt, key);
+    }
+    let mut rest = theta;
+    let mut jobs = heapless::Vec::<(usize, &mut [f64]), { parallel::MAX_PARTS }>::new();
+    for r in parallel::ranges(rest.len(), par.parts(), NOISE_BLOCK) {
+        let (a, b) = core::mem::take(&mut rest).split_at_mut(r.len());
+        rest = b;
+        let _ = jobs.push((r.start, a));
+    }
+    par.each(&mut jobs, |(first, theta)| {
+        activity.rotate(theta, *first, dt, key)
+    });
 }
 
 /// Heun's scratch: the step's starting positions, its first velocity and the
@@ -833,7 +875,7 @@ pub fn heun_predict<A: Activity>(
         });
     }
     saved.theta.copy_from_slice(theta);
-    activity.rotate(saved.theta, dt, rng);
+    activity.rotate(saved.theta, 0, dt, rng.bits());
     Ok(longest)
 }
 
@@ -1145,6 +1187,7 @@ mod tests {
             heun_predict(&bx, c, &theta, &mut saved, &act, dt, mu, &mut noise).unwrap();
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * (1.0 + b.abs());
             let amp = libm::sqrt(2.0 * 0.7 * dt);
+            let mut draws = block_stream(euler_noise.bits(), 0);
             for i in 0..n {
                 let (s, c) = libm::sincos(m0.theta[i]);
                 let (vx, vy) = (mu * c0.fx[i] + 0.3 * c, mu * c0.fy[i] + 0.3 * s);
@@ -1152,7 +1195,7 @@ mod tests {
                 let (wx, wy) = bx.wrap(c0.x[i] + dt * vx, c0.y[i] + dt * vy);
                 assert!(close(cells.x[i], wx) && close(cells.y[i], wy));
                 assert_eq!((saved.x[i], saved.y[i]), (c0.x[i], c0.y[i]));
-                let drawn = m0.theta[i] + amp * euler_noise.normal();
+                let drawn = m0.theta[i] + amp * draws.normal();
                 assert_eq!(saved.theta[i], drawn);
             }
             assert_eq!(motion, m0, "the prediction commits nothing");

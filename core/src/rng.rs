@@ -115,6 +115,29 @@ pub fn hashed_normal(key: u64, counter: u64) -> f64 {
     normal_quantile((k as f64 + 0.5) * (1.0 / (1u64 << 53) as f64))
 }
 
+/// The noise stream of block `block` of a draw keyed `key`: xoshiro256++
+/// seeded (through SplitMix64, as `seed_from_u64`) from [`hashed_u64`]`(key,
+/// block)`. The polarities' noise draws cells `4096 b .. 4096 (b + 1)`
+/// ([`NOISE_BLOCK`]) from block `b`'s stream in cell order, so that the ranges of
+/// a split move draw their own blocks, and any split gives the same bits
+/// ([`crate::dynamics::Active`]).
+///
+/// ```
+/// use confluent_core::rng::block_stream;
+/// let (mut a, mut b) = (block_stream(9, 2), block_stream(9, 2));
+/// assert_eq!(a.normal(), b.normal());
+/// assert_ne!(block_stream(9, 3).normal(), block_stream(9, 2).normal());
+/// ```
+#[inline]
+pub fn block_stream(key: u64, block: u64) -> Stream {
+    Stream::from_generator(Xoshiro256PlusPlus::seed_from_u64(hashed_u64(key, block)))
+}
+
+/// Cells per stream of the polarities' noise ([`block_stream`]): seeding a
+/// stream costs about as much as a few draws, so a block this long costs
+/// nothing, and at 2^16 cells and more each of up to 16 parts still has blocks.
+pub const NOISE_BLOCK: usize = 4096;
+
 /// The standard normal quantile `Φ⁻¹(p)` for `p` in `(0, 1)`: Wichura's rational
 /// approximations (Applied Statistics algorithm AS 241, PPND16), relative error
 /// about 1e-16. `p` outside `(0, 1)` gives `±∞` or NaN.
@@ -219,6 +242,8 @@ pub fn normal_quantile(p: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    extern crate std;
+    use std::vec::Vec;
 
     /// The standard normal CDF from libm's erfc: an independent oracle for the
     /// quantile.
@@ -273,6 +298,32 @@ mod tests {
             assert!(
                 (x - want).abs() <= 3.0 * f64::EPSILON * want.abs(),
                 "p {p}: {x} vs {want}"
+            );
+        }
+    }
+
+    /// Neighbouring blocks' streams (neighbouring cells along the Hilbert
+    /// curve) and the same block under the next key are uncorrelated, and their
+    /// deviates have the normal's mean and variance.
+    #[test]
+    fn block_streams_are_independent() {
+        let draws = 1 << 16;
+        let take = |key: u64, block: u64| {
+            let mut s = block_stream(key, block);
+            (0..draws).map(|_| s.normal()).collect::<Vec<f64>>()
+        };
+        let se = 4.0 / libm::sqrt(draws as f64);
+        for key in [0, 1, u64::MAX] {
+            let (a, b, c) = (take(key, 0), take(key, 1), take(key.wrapping_add(1), 0));
+            for (x, y, what) in [(&a, &b, "blocks 0 and 1"), (&a, &c, "keys k and k + 1")] {
+                let r = x.iter().zip(y).map(|(x, y)| x * y).sum::<f64>() / draws as f64;
+                assert!(r.abs() < se, "{what}: correlation {r}");
+            }
+            let mean = a.iter().sum::<f64>() / draws as f64;
+            let var = a.iter().map(|v| v * v).sum::<f64>() / draws as f64;
+            assert!(
+                mean.abs() < se && (var - 1.0).abs() < 2.0 * se,
+                "{mean} {var}"
             );
         }
     }
