@@ -646,7 +646,7 @@ fn blow_up_is_an_error() {
 /// throw them apart: the error names the pair and their distance, and the time step
 /// (at dt = 0.005 the same runs go through). Seed 47 blows up within 2 x 10^4
 /// steps on an FMA build (at production step 15012; 8 seeds of 1-160, and 14 with
-/// the noise stream before `f944afc`); the trajectory is chaotic, so another
+/// the noise stream of `34f8100`); the trajectory is chaotic, so another
 /// build's may not, and further seeds are tried.
 #[test]
 fn centres_pushed_together_are_named() {
@@ -802,15 +802,26 @@ fn substrate_scene_reads_the_tile_under_each_cell() {
 }
 
 /// A format-2 checkpoint (before substrate tiles were computed from a hash) of a
-/// substrate scene is refused with the reason, since it would resume on another
-/// substrate; one of any other scene resumes as before.
+/// substrate scene, and one of format 4 or older (before the polarities' noise
+/// was drawn per block of cells) of a scene with that noise, are refused with the
+/// reason, since they would resume on another substrate or with other noise; any
+/// other resumes as before.
 #[test]
-fn old_checkpoints_resume_unless_their_substrate_changed() {
-    for (kind, resumes) in [("substrate", false), ("cell", true), ("none", true)] {
-        let mut sim = Simulation::new(small(&[&format!("disorder.kind={kind}")])).unwrap();
+fn old_checkpoints_resume_unless_their_substrate_or_noise_changed() {
+    let still = "motility.rotational_diffusion=0";
+    for (sets, version, resumes) in [
+        (["disorder.kind=substrate", still], 2, false),
+        (["disorder.kind=cell", still], 2, true),
+        (["disorder.kind=none", "motility.v0=0"], 4, true),
+        (["disorder.kind=none", "run.seed=1"], 4, false),
+        (["disorder.kind=cell", "run.seed=1"], 3, false),
+        (["disorder.kind=none", "run.seed=1"], 5, true),
+    ] {
+        let kind = format!("{sets:?}, format {version}");
+        let mut sim = Simulation::new(small(&sets)).unwrap();
         sim.run_until(50, &mut |_| {}).unwrap();
         let mut state = sim.state();
-        state.version = 2;
+        state.version = version;
         match Simulation::from_state(state) {
             Ok(resumed) => {
                 assert!(resumes, "{kind}");

@@ -192,7 +192,18 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
         .and_then(|(_, rest)| rest.split_once(", is kept"))
         .and_then(|(step, _)| step.parse().ok())
         .unwrap_or_else(|| panic!("{e}"));
-    assert!(e.ends_with(&error) && kept > 0 && kept % 100 == 0, "{e}");
+    assert!(
+        e.ends_with(&error) && kept > 0 && kept.is_multiple_of(100),
+        "{e}"
+    );
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("failed.json")).unwrap()).unwrap();
+    let failed = record["failed_at_step"].as_u64().unwrap();
+    assert_eq!(
+        kept,
+        (failed - 1) / 100 * 100,
+        "the last checkpoint before step {failed}"
+    );
     assert_eq!(
         checkpoint,
         Saved::At(kept),

@@ -531,19 +531,23 @@ fn cells_at(x: &[f64], y: &[f64]) -> Cells<Vec<f64>> {
     }
 }
 
-/// The split move, polarities included, against the serial one over several
-/// noise blocks (the last one short), the parts run in reverse; and the
-/// polarities' noise of any range, even one starting inside a block, against
-/// the same cells' noise drawn whole.
+/// The split move, polarities included, and the split Heun prediction and
+/// correction, against the serial ones over five noise blocks (the last one
+/// short), the parts run in reverse; each cell's noise against its draw of its
+/// block's stream; and the noise of any range, even one starting inside a block,
+/// against the same cells' noise drawn whole.
 #[test]
 fn split_moves_draw_the_serial_noise() {
-    use confluent_core::dynamics::{Active, Activity, Motion, integrate, integrate_on};
-    use confluent_core::rng::{NOISE_BLOCK, Purpose, Stream};
-    let n = 2 * NOISE_BLOCK + 1234;
-    let bx = PeriodicBox::new(100.0, 101.0).unwrap();
+    use confluent_core::dynamics::{
+        Active, Activity, Motion, Predictor, heun_correct, heun_correct_on, heun_predict,
+        heun_predict_on, integrate, integrate_on,
+    };
+    use confluent_core::rng::{NOISE_BLOCK, Purpose, Stream, block_stream};
+    let n = 4 * NOISE_BLOCK + 1234;
+    let bx = PeriodicBox::new(200.0, 201.0).unwrap();
     let mut rng = Rng::new(17);
     let col = |rng: &mut Rng, s: f64| (0..n).map(|_| s * rng.uniform()).collect::<Vec<f64>>();
-    let mut cells = cells_at(&col(&mut rng, 100.0), &col(&mut rng, 100.0));
+    let mut cells = cells_at(&col(&mut rng, 200.0), &col(&mut rng, 200.0));
     cells.fx = col(&mut rng, 1.0);
     cells.fy = col(&mut rng, 1.0);
     let motion = Motion {
@@ -555,16 +559,25 @@ fn split_moves_draw_the_serial_noise() {
         v0: 0.4,
         rotational_diffusion: 0.9,
     };
-    let (dt, mu) = (0.01, 1.0);
+    let (dt, mu, inf) = (0.01, 1.0, f64::INFINITY);
+    let noise = Stream::new(5, 1, Purpose::Noise);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    // Euler.
     let (mut serial_cells, mut serial) = (cells.clone(), motion.clone());
-    let mut noise = Stream::new(5, 1, Purpose::Noise);
     let (mut c, mut m) = (serial_cells.view_mut(), serial.view_mut());
     integrate(&bx, &mut c, &mut m, &act, dt, mu, &mut noise.clone()).unwrap();
-    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let key = noise.clone().bits();
+    let amp = (2.0 * 0.9 * dt).sqrt();
+    for b in 0..n.div_ceil(NOISE_BLOCK) {
+        let mut draws = block_stream(key, b as u64);
+        for i in b * NOISE_BLOCK..((b + 1) * NOISE_BLOCK).min(n) {
+            let want = motion.theta[i] + amp * draws.normal();
+            assert_eq!(serial.theta[i].to_bits(), want.to_bits(), "cell {i}");
+        }
+    }
     for parts in [2, 3, 5, 7] {
         let (mut split_cells, mut split) = (cells.clone(), motion.clone());
         let (mut c, mut m) = (split_cells.view_mut(), split.view_mut());
-        let inf = f64::INFINITY;
         let par = Reversed(parts);
         integrate_on(
             &par,
@@ -582,10 +595,57 @@ fn split_moves_draw_the_serial_noise() {
         assert_eq!(bits(&split.dx), bits(&serial.dx), "{parts} parts");
         assert_eq!(bits(&split_cells.x), bits(&serial_cells.x), "{parts} parts");
     }
-    let key = noise.bits();
+    // Heun: the prediction, new forces, the correction.
+    let heun = |par: Option<&Reversed>| {
+        let (mut cells, mut motion) = (cells.clone(), motion.clone());
+        let mut buffer = vec![0.0; 5 * n];
+        let mut saved = Predictor::split(&mut buffer, n).unwrap();
+        let theta = motion.theta.clone();
+        let mut c = cells.view_mut();
+        let mut r = noise.clone();
+        match par {
+            Some(p) => heun_predict_on(p, &bx, &mut c, &theta, &mut saved, &act, dt, mu, &mut r),
+            None => heun_predict(&bx, &mut c, &theta, &mut saved, &act, dt, mu, &mut r),
+        }
+        .unwrap();
+        for f in c.fx.iter_mut().chain(c.fy.iter_mut()) {
+            *f *= -0.5;
+        }
+        let mut m = motion.view_mut();
+        match par {
+            Some(p) => heun_correct_on(p, &bx, &mut c, &mut m, &saved, &act, dt, mu),
+            None => heun_correct(&bx, &mut c, &mut m, &saved, &act, dt, mu),
+        }
+        .unwrap();
+        [
+            bits(&cells.x),
+            bits(&cells.y),
+            bits(&motion.theta),
+            bits(&motion.dx),
+        ]
+    };
+    let serial_heun = heun(None);
+    assert_eq!(
+        serial_heun[2],
+        bits(&serial.theta),
+        "Euler's and Heun's noise"
+    );
+    for parts in [2, 3, 5, 7] {
+        assert!(
+            heun(Some(&Reversed(parts))) == serial_heun,
+            "Heun, {parts} parts"
+        );
+    }
+    // Ranges of the noise drawn on their own.
     let mut whole = motion.theta.clone();
     act.rotate(&mut whole, 0, dt, key);
-    for cuts in [[1, 4095], [4096, 4097], [100, 9000], [5000, n]] {
+    for cuts in [
+        [1, 4095],
+        [4096, 4097],
+        [100, 9000],
+        [5000, n],
+        [12000, 15000],
+    ] {
         let mut theta = motion.theta.clone();
         let (head, tail) = theta.split_at_mut(cuts[1]);
         let (head, middle) = head.split_at_mut(cuts[0]);

@@ -17,6 +17,7 @@ use crate::parallel::{self, Parallel, Serial};
 use crate::periodic::PeriodicBox;
 use crate::rng::{NOISE_BLOCK, Stream, block_stream};
 use core::fmt;
+use core::ops::Range;
 use core::sync::atomic::{AtomicU64, Ordering};
 use wide::f64x4;
 
@@ -362,13 +363,17 @@ impl ShapeIndex for RememberedTiles<'_> {
 /// Self-propulsion and rotational noise (`Sync`: the split move rotates
 /// ranges of polarities at once).
 pub trait Activity: Sync {
+    /// Whether [`Activity::rotate`] changes the polarities: if not, a step
+    /// draws no key and skips the pass.
+    const ROTATES: bool = true;
     /// Self-propulsion speed `v0`.
     fn speed(&self) -> f64;
     /// Advances the polarities `theta`, those of cells `first..first +
     /// theta.len()`, by one step's noise. `key` is the step's: drawn once from
     /// the run's noise stream, the same for every range of cells, so that each
     /// cell's noise may depend on its index and `key` alone, and any split of
-    /// the cells gives the same bits ([`crate::rng::hashed_normals`]).
+    /// the cells gives the same bits ([`crate::rng::block_stream`]).
+    /// `Passive` and `Ballistic` have none: [`Activity::ROTATES`] is false.
     fn rotate(&self, theta: &mut [f64], first: usize, dt: f64, key: u64);
 }
 
@@ -377,6 +382,7 @@ pub trait Activity: Sync {
 pub struct Passive;
 
 impl Activity for Passive {
+    const ROTATES: bool = false;
     #[inline(always)]
     fn speed(&self) -> f64 {
         0.0
@@ -393,6 +399,7 @@ pub struct Ballistic {
 }
 
 impl Activity for Ballistic {
+    const ROTATES: bool = false;
     #[inline(always)]
     fn speed(&self) -> f64 {
         self.v0
@@ -501,8 +508,8 @@ pub fn integrate_capped<A: Activity>(
 
 /// [`integrate`] (or [`integrate_capped`] for a finite `max_move`) with the move
 /// split into `par.parts()` ranges of cells run at once: the same bits, since
-/// each cell's move is its own. The polarities' noise is drawn serially, from the
-/// one stream, as before.
+/// each cell's move is its own. So are the polarities' noise blocks
+/// ([`Active`]'s `rotate`), which the parts draw.
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
 pub fn integrate_on<P: Parallel, A: Activity>(
@@ -525,21 +532,6 @@ pub fn integrate_on<P: Parallel, A: Activity>(
             par, bx, cells, motion, activity, dt, mobility, max_move, rng,
         )
     }
-}
-
-/// The columns one part of the move reads and writes: a range of cells.
-struct MoveCells<'a> {
-    x: &'a mut [f64],
-    y: &'a mut [f64],
-    ux: &'a mut [f64],
-    uy: &'a mut [f64],
-    fx: &'a [f64],
-    fy: &'a [f64],
-    theta: &'a [f64],
-    /// Lanes all-ones while every move was finite and within the limit.
-    ok: f64x4,
-    /// Lane-wise longest squared move.
-    longest: f64x4,
 }
 
 /// The move of a range of cells, four at a time (the last block padded):
@@ -631,14 +623,6 @@ struct MoveConstants {
     max_move: f64,
 }
 
-/// The move of `c`'s cells, four at a time (the last block padded): each cell's
-/// arithmetic depends on that cell alone, so any split into ranges gives the same
-/// bits.
-#[inline(always)]
-fn move_cells<const CAPPED: bool>(c: &mut MoveCells<'_>, k: &MoveConstants) {
-    (c.ok, c.longest) = move_range::<CAPPED>(c.x, c.y, c.ux, c.uy, c.fx, c.fy, c.theta, k);
-}
-
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
@@ -667,65 +651,34 @@ fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
     } else {
         2.0 * libm::sqrt(bx.area() / n.max(1) as f64)
     };
-    let all = f64x4::splat(0.0).simd_le(f64x4::splat(0.0));
-    let (mut ok, mut longest) = (all, f64x4::ZERO);
-    {
-        let mut x = &mut *cells.x;
-        let mut y = &mut *cells.y;
-        let mut ux = &mut *motion.dx;
-        let mut uy = &mut *motion.dy;
-        let (mut fx, mut fy, mut th) = (&*cells.fx, &*cells.fy, &*motion.theta);
-        let mut jobs = heapless::Vec::<MoveCells<'_>, { parallel::MAX_PARTS }>::new();
-        for r in parallel::ranges(n, par.parts(), 4) {
-            let k = r.len();
-            let (a, b) = core::mem::take(&mut x).split_at_mut(k);
-            x = b;
-            let (c, d) = core::mem::take(&mut y).split_at_mut(k);
-            y = d;
-            let (e, f) = core::mem::take(&mut ux).split_at_mut(k);
-            ux = f;
-            let (g, h) = core::mem::take(&mut uy).split_at_mut(k);
-            uy = h;
-            let (i, j) = fx.split_at(k);
-            fx = j;
-            let (l, m) = fy.split_at(k);
-            fy = m;
-            let (o, q) = th.split_at(k);
-            th = q;
-            let _ = jobs.push(MoveCells {
-                x: a,
-                y: c,
-                ux: e,
-                uy: g,
-                fx: i,
-                fy: l,
-                theta: o,
-                ok: all,
-                longest: f64x4::ZERO,
-            });
-        }
-        let k = MoveConstants {
-            lx,
-            ly,
-            dt,
-            mobility,
-            v0,
-            limit,
-            max_move,
-        };
-        let run = |c: &mut MoveCells<'_>| move_cells::<CAPPED>(c, &k);
-        if jobs.len() == 1 {
-            run(&mut jobs[0]);
-        } else {
-            par.each(&mut jobs, run);
-        }
-        for j in &jobs {
-            ok &= j.ok;
-            longest = longest.max(j.longest);
-        }
-    }
+    let k = MoveConstants {
+        lx,
+        ly,
+        dt,
+        mobility,
+        v0,
+        limit,
+        max_move,
+    };
+    let (ok, longest) = {
+        let write = [
+            &mut *cells.x,
+            &mut *cells.y,
+            &mut *motion.dx,
+            &mut *motion.dy,
+        ];
+        let read = [&*cells.fx, &*cells.fy, &*motion.theta];
+        let mut jobs = cut(write, read, &parallel::ranges(n, par.parts(), 4));
+        each(par, &mut jobs, |j| {
+            let [x, y, ux, uy] = &mut j.write;
+            let [fx, fy, theta] = j.read;
+            let (ok, longest) = move_range::<CAPPED>(x, y, ux, uy, fx, fy, theta, &k);
+            (j.ok, j.longest) = (ok.all(), longest);
+        });
+        found(&jobs)
+    };
     let (fx, fy, theta) = (&*cells.fx, &*cells.fy, &mut *motion.theta);
-    if !ok.all() {
+    if !ok {
         // The rare path: find the cell, recomputing its move (the polarities are not
         // rotated yet).
         let mut worst = (0u32, 0.0f64);
@@ -747,9 +700,10 @@ fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
             limit,
         });
     }
-    rotate_on(par, activity, theta, dt, rng.bits());
-    let l = longest.as_array();
-    Ok(libm::sqrt(l[0].max(l[1]).max(l[2]).max(l[3])))
+    if A::ROTATES {
+        rotate_on(par, activity, theta, dt, rng.bits());
+    }
+    Ok(longest)
 }
 
 /// The polarities' step, in ranges of whole noise blocks ([`NOISE_BLOCK`],
@@ -761,9 +715,6 @@ fn rotate_on<P: Parallel, A: Activity>(
     dt: f64,
     key: u64,
 ) {
-    if par.parts() == 1 {
-        return activity.rotate(theta, 0, dt, key);
-    }
     let mut rest = theta;
     let mut jobs = heapless::Vec::<(usize, &mut [f64]), { parallel::MAX_PARTS }>::new();
     for r in parallel::ranges(rest.len(), par.parts(), NOISE_BLOCK) {
@@ -771,7 +722,7 @@ fn rotate_on<P: Parallel, A: Activity>(
         rest = b;
         let _ = jobs.push((r.start, a));
     }
-    par.each(&mut jobs, |(first, theta)| {
+    each(par, &mut jobs, |(first, theta)| {
         activity.rotate(theta, *first, dt, key)
     });
 }
@@ -834,37 +785,70 @@ pub fn heun_predict<A: Activity>(
     mobility: f64,
     rng: &mut Stream,
 ) -> Result<f64, MoveError> {
+    heun_predict_on(
+        &Serial, bx, cells, theta, saved, activity, dt, mobility, rng,
+    )
+}
+
+/// [`heun_predict`] split into `par.parts()` ranges of cells run at once: the
+/// same bits, since each cell's prediction, like its noise, is its own.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub fn heun_predict_on<P: Parallel, A: Activity>(
+    par: &P,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    theta: &[f64],
+    saved: &mut Predictor<'_>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+    rng: &mut Stream,
+) -> Result<f64, MoveError> {
     let n = cells.len()?;
     LengthError::check("theta", n, theta.len())?;
     LengthError::check("predictor", n, saved.x.len())?;
-    let v0 = activity.speed();
-    let (lx, ly) = (bx.lx(), bx.ly());
-    let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
-    let mut longest = f64x4::ZERO;
-    let mut ok = true;
-    for i in (0..n).step_by(4) {
-        let len = (n - i).min(4);
-        let (mut vx, mut vy) = (mu4 * load(cells.fx, i, len), mu4 * load(cells.fy, i, len));
-        if v0 != 0.0 {
-            let (s, c) = load(theta, i, len).sin_cos();
-            vx += v04 * c;
-            vy += v04 * s;
-        }
-        let (x, y) = (load(cells.x, i, len), load(cells.y, i, len));
-        store(saved.x, i, len, x);
-        store(saved.y, i, len, y);
-        store(saved.vx, i, len, vx);
-        store(saved.vy, i, len, vy);
-        let (ddx, ddy) = (dt4 * vx, dt4 * vy);
-        let d2 = masked(ddx * ddx + ddy * ddy, len);
-        // A NaN fails every comparison: it is caught below.
-        ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
-        longest = longest.max(d2);
-        store(cells.x, i, len, wrap4(x + ddx, lx));
-        store(cells.y, i, len, wrap4(y + ddy, ly));
-    }
+    let (v0, lx, ly) = (activity.speed(), bx.lx(), bx.ly());
+    let (ok, longest) = {
+        let write = [
+            &mut *cells.x,
+            &mut *cells.y,
+            &mut *saved.x,
+            &mut *saved.y,
+            &mut *saved.vx,
+            &mut *saved.vy,
+        ];
+        let read = [&*cells.fx, &*cells.fy, theta];
+        let mut jobs = cut(write, read, &parallel::ranges(n, par.parts(), 4));
+        each(par, &mut jobs, |j| {
+            let [x, y, sx, sy, vx, vy] = &mut j.write;
+            let [fx, fy, theta] = j.read;
+            let (dt4, mu4, v04) = (f64x4::splat(dt), f64x4::splat(mobility), f64x4::splat(v0));
+            for i in (0..x.len()).step_by(4) {
+                let len = (x.len() - i).min(4);
+                let (mut wx, mut wy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
+                if v0 != 0.0 {
+                    let (s, c) = load(theta, i, len).sin_cos();
+                    wx += v04 * c;
+                    wy += v04 * s;
+                }
+                let (px, py) = (load(x, i, len), load(y, i, len));
+                store(sx, i, len, px);
+                store(sy, i, len, py);
+                store(vx, i, len, wx);
+                store(vy, i, len, wy);
+                let (ddx, ddy) = (dt4 * wx, dt4 * wy);
+                let d2 = masked(ddx * ddx + ddy * ddy, len);
+                // A NaN fails every comparison: it is caught below.
+                j.ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
+                j.longest = j.longest.max(d2);
+                store(x, i, len, wrap4(px + ddx, lx));
+                store(y, i, len, wrap4(py + ddy, ly));
+            }
+        });
+        found(&jobs)
+    };
     let limit = 2.0 * libm::sqrt(bx.area() / n.max(1) as f64);
-    let longest = max_lane(longest);
     if !ok || longest > limit {
         heun_restore(cells, saved);
         let (cell, distance) = worst(n, |i| (dt * saved.vx[i], dt * saved.vy[i]));
@@ -875,7 +859,9 @@ pub fn heun_predict<A: Activity>(
         });
     }
     saved.theta.copy_from_slice(theta);
-    activity.rotate(saved.theta, 0, dt, rng.bits());
+    if A::ROTATES {
+        rotate_on(par, activity, saved.theta, dt, rng.bits());
+    }
     Ok(longest)
 }
 
@@ -895,6 +881,23 @@ pub fn heun_correct<A: Activity>(
     dt: f64,
     mobility: f64,
 ) -> Result<f64, MoveError> {
+    heun_correct_on(&Serial, bx, cells, motion, saved, activity, dt, mobility)
+}
+
+/// [`heun_correct`] split into `par.parts()` ranges of cells run at once: the
+/// same bits, since each cell's correction is its own.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub fn heun_correct_on<P: Parallel, A: Activity>(
+    par: &P,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    motion: &mut MotionMut<'_>,
+    saved: &Predictor<'_>,
+    activity: &A,
+    dt: f64,
+    mobility: f64,
+) -> Result<f64, MoveError> {
     let n = cells.len()?;
     for (buffer, found) in [
         ("theta", motion.theta.len()),
@@ -904,38 +907,43 @@ pub fn heun_correct<A: Activity>(
     ] {
         LengthError::check(buffer, n, found)?;
     }
-    let v0 = activity.speed();
-    let (lx, ly) = (bx.lx(), bx.ly());
-    let (mu4, v04, half4) = (
-        f64x4::splat(mobility),
-        f64x4::splat(v0),
-        f64x4::splat(0.5 * dt),
-    );
-    // The move, as one expression for the check and the commit (same bits).
-    let step = |i: usize, len: usize| {
-        let mut vx = load(saved.vx, i, len) + mu4 * load(cells.fx, i, len);
-        let mut vy = load(saved.vy, i, len) + mu4 * load(cells.fy, i, len);
+    let (v0, lx, ly) = (activity.speed(), bx.lx(), bx.ly());
+    // The move, as one expression for the check and the commit (same bits):
+    // `[vx, vy, fx, fy, θ']` of a range of cells, its block from `i`.
+    let step = |c: &[&[f64]; 5], i: usize| {
+        let len = (c[0].len() - i).min(4);
+        let (mu4, v04, half4) = (
+            f64x4::splat(mobility),
+            f64x4::splat(v0),
+            f64x4::splat(0.5 * dt),
+        );
+        let mut vx = load(c[0], i, len) + mu4 * load(c[2], i, len);
+        let mut vy = load(c[1], i, len) + mu4 * load(c[3], i, len);
         if v0 != 0.0 {
-            let (s, c) = load(saved.theta, i, len).sin_cos();
+            let (s, c) = load(c[4], i, len).sin_cos();
             vx += v04 * c;
             vy += v04 * s;
         }
         (half4 * vx, half4 * vy)
     };
-    let mut longest = f64x4::ZERO;
-    let mut ok = true;
-    for i in (0..n).step_by(4) {
-        let len = (n - i).min(4);
-        let (ddx, ddy) = step(i, len);
-        let d2 = masked(ddx * ddx + ddy * ddy, len);
-        ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
-        longest = longest.max(d2);
-    }
+    let ranges = parallel::ranges(n, par.parts(), 4);
+    let read = [saved.vx, saved.vy, &*cells.fx, &*cells.fy, saved.theta];
+    let (ok, longest) = {
+        let mut jobs = cut([], read, &ranges);
+        each(par, &mut jobs, |j| {
+            for i in (0..j.read[0].len()).step_by(4) {
+                let (ddx, ddy) = step(&j.read, i);
+                let d2 = masked(ddx * ddx + ddy * ddy, (j.read[0].len() - i).min(4));
+                j.ok &= d2.simd_lt(f64x4::splat(f64::INFINITY)).all();
+                j.longest = j.longest.max(d2);
+            }
+        });
+        found(&jobs)
+    };
     let limit = 2.0 * libm::sqrt(bx.area() / n.max(1) as f64);
-    let longest = max_lane(longest);
     if !ok || longest > limit {
         let (cell, distance) = worst(n, |i| {
-            let (d, l) = (step(i & !3, (n - (i & !3)).min(4)), i & 3);
+            let (d, l) = (step(&read, i & !3), i & 3);
             (d.0.as_array()[l], d.1.as_array()[l])
         });
         return Err(MoveError::LargeMove {
@@ -944,16 +952,89 @@ pub fn heun_correct<A: Activity>(
             limit,
         });
     }
-    for i in (0..n).step_by(4) {
-        let len = (n - i).min(4);
-        let (ddx, ddy) = step(i, len);
-        store(cells.x, i, len, wrap4(load(saved.x, i, len) + ddx, lx));
-        store(cells.y, i, len, wrap4(load(saved.y, i, len) + ddy, ly));
-        store(motion.dx, i, len, load(motion.dx, i, len) + ddx);
-        store(motion.dy, i, len, load(motion.dy, i, len) + ddy);
+    let write = [
+        &mut *cells.x,
+        &mut *cells.y,
+        &mut *motion.dx,
+        &mut *motion.dy,
+        &mut *motion.theta,
+    ];
+    let mut jobs = cut(write, [saved.x, saved.y], &ranges);
+    let mut reads = cut([], read, &ranges);
+    let mut pairs = heapless::Vec::<_, { parallel::MAX_PARTS }>::new();
+    for (w, r) in jobs.iter_mut().zip(reads.iter_mut()) {
+        let _ = pairs.push((w, &r.read));
     }
-    motion.theta.copy_from_slice(saved.theta);
+    each(par, &mut pairs, |(w, r)| {
+        let [x, y, dx, dy, theta] = &mut w.write;
+        let [sx, sy] = w.read;
+        for i in (0..x.len()).step_by(4) {
+            let len = (x.len() - i).min(4);
+            let (ddx, ddy) = step(r, i);
+            store(x, i, len, wrap4(load(sx, i, len) + ddx, lx));
+            store(y, i, len, wrap4(load(sy, i, len) + ddy, ly));
+            store(dx, i, len, load(dx, i, len) + ddx);
+            store(dy, i, len, load(dy, i, len) + ddy);
+        }
+        theta.copy_from_slice(r[4]);
+    });
     Ok(longest)
+}
+
+/// One part of a split per-cell pass: its range of the columns it writes and
+/// reads, and whether every move it made was finite, and the longest.
+struct Cut<'a, const W: usize, const R: usize> {
+    write: [&'a mut [f64]; W],
+    read: [&'a [f64]; R],
+    ok: bool,
+    longest: f64x4,
+}
+
+/// Every column of `write` and `read` (each as long as the cells) cut at
+/// `ranges`: one part a range.
+fn cut<'a, const W: usize, const R: usize>(
+    mut write: [&'a mut [f64]; W],
+    mut read: [&'a [f64]; R],
+    ranges: &[Range<usize>],
+) -> heapless::Vec<Cut<'a, W, R>, { parallel::MAX_PARTS }> {
+    let mut parts = heapless::Vec::new();
+    for r in ranges {
+        let write = core::array::from_fn(|k| {
+            let (mine, rest) = core::mem::take(&mut write[k]).split_at_mut(r.len());
+            write[k] = rest;
+            mine
+        });
+        let read = core::array::from_fn(|k| {
+            let (mine, rest) = read[k].split_at(r.len());
+            read[k] = rest;
+            mine
+        });
+        let _ = parts.push(Cut {
+            write,
+            read,
+            ok: true,
+            longest: f64x4::ZERO,
+        });
+    }
+    parts
+}
+
+/// Runs `f` on every part: on this thread if there is one.
+fn each<P: Parallel, J: Send>(par: &P, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
+    if jobs.len() == 1 {
+        f(&mut jobs[0]);
+    } else {
+        par.each(jobs, f);
+    }
+}
+
+/// Whether every part's moves were finite, and the longest move of all.
+fn found<const W: usize, const R: usize>(parts: &[Cut<'_, W, R>]) -> (bool, f64) {
+    let ok = parts.iter().all(|p| p.ok);
+    (
+        ok,
+        max_lane(parts.iter().fold(f64x4::ZERO, |m, p| m.max(p.longest))),
+    )
 }
 
 /// Puts the cells back where [`heun_predict`] found them (the caller restores its

@@ -14,8 +14,8 @@
 //! cell's sum is then the serial sum, term for term: the same bits for any number
 //! of parts. Cells are Hilbert-numbered and triangles built in that order, so the
 //! deferred lists hold the few cells on the seams between ranges. The per-cell
-//! stages (the move) split into ranges of cells; the draws of the noise stay in
-//! one stream, serial.
+//! stages (the move, the polarities' noise) split into ranges of cells, the noise
+//! by blocks of cells each with its own stream ([`crate::rng::block_stream`]).
 //!
 //! The split kernels share their output columns as relaxed `AtomicU64`s (plain
 //! loads and stores), so core needs a target with 64-bit atomics and 8-byte

@@ -5,7 +5,13 @@
 //! (2^192 draws each) and then by `purpose` jumps (2^128 draws each). Streams of
 //! different runs and purposes therefore never overlap, and any run can be redone
 //! alone, bit for bit, from its seed and index. Each purpose's stream is consumed in
-//! a fixed order (cell index, then step), never by thread timing.
+//! a fixed order (cell index, then step), never by thread timing; the noise's
+//! stream gives one key a step, and the polarities draw from a stream per block
+//! of cells seeded from it ([`block_stream`]). Those seeds are 64 bits: two
+//! (key, block) pairs of a long large run may share one (over 10^7 steps at
+//! N = 10^6, about 2.4 x 10^9 block-steps, the chance that any two do is about
+//! 0.16), and give two blocks of 4096 cells the same deviates for one step,
+//! which no statistic of the run can see.
 
 use rand_core::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};

@@ -16,7 +16,7 @@
 
 use crate::cells::{CellsMut, CellsRef};
 use crate::dynamics::{
-    Activity, MotionMut, MoveError, Predictor, ShapeIndex, heun_correct, heun_predict,
+    Activity, MotionMut, MoveError, Predictor, ShapeIndex, heun_correct_on, heun_predict_on,
     heun_restore, integrate, integrate_capped, integrate_on, refresh_on,
 };
 use crate::error::MeshError;
@@ -151,9 +151,9 @@ pub enum Integrator {
     /// order in `dt`.
     #[default]
     Euler,
-    /// Stochastic Heun ([`heun_predict`], then the forces at the predicted
-    /// positions, then [`heun_correct`]): the velocity is the mean of the two ends
-    /// of the step, second order in `dt` for the deterministic part, at two mesh
+    /// Stochastic Heun ([`heun_predict_on`], then the forces at the predicted
+    /// positions, then [`heun_correct_on`]): the velocity is the mean of the two
+    /// ends of the step, second order in `dt` for the deterministic part, at two mesh
     /// updates and force evaluations per step. The noise is Euler's, draw for draw.
     Heun,
 }
@@ -444,8 +444,8 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         self.advance_on(&Serial, cells, motion, rng)
     }
 
-    /// [`Stepper::advance`] with the move split over `par` (the noise drawn
-    /// serially): the same bits for any number of parts.
+    /// [`Stepper::advance`] with the move and the noise split over `par`: the
+    /// same bits for any number of parts.
     pub fn advance_on<P: Parallel>(
         &self,
         par: &P,
@@ -506,8 +506,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
     /// [`Stepper::step`] split over the host's threads: the geometry and force
     /// kernels over ranges of triangles, the move over ranges of cells, each
     /// cell's sums in the serial order, so the result is the same bit for bit for
-    /// any `par` ([`crate::parallel`]). The shape indices, the mesh's flips and the
-    /// noise stay serial. `ws.split` must be sized by
+    /// any `par` ([`crate::parallel`]). The mesh's flips stay serial. `ws.split` must be sized by
     /// [`crate::parallel::SplitSizes`] when `par` has more than one part.
     #[allow(clippy::too_many_arguments)]
     pub fn step_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
@@ -561,7 +560,17 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         let mut saved = Predictor::split(buffer, n).map_err(MoveError::from)?;
         let before = rng.clone();
         let (bx, act) = (&self.bx, &self.activity);
-        heun_predict(bx, cells, motion.theta, &mut saved, act, dt, mobility, rng)?;
+        heun_predict_on(
+            par,
+            bx,
+            cells,
+            motion.theta,
+            &mut saved,
+            act,
+            dt,
+            mobility,
+            rng,
+        )?;
         let mut predicted = match self.evaluate_on(par, mesh, cells, ws) {
             Ok(r) => r,
             Err(e) => {
@@ -573,7 +582,8 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
             }
         };
         hook(cells, motion, mesh, Stage::Predicted);
-        predicted.longest_move = heun_correct(bx, cells, motion, &saved, act, dt, mobility)?;
+        predicted.longest_move =
+            heun_correct_on(par, bx, cells, motion, &saved, act, dt, mobility)?;
         Ok(predicted)
     }
 }

@@ -59,7 +59,12 @@ pub struct State {
 // 4: cells may be renumbered (`ids`, run.resort_every): an older confluent would
 // write the outputs of such a checkpoint in the wrong order. Versions 2 and 3
 // resume unchanged (their cells never are).
-const STATE_VERSION: u32 = 4;
+// 5: the polarities' noise is drawn per block of 4096 cells, each from its own
+// stream keyed once a step (`rng::block_stream`), no longer in cell order from the
+// noise stream itself: an older checkpoint of a scene with noise (v0 and D_r
+// both non-zero) would resume into another trajectory than either build's run
+// from the start. Older ones of any other scene resume unchanged.
+const STATE_VERSION: u32 = 5;
 
 impl Simulation {
     /// Resumes from a checkpointed state.
@@ -74,6 +79,15 @@ impl Simulation {
             bail!(
                 "the checkpoint (format 2) was written by an older confluent, whose substrate \
                  tiles this one draws differently; rerun this substrate scene from the start"
+            );
+        }
+        let m = &state.scene.motility;
+        if state.version <= 4 && m.v0 != 0.0 && m.rotational_diffusion != 0.0 {
+            bail!(
+                "the checkpoint (format {}) was written by an older confluent, which drew the \
+                 polarities' noise differently; rerun this scene from the start (or resume it \
+                 with the confluent that wrote it)",
+                state.version
             );
         }
         if !(2..=STATE_VERSION).contains(&state.version) {
