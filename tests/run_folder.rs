@@ -199,10 +199,12 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("failed.json")).unwrap()).unwrap();
     let failed = record["failed_at_step"].as_u64().unwrap();
+    // `failed_at_step` counts the steps completed; a checkpoint at that count is
+    // written before the step that failed.
     assert_eq!(
         kept,
-        (failed - 1) / 100 * 100,
-        "the last checkpoint before step {failed}"
+        failed / 100 * 100,
+        "the last checkpoint, {failed} steps done"
     );
     assert_eq!(
         checkpoint,

@@ -608,6 +608,8 @@ fn split_moves_draw_the_serial_noise() {
             None => heun_predict(&bx, &mut c, &theta, &mut saved, &act, dt, mu, &mut r),
         }
         .unwrap();
+        let mut out = vec![bits(c.x), bits(c.y), bits(saved.x), bits(saved.y)];
+        out.extend([bits(saved.vx), bits(saved.vy), bits(saved.theta)]);
         for f in c.fx.iter_mut().chain(c.fy.iter_mut()) {
             *f *= -0.5;
         }
@@ -617,16 +619,13 @@ fn split_moves_draw_the_serial_noise() {
             None => heun_correct(&bx, &mut c, &mut m, &saved, &act, dt, mu),
         }
         .unwrap();
-        [
-            bits(&cells.x),
-            bits(&cells.y),
-            bits(&motion.theta),
-            bits(&motion.dx),
-        ]
+        out.extend([bits(&cells.x), bits(&cells.y), bits(&motion.theta)]);
+        out.extend([bits(&motion.dx), bits(&motion.dy)]);
+        out
     };
     let serial_heun = heun(None);
     assert_eq!(
-        serial_heun[2],
+        serial_heun[9],
         bits(&serial.theta),
         "Euler's and Heun's noise"
     );
@@ -636,6 +635,14 @@ fn split_moves_draw_the_serial_noise() {
             "Heun, {parts} parts"
         );
     }
+    // No noise, no draw.
+    use confluent_core::dynamics::{Ballistic, Passive};
+    let mut untouched = noise.clone();
+    let (mut c, mut m) = (cells.clone(), motion.clone());
+    let (c, m) = (&mut c.view_mut(), &mut m.view_mut());
+    integrate(&bx, c, m, &Passive, dt, mu, &mut untouched).unwrap();
+    integrate(&bx, c, m, &Ballistic { v0: 0.3 }, dt, mu, &mut untouched).unwrap();
+    assert_eq!(untouched, noise, "a step without noise draws nothing");
     // Ranges of the noise drawn on their own.
     let mut whole = motion.theta.clone();
     act.rotate(&mut whole, 0, dt, key);

@@ -508,8 +508,9 @@ pub fn integrate_capped<A: Activity>(
 
 /// [`integrate`] (or [`integrate_capped`] for a finite `max_move`) with the move
 /// split into `par.parts()` ranges of cells run at once: the same bits, since
-/// each cell's move is its own. So are the polarities' noise blocks
-/// ([`Active`]'s `rotate`), which the parts draw.
+/// each cell's move is its own. The polarities' noise is then drawn in ranges
+/// of whole blocks of cells ([`crate::rng::NOISE_BLOCK`]), each from its own
+/// stream, also split: the same bits.
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
 pub fn integrate_on<P: Parallel, A: Activity>(
@@ -744,6 +745,20 @@ pub struct Predictor<'a> {
 }
 
 impl<'a> Predictor<'a> {
+    /// Errors unless every column is `n` long.
+    fn check(&self, n: usize) -> Result<(), LengthError> {
+        for (name, len) in [
+            ("predictor x", self.x.len()),
+            ("predictor y", self.y.len()),
+            ("predictor vx", self.vx.len()),
+            ("predictor vy", self.vy.len()),
+            ("predictor theta", self.theta.len()),
+        ] {
+            LengthError::check(name, n, len)?;
+        }
+        Ok(())
+    }
+
     /// Splits one buffer of `5 n` values into the five columns.
     pub fn split(buffer: &'a mut [f64], n: usize) -> Result<Self, LengthError> {
         LengthError::check("predictor", 5 * n, buffer.len())?;
@@ -807,7 +822,7 @@ pub fn heun_predict_on<P: Parallel, A: Activity>(
 ) -> Result<f64, MoveError> {
     let n = cells.len()?;
     LengthError::check("theta", n, theta.len())?;
-    LengthError::check("predictor", n, saved.x.len())?;
+    saved.check(n)?;
     let (v0, lx, ly) = (activity.speed(), bx.lx(), bx.ly());
     let (ok, longest) = {
         let write = [
@@ -903,10 +918,10 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
         ("theta", motion.theta.len()),
         ("dx", motion.dx.len()),
         ("dy", motion.dy.len()),
-        ("predictor", saved.x.len()),
     ] {
         LengthError::check(buffer, n, found)?;
     }
+    saved.check(n)?;
     let (v0, lx, ly) = (activity.speed(), bx.lx(), bx.ly());
     // The move, as one expression for the check and the commit (same bits):
     // `[vx, vy, fx, fy, θ']` of a range of cells, its block from `i`.
@@ -982,7 +997,8 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
 }
 
 /// One part of a split per-cell pass: its range of the columns it writes and
-/// reads, and whether every move it made was finite, and the longest.
+/// reads, whether every move it made was finite (and within the move's limit,
+/// if it has one), and the longest.
 struct Cut<'a, const W: usize, const R: usize> {
     write: [&'a mut [f64]; W],
     read: [&'a [f64]; R],
@@ -1028,7 +1044,7 @@ fn each<P: Parallel, J: Send>(par: &P, jobs: &mut [J], f: impl Fn(&mut J) + Sync
     }
 }
 
-/// Whether every part's moves were finite, and the longest move of all.
+/// Whether every part's moves passed ([`Cut::ok`]), and the longest move of all.
 fn found<const W: usize, const R: usize>(parts: &[Cut<'_, W, R>]) -> (bool, f64) {
     let ok = parts.iter().all(|p| p.ok);
     (

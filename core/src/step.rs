@@ -506,8 +506,10 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
     /// [`Stepper::step`] split over the host's threads: the geometry and force
     /// kernels over ranges of triangles, the move over ranges of cells, each
     /// cell's sums in the serial order, so the result is the same bit for bit for
-    /// any `par` ([`crate::parallel`]). The mesh's flips stay serial. `ws.split` must be sized by
-    /// [`crate::parallel::SplitSizes`] when `par` has more than one part.
+    /// any `par` ([`crate::parallel`]). The certification of the uncertain
+    /// edges, the flips and the refresh around them stay serial. `ws.split` must
+    /// be sized by [`crate::parallel::SplitSizes`] when `par` has more than one
+    /// part.
     #[allow(clippy::too_many_arguments)]
     pub fn step_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         &self,

@@ -82,7 +82,7 @@ impl Simulation {
             );
         }
         let m = &state.scene.motility;
-        if state.version <= 4 && m.v0 != 0.0 && m.rotational_diffusion != 0.0 {
+        if (2..=4).contains(&state.version) && m.v0 != 0.0 && m.rotational_diffusion != 0.0 {
             bail!(
                 "the checkpoint (format {}) was written by an older confluent, which drew the \
                  polarities' noise differently; rerun this scene from the start (or resume it \
