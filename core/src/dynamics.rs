@@ -716,15 +716,11 @@ fn rotate_on<P: Parallel, A: Activity>(
     dt: f64,
     key: u64,
 ) {
-    let mut rest = theta;
-    let mut jobs = heapless::Vec::<(usize, &mut [f64]), { parallel::MAX_PARTS }>::new();
-    for r in parallel::ranges(rest.len(), par.parts(), NOISE_BLOCK) {
-        let (a, b) = core::mem::take(&mut rest).split_at_mut(r.len());
-        rest = b;
-        let _ = jobs.push((r.start, a));
-    }
-    each(par, &mut jobs, |(first, theta)| {
-        activity.rotate(theta, *first, dt, key)
+    let ranges = parallel::ranges(theta.len(), par.parts(), NOISE_BLOCK);
+    let mut jobs = cut([theta], [], &ranges);
+    each(par, &mut jobs, |j| {
+        let [theta] = &mut j.write;
+        activity.rotate(theta, j.first, dt, key)
     });
 }
 
@@ -924,8 +920,8 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
     saved.check(n)?;
     let (v0, lx, ly) = (activity.speed(), bx.lx(), bx.ly());
     // The move, as one expression for the check and the commit (same bits):
-    // `[vx, vy, fx, fy, θ']` of a range of cells, its block from `i`.
-    let step = |c: &[&[f64]; 5], i: usize| {
+    // `[vx, vy, fx, fy, θ', ..]` of a range of cells, its block from `i`.
+    let step = |c: &[&[f64]], i: usize| {
         let len = (c[0].len() - i).min(4);
         let (mu4, v04, half4) = (
             f64x4::splat(mobility),
@@ -974,18 +970,15 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
         &mut *motion.dy,
         &mut *motion.theta,
     ];
-    let mut jobs = cut(write, [saved.x, saved.y], &ranges);
-    let mut reads = cut([], read, &ranges);
-    let mut pairs = heapless::Vec::<_, { parallel::MAX_PARTS }>::new();
-    for (w, r) in jobs.iter_mut().zip(reads.iter_mut()) {
-        let _ = pairs.push((w, &r.read));
-    }
-    each(par, &mut pairs, |(w, r)| {
-        let [x, y, dx, dy, theta] = &mut w.write;
-        let [sx, sy] = w.read;
+    let [vx, vy, fx, fy, th] = read;
+    let mut jobs = cut(write, [vx, vy, fx, fy, th, saved.x, saved.y], &ranges);
+    each(par, &mut jobs, |j| {
+        let [x, y, dx, dy, theta] = &mut j.write;
+        let r = j.read;
+        let [sx, sy] = [r[5], r[6]];
         for i in (0..x.len()).step_by(4) {
             let len = (x.len() - i).min(4);
-            let (ddx, ddy) = step(r, i);
+            let (ddx, ddy) = step(&r, i);
             store(x, i, len, wrap4(load(sx, i, len) + ddx, lx));
             store(y, i, len, wrap4(load(sy, i, len) + ddy, ly));
             store(dx, i, len, load(dx, i, len) + ddx);
@@ -1000,6 +993,8 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
 /// reads, whether every move it made was finite (and within the move's limit,
 /// if it has one), and the longest.
 struct Cut<'a, const W: usize, const R: usize> {
+    /// The first cell of the range.
+    first: usize,
     write: [&'a mut [f64]; W],
     read: [&'a [f64]; R],
     ok: bool,
@@ -1026,6 +1021,7 @@ fn cut<'a, const W: usize, const R: usize>(
             mine
         });
         let _ = parts.push(Cut {
+            first: r.start,
             write,
             read,
             ok: true,
