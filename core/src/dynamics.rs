@@ -456,7 +456,8 @@ impl Activity for Active {
 /// stops the run).
 ///
 /// Four cells at a time (`f64x4`, the polarity's sine and cosine by the vector
-/// class library's polynomial, within an ulp or two of `libm`); the last block is
+/// class library's polynomial, within an ulp or two of `libm`, in the crate's own
+/// `sin_cos`, which reads the quadrant without a conversion per lane); the last block is
 /// padded, so every cell goes through the same arithmetic whatever N is.
 ///
 /// Errors (and moves nothing) if a column's length differs from the cells'.
@@ -577,7 +578,7 @@ fn move_range<const CAPPED: bool>(
         let (mut vx, mut vy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
         // Compiled out for `Passive`, whose speed is the constant 0.
         if v0 != 0.0 {
-            let (s, c) = load(theta, i, len).sin_cos();
+            let (s, c) = crate::lanes::sin_cos(load(theta, i, len));
             vx += v04 * c;
             vy += v04 * s;
         }
@@ -839,7 +840,7 @@ pub fn heun_predict_on<P: Parallel, A: Activity>(
                 let len = (x.len() - i).min(4);
                 let (mut wx, mut wy) = (mu4 * load(fx, i, len), mu4 * load(fy, i, len));
                 if v0 != 0.0 {
-                    let (s, c) = load(theta, i, len).sin_cos();
+                    let (s, c) = crate::lanes::sin_cos(load(theta, i, len));
                     wx += v04 * c;
                     wy += v04 * s;
                 }
@@ -931,7 +932,7 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
         let mut vx = load(c[0], i, len) + mu4 * load(c[2], i, len);
         let mut vy = load(c[1], i, len) + mu4 * load(c[3], i, len);
         if v0 != 0.0 {
-            let (s, c) = load(c[4], i, len).sin_cos();
+            let (s, c) = crate::lanes::sin_cos(load(c[4], i, len));
             vx += v04 * c;
             vy += v04 * s;
         }

@@ -12,7 +12,78 @@
 
 use crate::periodic::shift;
 use core::ops::{Add, Mul, Neg, Sub};
-use wide::{f32x4, f32x8, f64x2, f64x4};
+use wide::{f32x4, f32x8, f64x2, f64x4, u64x4};
+
+/// Sine and cosine of four angles, with the bits of `wide`'s `f64x4::sin_cos`
+/// (the vector class library's reduction by `π/2` in three parts and Cephes'
+/// polynomials) for every `|x| < 2^50`; other lanes (and NaN) go through it.
+///
+/// On AVX2, which has no f64 → i64 conversion, `wide` converts the quadrant
+/// lane by lane; here its low two bits, all the signs and the swap need, are
+/// read from the mantissa of `y + 2^52` (exact for the integer `0 ≤ y < 2^52`).
+/// At N = 1024 that took the move stage from 8.5-9.2 to 7.0-7.4 ns per
+/// cell-step (docs/benchmarks.md, "The polarity's sine and cosine").
+// Cephes' coefficients as published: each rounds to the double `wide` uses.
+#[allow(clippy::excessive_precision)]
+#[inline(always)]
+pub(crate) fn sin_cos(x: f64x4) -> (f64x4, f64x4) {
+    let xa = x.abs();
+    if !xa.simd_lt(f64x4::splat(LARGE_ANGLE)).all() {
+        return x.sin_cos();
+    }
+    let s = |c: [f64; 6]| c.map(f64x4::splat);
+    let sin_c = s([
+        -1.666_666_666_666_663_072_95e-1,
+        8.333_333_333_322_118_588_78e-3,
+        -1.984_126_982_958_953_859_96e-4,
+        2.755_731_362_138_572_452_13e-6,
+        -2.505_074_776_285_780_728_66e-8,
+        1.589_623_015_765_465_680_60e-10,
+    ]);
+    let cos_c = s([
+        4.166_666_666_666_659_292_18e-2,
+        -1.388_888_888_887_305_641_16e-3,
+        2.480_158_728_885_170_453_48e-5,
+        -2.755_731_417_929_673_881_12e-7,
+        2.087_570_084_197_473_167_78e-9,
+        -1.135_853_652_138_768_173_00e-11,
+    ]);
+    // π/2 as the sum of three doubles, for a reduction exact to about 2^-100.
+    let [p1, p2, p3] = [
+        7.853_981_554_508_209_228_515_625e-1 * 2.0,
+        7.946_627_356_147_928_367_14e-9 * 2.0,
+        3.061_616_997_868_382_943_07e-17 * 2.0,
+    ]
+    .map(f64x4::splat);
+    let y = (xa * f64x4::splat(2.0 / core::f64::consts::PI)).round_ties_even();
+    let q = (y + f64x4::splat(TWO_52)).to_bits();
+    let r = y.mul_neg_add(p3, y.mul_neg_add(p2, y.mul_neg_add(p1, xa)));
+    let r2 = r * r;
+    // Degree 5 in r², in the grouping `wide` evaluates.
+    let poly = |c: [f64x4; 6]| {
+        let (z2, z4) = (r2 * r2, (r2 * r2) * (r2 * r2));
+        c[3].mul_add(r2, c[2]).mul_add(
+            z2,
+            c[5].mul_add(r2, c[4]).mul_add(z4, c[1].mul_add(r2, c[0])),
+        )
+    };
+    let sin_r = (r * r2).mul_add(poly(sin_c), r);
+    let one = f64x4::splat(1.0);
+    let cos_r = (r2 * r2).mul_add(poly(cos_c), r2.mul_neg_add(f64x4::splat(0.5), one));
+    let swap = f64x4::from_bits((q & u64x4::splat(1)).simd_eq(u64x4::splat(1)));
+    let sign = f64x4::splat(-0.0).to_bits();
+    let sin_sign = f64x4::from_bits(((q << 62) ^ x.to_bits()) & sign);
+    let cos_sign = f64x4::from_bits(((q + u64x4::splat(1)) & u64x4::splat(2)) << 62);
+    (
+        swap.select(cos_r, sin_r) ^ sin_sign,
+        swap.select(sin_r, cos_r) ^ cos_sign,
+    )
+}
+
+/// Where [`sin_cos`] hands its lanes to `wide`'s.
+const LARGE_ANGLE: f64 = (1u64 << 50) as f64;
+/// `2^52`: its sum with an integer below it holds the integer in its mantissa.
+const TWO_52: f64 = (1u64 << 52) as f64;
 
 /// A float or a vector of floats.
 pub trait Real:
@@ -463,5 +534,61 @@ impl<R: Real> V2<R> {
     #[inline(always)]
     pub fn scale(self, s: R) -> Self {
         Self::new(self.x * s, self.y * s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::hashed_u64;
+
+    /// The quadrant read from the mantissa gives `wide`'s bits wherever it is
+    /// used, and hands every other lane to `wide`.
+    #[test]
+    fn sin_cos_has_wides_bits() {
+        let mut k = 0;
+        let mut draw = || {
+            k += 1;
+            (hashed_u64(17, k) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let half_pi = core::f64::consts::FRAC_PI_2;
+        let mut angles = [0.0f64; 4];
+        for case in 0..400_000 {
+            for a in &mut angles {
+                let u = draw();
+                *a = match case % 8 {
+                    // Polarities: a random walk from [-π, π).
+                    0 => (u - 0.5) * 8.0 * core::f64::consts::PI,
+                    1 => (u - 0.5) * 2e3,
+                    // Every scale up to the hand-over and past it.
+                    2 => (u - 0.5) * 2f64.powf(draw() * 56.0 - 4.0),
+                    // Near the middle of a quadrant, where the quadrant's rounding
+                    // tips, and near its ends.
+                    3 => ((draw() * 1e4).floor() + 0.5) * half_pi * (1.0 + (u - 0.5) * 1e-15),
+                    4 => (draw() * 1e4).floor() * half_pi * (1.0 + (u - 0.5) * 1e-15),
+                    5 => (u - 0.5) * 1e-300,
+                    6 => (LARGE_ANGLE * (1.0 + (u - 0.5) * 1e-3)).copysign(draw() - 0.5),
+                    _ => [
+                        0.0,
+                        -0.0,
+                        f64::NAN,
+                        f64::INFINITY,
+                        f64::NEG_INFINITY,
+                        f64::MIN_POSITIVE,
+                    ][(u * 6.0) as usize],
+                };
+            }
+            let x = f64x4::new(angles);
+            let ((s, c), (ws, wc)) = (sin_cos(x), x.sin_cos());
+            let bits = |v: f64x4| v.to_array().map(f64::to_bits);
+            assert!(
+                bits(s) == bits(ws) && bits(c) == bits(wc),
+                "{angles:?}: {:?} {:?} against {:?} {:?}",
+                s.to_array(),
+                c.to_array(),
+                ws.to_array(),
+                wc.to_array()
+            );
+        }
     }
 }
