@@ -217,7 +217,7 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
             moduli,
             view,
             &sigma,
-            &shapes,
+            &mut shapes,
         )
         .unwrap();
         assert_eq!(fast, reference, "seed {seed}");
@@ -394,4 +394,93 @@ fn shape_index_is_dimensionless() {
             }
         }
     }
+}
+
+/// The f64 kernel gathering each corner's `α` and `β` from the pairs it writes
+/// after the shape cache's blocks, against the kernel reading the cells'
+/// columns (no room for them), bit for bit: moduli away from 1 (so `P0 = p0
+/// sqrt(A_0)` rounds), a shape index per cell, odd numbers of cells (a half
+/// last row), one part and split ones run in reverse, with and without the
+/// shape cache's stamp. The pairs written are checked too, so that the test
+/// knows the path it compares ran.
+#[test]
+fn the_cells_pairs_change_no_bit() {
+    use confluent_core::geometry::{ShapeRow, shape_rows};
+    use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
+    use confluent_core::{Precision, forces, geometry};
+    struct Reversed(usize);
+    impl Parallel for Reversed {
+        fn parts(&self) -> usize {
+            self.0
+        }
+        fn each<J: Send>(&self, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
+            jobs.iter_mut().rev().for_each(f);
+        }
+    }
+    for seed in 500..512 {
+        let n = [65, 67, 256, 1001][seed as usize % 4];
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
+        let mut reference = t.cells.clone();
+        forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
+        let rows = shape_rows(t.sigma.len());
+        let pairs_from = rows - n.div_ceil(2);
+        for (parts, measured) in [(1, true), (1, false), (2, true), (3, false), (5, true)] {
+            let mut cells = t.cells.clone();
+            let mut shapes = vec![ShapeRow::default(); rows];
+            let sizes = SplitSizes::for_cells(n);
+            let mut first = vec![0u32; sizes.first];
+            let mut deferred = vec![Deferred::default(); sizes.deferred];
+            let mut split = Split::new(&mut first, &mut deferred);
+            let (view, f64) = (&mut cells.view_mut(), Precision::F64);
+            let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
+            if measured {
+                // The shape cache filled (and stamped) as a step fills it.
+                geometry::measure_on(
+                    &Serial,
+                    &mut Split::none(),
+                    f64,
+                    mesh,
+                    bx,
+                    view,
+                    &mut sigma,
+                    &mut slack,
+                    &mut shapes,
+                )
+                .unwrap();
+            }
+            let (par, sigma) = (Reversed(parts), &sigma);
+            forces::forces_on(
+                &par,
+                &mut split,
+                f64,
+                mesh,
+                bx,
+                moduli,
+                view,
+                sigma,
+                &mut shapes,
+            )
+            .unwrap();
+            let case = format!("seed {seed}, N = {n}, {parts} parts, measured {measured}");
+            assert_eq!(cells, reference, "{case}");
+            let unit = moduli.preferred_area.sqrt();
+            for c in 0..n {
+                let row = shapes[pairs_from + c / 2];
+                let got = [row_lane(row, 2 * (c % 2)), row_lane(row, 2 * (c % 2) + 1)];
+                let alpha = 2.0 * moduli.area * (cells.area[c] - moduli.preferred_area);
+                let beta = 2.0 * moduli.perimeter * (cells.perimeter[c] - cells.p0[c] * unit);
+                assert_eq!(got, [alpha, beta], "{case}, cell {c}");
+            }
+        }
+    }
+}
+
+/// Lane `l` of a shape cache row, as f64.
+fn row_lane(row: confluent_core::geometry::ShapeRow, l: usize) -> f64 {
+    // A row is the bits of four f64 lanes, aligned as a vector: 32 bytes.
+    // SAFETY: `ShapeRow` is `repr(C)` over `[u64; 4]`, 32 bytes, any bits valid.
+    let bytes: [u8; 32] = unsafe { std::mem::transmute(row) };
+    f64::from_ne_bytes(bytes[8 * l..8 * l + 8].try_into().unwrap())
 }

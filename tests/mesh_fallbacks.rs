@@ -108,7 +108,15 @@ fn updated(p: &Points, moves: &[(f64, f64)], stack: usize) -> (Tissue, RepairRep
     );
     let (c, none) = (&mut t.cells.view_mut(), &mut Split::none());
     forces::forces_on(
-        serial, none, f64, &t.mesh, &t.bx, &t.moduli, c, &t.sigma, &shapes,
+        serial,
+        none,
+        f64,
+        &t.mesh,
+        &t.bx,
+        &t.moduli,
+        c,
+        &t.sigma,
+        &mut shapes,
     )
     .unwrap();
     (t, report)

@@ -171,7 +171,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                 &moduli,
                 &mut serial.view_mut(),
                 &sigma,
-                &[],
+                &mut [],
             )
             .unwrap();
             let split_sizes = SplitSizes::for_cells(n);
@@ -206,7 +206,7 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &moduli,
                         &mut cells.view_mut(),
                         &sig,
-                        &shapes,
+                        &mut shapes,
                     )
                     .unwrap();
                     if deferred == 16 {
@@ -312,7 +312,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             &moduli,
             &mut cells.view_mut(),
             &sigma,
-            &shapes,
+            &mut shapes,
         )
         .unwrap();
         assert_eq!(cells, serial, "round {round}");
@@ -420,7 +420,7 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &moduli,
                 c,
                 &sigma,
-                &[],
+                &mut [],
             )
             .unwrap();
             let c = &mut cells.view_mut();
@@ -434,7 +434,7 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &moduli,
                 c,
                 &sig,
-                &shapes,
+                &mut shapes,
             )
             .unwrap();
             assert_eq!(cells, serial, "{what}: forces");

@@ -23,8 +23,8 @@ use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
     AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
-    check_lanes, index_error, indices_below, load_shape_unchecked, prefetch, prefetch_corners,
-    prefetches,
+    check_lanes, excess_room, index_error, indices_below, load_shape_unchecked, prefetch,
+    prefetch_corners, prefetches,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -81,13 +81,14 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
 
 /// The forces of triangles `t0..t0 + R::N`, each corner's to `add(cell, fx, fy)`,
 /// from their shape in `rows` (the block's rows of the shape cache) or, if it is
-/// empty, measured afresh.
+/// empty, measured afresh, and their corners' `α` and `β` from `excess`
+/// ([`write_excess`]) or, if it is empty, from the cells' columns.
 ///
 /// # Safety
 ///
 /// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length,
 /// and every half-edge of `adj[t0..t0 + R::N]` below `3 sigma.len()`
-/// (`force_range` checks them).
+/// (`force_range` checks them); `excess` is empty or holds every cell.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn force_block<R: Lanes>(
@@ -102,6 +103,7 @@ unsafe fn force_block<R: Lanes>(
     perimeter: &[f64],
     sigma: &[[f64; 3]],
     rows: &[ShapeRow],
+    excess: &[ShapeRow],
     t0: usize,
     unit: f64,
     mut add: impl FnMut(u32, f64, f64),
@@ -142,11 +144,21 @@ unsafe fn force_block<R: Lanes>(
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = moduli.preferred_area;
     // `unit` is 1 in the study's units, where the product is exact: same bits as P0 = p0.
-    let alpha: [R; 3] =
-        core::array::from_fn(|k| two_ka * R::excess(|l| cell(area, l, k), |_| a0, 1.0));
-    let beta: [R; 3] = core::array::from_fn(|k| {
-        two_kp * R::excess(|l| cell(perimeter, l, k), |l| cell(p0, l, k), unit)
-    });
+    let (alpha, beta): ([R; 3], [R; 3]) = if excess.is_empty() {
+        (
+            core::array::from_fn(|k| two_ka * R::excess(|l| cell(area, l, k), |_| a0, 1.0)),
+            core::array::from_fn(|k| {
+                two_kp * R::excess(|l| cell(perimeter, l, k), |l| cell(p0, l, k), unit)
+            }),
+        )
+    } else {
+        // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
+        let at = excess.as_ptr().cast::<[f64; 2]>();
+        // SAFETY: every vertex is below the cells' length (the caller's promise),
+        // all of whose pairs `excess` holds.
+        let p: [(R, R); 3] = core::array::from_fn(|k| unsafe { R::pairs(|l| at.add(v(l, k))) });
+        (p.map(|q| q.0), p.map(|q| q.1))
+    };
     let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
     let (a, b) = (sh.a, sh.b);
     let edge = [a, b.sub(a), V2::new(-b.x, -b.y)];
@@ -201,7 +213,8 @@ unsafe fn force_block<R: Lanes>(
 /// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
 /// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
 /// forces either way, as with `rows`, the shape cache's blocks from the mesh's
-/// first (or empty: every shape measured afresh).
+/// first (or empty: every shape measured afresh), and `excess` every cell's
+/// `α` and `β` (or empty: gathered from the cells' columns).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn force_range<R: Lanes>(
@@ -211,7 +224,7 @@ fn force_range<R: Lanes>(
     moduli: &Moduli,
     cells: &CellsRef<'_>,
     sigma: &[[f64; 3]],
-    rows: &[ShapeRow],
+    (rows, excess): (&[ShapeRow], &[ShapeRow]),
     range: Range<usize>,
     far: bool,
     mut add: impl FnMut(u32, f64, f64),
@@ -260,8 +273,8 @@ fn force_range<R: Lanes>(
             };
             unsafe {
                 force_block::<R>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, block, t0, unit,
-                    &mut add,
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, block, excess, t0,
+                    unit, &mut add,
                 )
             };
         }
@@ -270,7 +283,8 @@ fn force_range<R: Lanes>(
         for t in full..end {
             unsafe {
                 force_block::<R::Scalar>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, none, t, unit, &mut add,
+                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, none, excess, t, unit,
+                    &mut add,
                 )
             };
         }
@@ -327,18 +341,20 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
-    shapes: &[ShapeRow],
+    shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, None)?;
-    let rows = cached::<R, T, C>(shapes, mesh, mesh.edits());
+    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let (head, excess) = excess_room::<R>(shapes, tri.len(), mesh.cells());
+    let rows = cached::<R, T, C>(head, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
-    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
     let n = view.x.len();
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     fx.fill(0.0);
     fy.fill(0.0);
+    write_excess(excess, 0, &view, moduli);
     // SAFETY (`add`): its cell is below x.len() (`force_range`), the length of the
     // columns it writes.
     force_range::<R>(
@@ -348,7 +364,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         moduli,
         &view,
         sigma,
-        rows,
+        (rows, excess),
         0..tri.len(),
         prefetches(tri.len()),
         move |c, x, y| unsafe {
@@ -356,6 +372,26 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             *fy.get_unchecked_mut(c as usize) += y;
         },
     )
+}
+
+/// Cells `first..` (two a row, `first` even) of `room`: their `α = 2 K_A (A -
+/// A_0)` and `β = 2 K_P (P - P0)` as the kernel's lanes compute them from the
+/// columns, the same bits, so that a triangle gathers one pair per corner, not
+/// three columns: about 1 ns off the step at N = 1024 (docs/benchmarks.md).
+fn write_excess(room: &mut [ShapeRow], first: usize, cells: &CellsRef<'_>, moduli: &Moduli) {
+    let (two_ka, two_kp) = (2.0 * moduli.area, 2.0 * moduli.perimeter);
+    let (a0, unit) = (moduli.preferred_area, moduli.perimeter_unit());
+    let n = cells.area.len().min(first + 2 * room.len());
+    let (area, perimeter, p0) = (
+        &cells.area[first..n],
+        &cells.perimeter[first..n],
+        &cells.p0[first..n],
+    );
+    for (c, ((&a, &p), &q)) in area.iter().zip(perimeter).zip(p0).enumerate() {
+        let row = &mut room[c / 2].0;
+        row[2 * (c % 2)] = (two_ka * (a - a0 * 1.0)).to_bits();
+        row[2 * (c % 2) + 1] = (two_kp * (p - q * unit)).to_bits();
+    }
 }
 
 /// The inputs of the force kernel, and the force columns apart.
@@ -400,7 +436,7 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
-    shapes: &[ShapeRow],
+    shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
     let records = (sigma, shapes);
     match precision {
@@ -420,20 +456,35 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    (sigma, shapes): (&[[f64; 3]], &[ShapeRow]),
+    (sigma, shapes): (&[[f64; 3]], &mut [ShapeRow]),
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
         return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
     }
     check(mesh, cells, sigma, None)?;
-    let rows = cached::<R, T, C>(shapes, mesh, mesh.edits());
+    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    let (head, excess) = excess_room::<R>(shapes, tri.len(), mesh.cells());
+    let rows = cached::<R, T, C>(head, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (first, deferred) = split.scratch(mesh)?;
-    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let (view, fx, fy) = split_forces(cells);
     fx.fill(0.0);
     fy.fill(0.0);
+    {
+        // The room's rows by part, each part's cells from twice its first row.
+        let mut parts = heapless::Vec::<(usize, &mut [ShapeRow]), { parallel::MAX_PARTS }>::new();
+        let mut rest = &mut *excess;
+        for r in parallel::ranges(rest.len(), par.parts(), 1) {
+            let (mine, tail) = core::mem::take(&mut rest).split_at_mut(r.len());
+            let _ = parts.push((2 * r.start, mine));
+            rest = tail;
+        }
+        par.each(&mut parts, |(first, room)| {
+            write_excess(room, *first, &view, moduli)
+        });
+    }
+    let excess = &*excess;
     let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
     let far = prefetches(tri.len());
@@ -453,7 +504,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 moduli,
                 &view,
                 sigma,
-                rows,
+                (rows, excess),
                 range,
                 far,
                 |c, x, y| unsafe { s.add(c, x, y) },
@@ -482,7 +533,7 @@ pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     cells: &mut CellsMut<'_>,
     sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
-    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma, &[])
+    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
 }
 
 /// Scalar reference versions of the force kernels.
@@ -497,7 +548,7 @@ pub mod reference {
         cells: &mut CellsMut<'_>,
         sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma, &[])
+        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
     }
 
     /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
@@ -509,7 +560,7 @@ pub mod reference {
         cells: &mut CellsMut<'_>,
         sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma, &[])
+        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
     }
 }
 
@@ -562,8 +613,30 @@ mod tests {
                 };
                 let (r, m) = (range.clone(), &moduli);
                 let done = match lanes {
-                    4 => force_range::<f64x4>(&tri, &adj, &bx, m, &cells, &sigma, &[], r, far, add),
-                    _ => force_range::<f32x8>(&tri, &adj, &bx, m, &cells, &sigma, &[], r, far, add),
+                    4 => force_range::<f64x4>(
+                        &tri,
+                        &adj,
+                        &bx,
+                        m,
+                        &cells,
+                        &sigma,
+                        (&[], &[]),
+                        r,
+                        far,
+                        add,
+                    ),
+                    _ => force_range::<f32x8>(
+                        &tri,
+                        &adj,
+                        &bx,
+                        m,
+                        &cells,
+                        &sigma,
+                        (&[], &[]),
+                        r,
+                        far,
+                        add,
+                    ),
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());

@@ -42,6 +42,10 @@
 //! measure clears the stamp before anything else, even one that then fails; in
 //! debug builds the force kernel checks every block it reads back against a
 //! fresh measure.
+//!
+//! After the blocks, the same rows hold the cells' `α` and `β` for the f64
+//! force kernel ([`crate::forces`]), two cells a row: scratch it writes
+//! before it reads, whatever the stamp.
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -84,14 +88,40 @@ pub enum Precision {
 pub(crate) const SHAPE_ROWS: usize = 11;
 
 /// The length of a shape cache for a mesh of `triangles` at either precision
-/// (see the module notes): a stamp, then 11 rows per block of four.
+/// (see the module notes): a stamp, 11 rows per block of four, then one row
+/// for every two cells' `α` and `β` (a periodic mesh has half as many cells
+/// as triangles).
 ///
 /// ```
 /// use confluent_core::geometry::shape_rows;
-/// assert_eq!(shape_rows(2048), 1 + 11 * 512);
+/// assert_eq!(shape_rows(2048), 1 + 11 * 512 + 512);
 /// ```
 pub const fn shape_rows(triangles: usize) -> usize {
+    blocks_end(triangles) + triangles.div_ceil(4)
+}
+
+/// Where the shape cache's blocks end at f64's four lanes (f32's eight end
+/// before): the first row of the cells' `α` and `β`.
+const fn blocks_end(triangles: usize) -> usize {
     1 + SHAPE_ROWS * (triangles / 4)
+}
+
+/// `shapes` cut where its blocks end: the shape cache, then the rows for
+/// `cells` cells' `α` and `β` ([`crate::forces`]), empty if it has no room
+/// for all of them or the lanes are not f64 (f32 lanes round each term their
+/// own way).
+pub(crate) fn excess_room<R: Lanes>(
+    shapes: &mut [ShapeRow],
+    triangles: usize,
+    cells: usize,
+) -> (&[ShapeRow], &mut [ShapeRow]) {
+    let (head, rest) = shapes.split_at_mut(blocks_end(triangles).min(shapes.len()));
+    let rows = cells.div_ceil(2);
+    let room = match rest.get_mut(..rows) {
+        Some(room) if R::ROUNDING == 0.0 => room,
+        _ => &mut [],
+    };
+    (head, room)
 }
 
 /// Ranges of triangles a split kernel's parts start at: a multiple of every

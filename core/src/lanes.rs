@@ -308,6 +308,20 @@ pub(crate) trait Lanes: Real {
     /// The lanes as f64, indexed by lane.
     type Wide: Copy + core::ops::Index<usize, Output = f64>;
     fn gather(f: impl Fn(usize) -> f64) -> Self;
+    /// Two columns at once from pairs, lane `l`'s at `at(l)`: for f64x4 four
+    /// 16-byte loads and two shuffles, not eight loads and their inserts.
+    ///
+    /// # Safety
+    ///
+    /// Every `at(l)`, `l < N`, is valid for reads.
+    #[inline(always)]
+    unsafe fn pairs(at: impl Fn(usize) -> *const [f64; 2]) -> (Self, Self) {
+        // SAFETY: the caller's promise.
+        (
+            Self::gather(|l| unsafe { (*at(l))[0] }),
+            Self::gather(|l| unsafe { (*at(l))[1] }),
+        )
+    }
     /// Every lane as f64, at once (for f32, two vector conversions rather than
     /// one per lane).
     fn widen(self) -> Self::Wide;
@@ -383,6 +397,41 @@ impl Lanes for f64x4 {
     #[inline(always)]
     fn gather(f: impl Fn(usize) -> f64) -> Self {
         f64x4::new([f(0), f(1), f(2), f(3)])
+    }
+    #[inline(always)]
+    unsafe fn pairs(at: impl Fn(usize) -> *const [f64; 2]) -> (Self, Self) {
+        // Lanes 0 and 2's pairs in one vector, 1 and 3's in another: unpacking
+        // their halves then gives the lanes in order. (Built from arrays, the
+        // compiler loaded each value on its own.)
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+        {
+            use core::arch::x86_64::{
+                __m256d, _mm_loadu_pd, _mm256_set_m128d, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+            };
+            // SAFETY: the caller's promise; the intrinsics' target feature, AVX,
+            // is enabled (cfg above); an f64x4 is an __m256d.
+            unsafe {
+                let half = |l: usize| _mm_loadu_pd(at(l).cast::<f64>());
+                let (even, odd) = (
+                    _mm256_set_m128d(half(2), half(0)),
+                    _mm256_set_m128d(half(3), half(1)),
+                );
+                let lanes = |v: __m256d| core::mem::transmute::<__m256d, f64x4>(v);
+                (
+                    lanes(_mm256_unpacklo_pd(even, odd)),
+                    lanes(_mm256_unpackhi_pd(even, odd)),
+                )
+            }
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
+        {
+            // SAFETY: the caller's promise.
+            let p: [[f64; 2]; 4] = core::array::from_fn(|l| unsafe { *at(l) });
+            (
+                f64x4::new([p[0][0], p[1][0], p[2][0], p[3][0]]),
+                f64x4::new([p[0][1], p[1][1], p[2][1], p[3][1]]),
+            )
+        }
     }
     #[inline(always)]
     fn widen(self) -> [f64; 4] {

@@ -93,7 +93,7 @@ impl StepSizes {
 }
 
 /// The most cells [`StepSizes`] gives a shape cache for: above, its rows (88
-/// bytes per triangle) no longer stay in the caches between the geometry and
+/// bytes per triangle, and 16 per cell for the cells' `α` and `β`) no longer stay in the caches between the geometry and
 /// the forces, and writing and reading them cost more than they save
 /// (docs/benchmarks.md).
 pub const SHAPE_CACHE_CELLS: usize = 1 << 16;
@@ -115,8 +115,9 @@ pub struct Workspace<'a> {
     pub stack: &'a mut [u32],
     /// The shape cache ([`crate::geometry`]), `StepSizes::shapes` long: the
     /// geometry keeps each triangle's shape there for the forces, which then do
-    /// not measure it again. Any length works (the same bits): too short, or
-    /// `&mut []`, and the forces measure every shape afresh.
+    /// not measure it again, and the forces their cells' `α` and `β` after it.
+    /// Any length works (the same bits): too short, or `&mut []`, and the
+    /// forces measure every shape afresh (and read the cells' columns).
     pub shapes: &'a mut [geometry::ShapeRow],
     /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
     /// step ignores it (pass `&mut []`).
@@ -423,7 +424,7 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         let mut report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
         let (split, moduli) = (&mut ws.split, &self.moduli);
         let before = split.fallbacks();
-        let (sigma, shapes) = (&*ws.sigma, &*ws.shapes);
+        let (sigma, shapes) = (&*ws.sigma, &mut *ws.shapes);
         forces::forces_on(
             par, split, precision, mesh, bx, moduli, cells, sigma, shapes,
         )?;

@@ -258,7 +258,7 @@ impl Tissue {
     pub fn forces_with(&mut self, precision: Precision) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
         let (mesh, bx, moduli) = (&self.mesh, &self.bx, &self.moduli);
-        let (sigma, shapes) = (&self.sigma, &self.shapes);
+        let (sigma, shapes) = (&self.sigma, &mut self.shapes);
         match &self.pool {
             Some(p) => {
                 let split = &mut Split::new(&mut self.first, &mut self.deferred);
