@@ -401,8 +401,8 @@ fn shape_index_is_dimensionless() {
 /// columns (no room for them), bit for bit: moduli away from 1 (so `P0 = p0
 /// sqrt(A_0)` rounds), a shape index per cell, odd numbers of cells (a half
 /// last row), one part and split ones run in reverse, with and without the
-/// shape cache's stamp. The pairs written are checked too, so that the test
-/// knows the path it compares ran.
+/// shape cache's stamp. The pairs written (and the measure's positions in
+/// pairs) are checked too, so that the test knows the path it compares ran.
 #[test]
 fn the_cells_pairs_change_no_bit() {
     use confluent_core::geometry::{ShapeRow, shape_rows};
@@ -425,7 +425,9 @@ fn the_cells_pairs_change_no_bit() {
         let mut reference = t.cells.clone();
         forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
         let rows = shape_rows(t.sigma.len());
-        let pairs_from = rows - n.div_ceil(2);
+        // After the blocks: the cells' α and β, then their positions.
+        let excess_from = rows - 2 * t.sigma.len().div_ceil(4);
+        let positions_from = rows - t.sigma.len().div_ceil(4);
         for (parts, measured) in [(1, true), (1, false), (2, true), (3, false), (5, true)] {
             let mut cells = t.cells.clone();
             let mut shapes = vec![ShapeRow::default(); rows];
@@ -466,12 +468,18 @@ fn the_cells_pairs_change_no_bit() {
             let case = format!("seed {seed}, N = {n}, {parts} parts, measured {measured}");
             assert_eq!(cells, reference, "{case}");
             let unit = moduli.preferred_area.sqrt();
+            let pair = |from: usize, c: usize| {
+                let row = shapes[from + c / 2];
+                [row_lane(row, 2 * (c % 2)), row_lane(row, 2 * (c % 2) + 1)]
+            };
             for c in 0..n {
-                let row = shapes[pairs_from + c / 2];
-                let got = [row_lane(row, 2 * (c % 2)), row_lane(row, 2 * (c % 2) + 1)];
                 let alpha = 2.0 * moduli.area * (cells.area[c] - moduli.preferred_area);
                 let beta = 2.0 * moduli.perimeter * (cells.perimeter[c] - cells.p0[c] * unit);
-                assert_eq!(got, [alpha, beta], "{case}, cell {c}");
+                assert_eq!(pair(excess_from, c), [alpha, beta], "{case}, cell {c}");
+                if measured {
+                    let xy = [cells.x[c], cells.y[c]];
+                    assert_eq!(pair(positions_from, c), xy, "{case}, cell {c}'s position");
+                }
             }
         }
     }

@@ -22,13 +22,13 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
-    check_lanes, excess_room, index_error, indices_below, load_shape_unchecked, prefetch,
-    prefetch_corners, prefetches,
+    AHEAD, CHUNK, PART_ALIGN, Pairs, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
+    check_lanes, index_error, indices_below, load_shape_unchecked, pair_room, prefetch,
+    prefetch_corners, prefetches, write_pairs,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
-use crate::parallel::{self, Column, Parallel, Scatter, Split};
+use crate::parallel::{self, Column, Parallel, Scatter, Serial, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
 use wide::{f32x8, f64x4};
@@ -354,7 +354,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     fx.fill(0.0);
     fy.fill(0.0);
-    write_excess(excess, 0, &view, moduli);
+    write_excess(&Serial, excess, &view, moduli);
     // SAFETY (`add`): its cell is below x.len() (`force_range`), the length of the
     // columns it writes.
     force_range::<R>(
@@ -374,24 +374,33 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     )
 }
 
-/// Cells `first..` (two a row, `first` even) of `room`: their `α = 2 K_A (A -
-/// A_0)` and `β = 2 K_P (P - P0)` as the kernel's lanes compute them from the
-/// columns, the same bits, so that a triangle gathers one pair per corner, not
-/// three columns: about 1 ns off the step at N = 1024 (docs/benchmarks.md).
-fn write_excess(room: &mut [ShapeRow], first: usize, cells: &CellsRef<'_>, moduli: &Moduli) {
+/// The room for the cells' `α` and `β` ([`Pairs::Excess`]) after the shape
+/// cache's blocks, and the rows before it; no room for f32 lanes, which round
+/// each term their own way.
+fn excess_room<R: Lanes>(
+    shapes: &mut [ShapeRow],
+    triangles: usize,
+    cells: usize,
+) -> (&[ShapeRow], &mut [ShapeRow]) {
+    let (head, room) = pair_room(shapes, triangles, cells, Pairs::Excess);
+    (head, if R::ROUNDING == 0.0 { room } else { &mut [] })
+}
+
+/// Every cell's `α = 2 K_A (A - A_0)` and `β = 2 K_P (P - P0)` to `room`, as
+/// the kernel's lanes compute them from the columns, the same bits, so that a
+/// triangle gathers one pair per corner, not three columns: 1.5 ns off the
+/// force stage at N = 1024 (docs/benchmarks.md).
+fn write_excess<P: Parallel>(
+    par: &P,
+    room: &mut [ShapeRow],
+    cells: &CellsRef<'_>,
+    moduli: &Moduli,
+) {
     let (two_ka, two_kp) = (2.0 * moduli.area, 2.0 * moduli.perimeter);
     let (a0, unit) = (moduli.preferred_area, moduli.perimeter_unit());
-    let n = cells.area.len().min(first + 2 * room.len());
-    let (area, perimeter, p0) = (
-        &cells.area[first..n],
-        &cells.perimeter[first..n],
-        &cells.p0[first..n],
-    );
-    for (c, ((&a, &p), &q)) in area.iter().zip(perimeter).zip(p0).enumerate() {
-        let row = &mut room[c / 2].0;
-        row[2 * (c % 2)] = (two_ka * (a - a0 * 1.0)).to_bits();
-        row[2 * (c % 2) + 1] = (two_kp * (p - q * unit)).to_bits();
-    }
+    let cols = [cells.area, cells.perimeter, cells.p0];
+    let pair = |a: f64, p: f64, q: f64| [two_ka * (a - a0 * 1.0), two_kp * (p - q * unit)];
+    write_pairs(par, room, cols, pair);
 }
 
 /// The inputs of the force kernel, and the force columns apart.
@@ -471,19 +480,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (view, fx, fy) = split_forces(cells);
     fx.fill(0.0);
     fy.fill(0.0);
-    {
-        // The room's rows by part, each part's cells from twice its first row.
-        let mut parts = heapless::Vec::<(usize, &mut [ShapeRow]), { parallel::MAX_PARTS }>::new();
-        let mut rest = &mut *excess;
-        for r in parallel::ranges(rest.len(), par.parts(), 1) {
-            let (mine, tail) = core::mem::take(&mut rest).split_at_mut(r.len());
-            let _ = parts.push((2 * r.start, mine));
-            rest = tail;
-        }
-        par.each(&mut parts, |(first, room)| {
-            write_excess(room, *first, &view, moduli)
-        });
-    }
+    write_excess(par, excess, &view, moduli);
     let excess = &*excess;
     let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());

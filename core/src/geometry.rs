@@ -43,9 +43,12 @@
 //! debug builds the force kernel checks every block it reads back against a
 //! fresh measure.
 //!
-//! After the blocks, the same rows hold the cells' `α` and `β` for the f64
-//! force kernel ([`crate::forces`]), two cells a row: scratch it writes
-//! before it reads, whatever the stamp.
+//! After the blocks, the same rows hold two scratch columns of pairs, two
+//! cells a row, each written by the kernel that reads it, before it reads,
+//! whatever the stamp: the cells' `α` and `β` for the f64 force kernel
+//! ([`crate::forces`]), and their positions `(x, y)` for the measure. A
+//! triangle then gathers one pair per corner and lane, not two or three
+//! columns (docs/benchmarks.md, "The cells' α and β, and their positions, in pairs").
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -58,7 +61,7 @@ use crate::error::MeshError;
 pub use crate::lanes::ShapeRow;
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
-use crate::parallel::{self, Column, Parallel, Scatter, Split};
+use crate::parallel::{self, Column, Parallel, Scatter, Serial, Split};
 use crate::periodic::PeriodicBox;
 use core::ops::Range;
 use wide::{f32x8, f64x4};
@@ -88,16 +91,16 @@ pub enum Precision {
 pub(crate) const SHAPE_ROWS: usize = 11;
 
 /// The length of a shape cache for a mesh of `triangles` at either precision
-/// (see the module notes): a stamp, 11 rows per block of four, then one row
-/// for every two cells' `α` and `β` (a periodic mesh has half as many cells
-/// as triangles).
+/// (see the module notes): a stamp, 11 rows per block of four, then two
+/// columns of pairs, the cells' `α` and `β` and their positions, a row per two
+/// cells (a periodic mesh has half as many cells as triangles).
 ///
 /// ```
 /// use confluent_core::geometry::shape_rows;
-/// assert_eq!(shape_rows(2048), 1 + 11 * 512 + 512);
+/// assert_eq!(shape_rows(2048), 1 + 11 * 512 + 2 * 512);
 /// ```
 pub const fn shape_rows(triangles: usize) -> usize {
-    blocks_end(triangles) + triangles.div_ceil(4)
+    blocks_end(triangles) + 2 * triangles.div_ceil(4)
 }
 
 /// Where the shape cache's blocks end at f64's four lanes (f32's eight end
@@ -106,22 +109,73 @@ const fn blocks_end(triangles: usize) -> usize {
     1 + SHAPE_ROWS * (triangles / 4)
 }
 
-/// `shapes` cut where its blocks end: the shape cache, then the rows for
-/// `cells` cells' `α` and `β` ([`crate::forces`]), empty if it has no room
-/// for all of them or the lanes are not f64 (f32 lanes round each term their
-/// own way).
-pub(crate) fn excess_room<R: Lanes>(
+/// The scratch columns of pairs after the shape cache's blocks (module notes).
+#[derive(Clone, Copy)]
+pub(crate) enum Pairs {
+    /// The cells' `α` and `β`, for the force kernel.
+    Excess,
+    /// The cells' positions, for the measure.
+    Positions,
+}
+
+/// `shapes` cut before the column `which`: the rows before it (the stamp and
+/// the blocks among them), and the column's rows for `cells` cells, empty if
+/// `shapes` has no room for all of them.
+pub(crate) fn pair_room(
     shapes: &mut [ShapeRow],
     triangles: usize,
     cells: usize,
-) -> (&[ShapeRow], &mut [ShapeRow]) {
-    let (head, rest) = shapes.split_at_mut(blocks_end(triangles).min(shapes.len()));
+    which: Pairs,
+) -> (&mut [ShapeRow], &mut [ShapeRow]) {
+    let start = blocks_end(triangles) + which as usize * triangles.div_ceil(4);
+    let (head, rest) = shapes.split_at_mut(start.min(shapes.len()));
     let rows = cells.div_ceil(2);
+    let fits = cells <= 2 * triangles.div_ceil(4);
     let room = match rest.get_mut(..rows) {
-        Some(room) if R::ROUNDING == 0.0 => room,
+        Some(room) if fits => room,
         _ => &mut [],
     };
     (head, room)
+}
+
+/// Writes `pair(a, b, c)` of every cell's values in the columns `cols` to
+/// `room` (two cells a row, as many as the columns' common length), split into
+/// `par.parts()` ranges of rows run at once.
+pub(crate) fn write_pairs<P: Parallel>(
+    par: &P,
+    room: &mut [ShapeRow],
+    cols: [&[f64]; 3],
+    pair: impl Fn(f64, f64, f64) -> [f64; 2] + Sync,
+) {
+    let cells = cols.iter().map(|c| c.len()).min().unwrap_or(0);
+    // Whole rows in one loop the compiler can unroll; then a last half row.
+    let write = |rows: &mut [ShapeRow], first: usize| {
+        let end = cells.min(first + 2 * rows.len());
+        let [a, b, c] = cols.map(|col| &col[first..end]);
+        let two = |k: usize| {
+            let ([a0, b0], [a1, b1]) = (pair(a[k], b[k], c[k]), pair(a[k + 1], b[k + 1], c[k + 1]));
+            [a0, b0, a1, b1].map(f64::to_bits)
+        };
+        let whole = (end - first) / 2;
+        for (r, row) in rows[..whole].iter_mut().enumerate() {
+            row.0 = two(2 * r);
+        }
+        if (end - first) % 2 == 1 {
+            let [a0, b0] = pair(a[end - first - 1], b[end - first - 1], c[end - first - 1]);
+            rows[whole].0[..2].copy_from_slice(&[a0.to_bits(), b0.to_bits()]);
+        }
+    };
+    if par.parts() <= 1 {
+        return write(room, 0);
+    }
+    let mut parts = heapless::Vec::<(usize, &mut [ShapeRow]), { parallel::MAX_PARTS }>::new();
+    let mut rest = room;
+    for r in parallel::ranges(rest.len(), par.parts(), 1) {
+        let (mine, tail) = core::mem::take(&mut rest).split_at_mut(r.len());
+        let _ = parts.push((2 * r.start, mine));
+        rest = tail;
+    }
+    par.each(&mut parts, |(first, rows)| write(rows, *first));
 }
 
 /// Ranges of triangles a split kernel's parts start at: a multiple of every
@@ -407,6 +461,32 @@ pub(crate) unsafe fn load_shape_unchecked<R: Lanes>(
     shape(V2::new(dx(1), dy(1)), V2::new(dx(2), dy(2)))
 }
 
+/// [`load_shape_unchecked`] from the cells' positions in pairs ([`Pairs::Positions`]):
+/// the same values, the same bits.
+///
+/// # Safety
+///
+/// Every vertex of `tri[..R::N]` is below `2 xy.len()`.
+#[inline(always)]
+unsafe fn load_shape_paired<R: Lanes>(
+    tri: &[[u32; 3]],
+    bx: &PeriodicBox,
+    xy: &[ShapeRow],
+) -> Shape<R> {
+    let tri = &tri[..R::N];
+    let (l, half) = ([bx.lx(), bx.ly()], [0.5 * bx.lx(), 0.5 * bx.ly()]);
+    // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
+    let at = |l: usize, k: usize| {
+        xy.as_ptr()
+            .cast::<[f64; 2]>()
+            .wrapping_add(tri[l][k] as usize)
+    };
+    // SAFETY: the caller's promise.
+    let d = |k: usize| unsafe { R::differences(|i| at(i, k), |i| at(i, 0), l, half) };
+    let ((ax, ay), (bx, by)) = (d(1), d(2));
+    shape(V2::new(ax, ay), V2::new(bx, by))
+}
+
 /// Column `c` at corner `k` of triangle `l`, unchecked (a function, not a
 /// closure: the refresh then inlines it).
 ///
@@ -463,7 +543,8 @@ pub(crate) fn index_error(
     }
 }
 
-/// Measures triangles `t0..t0 + R::N`, writing their records to `sigma[t - base]`
+/// Measures triangles `t0..t0 + R::N` from the positions `x`, `y` or, if it is
+/// not empty, `xy` (every cell's, in pairs), writing their records to `sigma[t - base]`
 /// and `slack[t - base]` and, if `rows` is not empty, their shape to the block
 /// `(t0 - base) / R::N` of `rows`, handing each corner's perimeter and area terms to
 /// `add(cell, dp, da)`, in ascending triangle order, and each triangle with a σ
@@ -471,14 +552,14 @@ pub(crate) fn index_error(
 ///
 /// # Safety
 ///
-/// Every vertex of `tri[t0..t0 + R::N]` is below `x.len()` and `y.len()`.
+/// Every vertex of `tri[t0..t0 + R::N]` is below `x.len()` and `y.len()`, and
+/// `xy` is empty or holds every cell.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn measure_block<R: Lanes>(
     tri: &[[u32; 3]],
     bx: &PeriodicBox,
-    x: &[f64],
-    y: &[f64],
+    (x, y, xy): (&[f64], &[f64], &[ShapeRow]),
     t0: usize,
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
@@ -492,7 +573,13 @@ unsafe fn measure_block<R: Lanes>(
     let block = t0 - base..t0 - base + R::N;
     let (sigma, slack) = (&mut sigma[block.clone()], &mut slack[block]);
     // SAFETY: the caller's promise.
-    let shape = unsafe { load_shape_unchecked::<R>(tri, bx, x, y) };
+    let shape = unsafe {
+        if xy.is_empty() {
+            load_shape_unchecked::<R>(tri, bx, x, y)
+        } else {
+            load_shape_paired::<R>(tri, bx, xy)
+        }
+    };
     if !rows.is_empty() {
         cache_shape(&shape, &mut rows[(t0 - base) / R::N * SHAPE_ROWS..], 0);
     }
@@ -579,13 +666,14 @@ pub(crate) fn prefetch_corners<const K: usize>(
 /// ([`prefetch_corners`]); the same results either way. (Pointers, unlike the
 /// force kernel's flag: `add` holds these columns.)
 /// `rows`: the range's blocks of the shape cache, from its first, or empty.
+/// `xy`: every cell's position in pairs ([`Pairs::Positions`]), or empty (then
+/// the blocks read `x` and `y`; a room too short for every cell is not read).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
     tri: &[[u32; 3]],
     bx: &PeriodicBox,
-    x: &[f64],
-    y: &[f64],
+    (x, y, xy): (&[f64], &[f64], &[ShapeRow]),
     range: Range<usize>,
     sums: Option<[*const f64; 2]>,
     sigma: &mut [[f64; 3]],
@@ -597,6 +685,7 @@ fn measure_range<R: Lanes>(
     // One length for both columns (see `forces::force_range`).
     let n = x.len();
     let y = &y[..n];
+    let xy = if 2 * xy.len() >= n { xy } else { &[] };
     let base = range.start;
     for start in (base..range.end).step_by(CHUNK) {
         let end = (start + CHUNK).min(range.end);
@@ -614,8 +703,7 @@ fn measure_range<R: Lanes>(
                 measure_block::<R>(
                     tri,
                     bx,
-                    x,
-                    y,
+                    (x, y, xy),
                     t0,
                     sigma,
                     slack,
@@ -629,7 +717,8 @@ fn measure_range<R: Lanes>(
         // The tail is in no block: the force kernel measures it afresh.
         for t in full..end {
             let (a, s, none) = (&mut add, &mut suspect, &mut []);
-            unsafe { measure_block::<R::Scalar>(tri, bx, x, y, t, sigma, slack, none, base, a, s) };
+            let pos = (x, y, xy);
+            unsafe { measure_block::<R::Scalar>(tri, bx, pos, t, sigma, slack, none, base, a, s) };
         }
     }
     Ok(())
@@ -672,14 +761,15 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (area, perimeter) = (&mut area[..x.len()], &mut perimeter[..x.len()]);
     area.fill(0.0);
     perimeter.fill(0.0);
+    let (shapes, xy) = pair_room(shapes, tri.len(), x.len(), Pairs::Positions);
+    write_pairs(&Serial, xy, [x, y, y], |x, y, _| [x, y]);
     let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
     measure_range::<R>(
         tri,
         bx,
-        x,
-        y,
+        (x, y, xy),
         0..tri.len(),
         sums,
         sigma,
@@ -829,10 +919,13 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (x, y) = (&**x, &**y);
     area.fill(0.0);
     perimeter.fill(0.0);
+    let (head, xy) = pair_room(shapes, tri.len(), x.len(), Pairs::Positions);
+    write_pairs(par, xy, [x, y, y], |x, y, _| [x, y]);
+    let xy = &*xy;
     let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let share = list.len() / ranges.len();
     let (mut rest, mut rest_slack, mut rest_list) = (&mut *sigma, &mut *slack, &mut *list);
-    let mut rest_rows = cache_begin::<R>(shapes, tri.len());
+    let mut rest_rows = cache_begin::<R>(head, tri.len());
     let cache = !rest_rows.is_empty();
     let mut jobs = parallel::parts(&ranges, deferred, |r| {
         let (mine, more) = core::mem::take(&mut rest).split_at_mut(r.len());
@@ -865,10 +958,10 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let add = |v, dp, da| unsafe { s.add(v, dp, da) };
             // Without room for a list, the kernel skips the suspects' test.
             let checked = if share == 0 {
-                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, rows, add, |_| {})
+                measure_range::<R>(tri, bx, (x, y, xy), range, sums, sig, sl, rows, add, |_| {})
             } else {
                 let push = |t| sink.push(t);
-                measure_range::<R>(tri, bx, x, y, range, sums, sig, sl, rows, add, push)
+                measure_range::<R>(tri, bx, (x, y, xy), range, sums, sig, sl, rows, add, push)
             };
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
         });
@@ -1055,7 +1148,11 @@ pub(crate) mod tests {
             for t in (0..T).filter(|t| !range.contains(t)) {
                 tri[t] = [u32::MAX; 3];
             }
-            let run = |lanes: usize, far: bool| {
+            // The positions in pairs, as a measure writes them.
+            let mut xy = [ShapeRow::default(); C / 2];
+            write_pairs(&Serial, &mut xy, [&x[..], &y[..], &y[..]], |x, y, _| [x, y]);
+            let run = |lanes: usize, far: bool, paired: bool| {
+                let pos = (&x[..], &y[..], if paired { &xy[..] } else { &[] });
                 let mut terms = [(0u32, 0u64, 0u64); 3 * T];
                 let (mut sigma, mut slack) = ([[0.0; 3]; T], [0.0; T]);
                 let (mut k, mut suspects, mut listed) = (0, [0usize; T], 0);
@@ -1071,12 +1168,12 @@ pub(crate) mod tests {
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let rows: &mut [ShapeRow] = &mut [];
                 let done = match lanes {
-                    4 => measure_range::<f64x4>(
-                        &tri, &bx, &x, &y, r, sums, sig, sl, rows, add, suspect,
-                    ),
-                    _ => measure_range::<f32x8>(
-                        &tri, &bx, &x, &y, r, sums, sig, sl, rows, add, suspect,
-                    ),
+                    4 => {
+                        measure_range::<f64x4>(&tri, &bx, pos, r, sums, sig, sl, rows, add, suspect)
+                    }
+                    _ => {
+                        measure_range::<f32x8>(&tri, &bx, pos, r, sums, sig, sl, rows, add, suspect)
+                    }
                 };
                 assert_eq!(done, Ok(()));
                 assert_eq!(k, 3 * range.len());
@@ -1092,9 +1189,14 @@ pub(crate) mod tests {
                 (terms, bits, slack.map(f64::to_bits))
             };
             for lanes in [4, 8] {
+                let columns = run(lanes, false, false);
                 assert!(
-                    run(lanes, false) == run(lanes, true),
+                    columns == run(lanes, true, false),
                     "{lanes} lanes, {range:?}"
+                );
+                assert!(
+                    columns == run(lanes, false, true),
+                    "{lanes} lanes, {range:?}: the positions in pairs"
                 );
             }
         }
@@ -1128,8 +1230,7 @@ pub(crate) mod tests {
         let r = measure_range::<f64>(
             &tri,
             &bx,
-            &x[..3],
-            &y[..3],
+            (&x[..3], &y[..3], &[]),
             0..3,
             None,
             &mut sigma,
@@ -1144,7 +1245,18 @@ pub(crate) mod tests {
         );
         let (sig, sl) = (&mut sigma, &mut slack);
         let add = |_, _, _| calls += 1;
-        let r = measure_range::<f64>(&tri, &bx, &x, &y, 0..3, None, sig, sl, &mut [], add, |_| {});
+        let r = measure_range::<f64>(
+            &tri,
+            &bx,
+            (&x, &y, &[]),
+            0..3,
+            None,
+            sig,
+            sl,
+            &mut [],
+            add,
+            |_| {},
+        );
         assert_eq!((r, calls), (Ok(()), 9));
     }
 

@@ -333,6 +333,26 @@ pub(crate) trait Lanes: Real {
         l: f64,
         half: f64,
     ) -> Self;
+    /// [`Lanes::difference`] of both coordinates, from pairs `(x, y)`: `l` and
+    /// `half` the box's sides and half-sides.
+    ///
+    /// # Safety
+    ///
+    /// Every `to(l)` and `from(l)`, `l < N`, is valid for reads.
+    #[inline(always)]
+    unsafe fn differences(
+        to: impl Fn(usize) -> *const [f64; 2],
+        from: impl Fn(usize) -> *const [f64; 2],
+        l: [f64; 2],
+        half: [f64; 2],
+    ) -> (Self, Self) {
+        // SAFETY: the caller's promise.
+        let c = |p: *const [f64; 2], k: usize| unsafe { (*p)[k] };
+        (
+            Self::difference(|i| c(to(i), 0), |i| c(from(i), 0), l[0], half[0]),
+            Self::difference(|i| c(to(i), 1), |i| c(from(i), 1), l[1], half[1]),
+        )
+    }
     /// `value - base * unit` per lane in f64, then rounded to the lanes'
     /// precision: a small excess (a relaxed cell's `A - A_0`) keeps f64's digits.
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self;
@@ -445,6 +465,20 @@ impl Lanes for f64x4 {
         half: f64,
     ) -> Self {
         min_image4(Self::gather(to) - Self::gather(from), l, half)
+    }
+    #[inline(always)]
+    unsafe fn differences(
+        to: impl Fn(usize) -> *const [f64; 2],
+        from: impl Fn(usize) -> *const [f64; 2],
+        l: [f64; 2],
+        half: [f64; 2],
+    ) -> (Self, Self) {
+        // SAFETY: the caller's promise.
+        let ((tx, ty), (fx, fy)) = unsafe { (Self::pairs(to), Self::pairs(from)) };
+        (
+            min_image4(tx - fx, l[0], half[0]),
+            min_image4(ty - fy, l[1], half[1]),
+        )
     }
     #[inline(always)]
     fn excess(value: impl Fn(usize) -> f64, base: impl Fn(usize) -> f64, unit: f64) -> Self {

@@ -93,9 +93,9 @@ impl StepSizes {
 }
 
 /// The most cells [`StepSizes`] gives a shape cache for: above, its rows (88
-/// bytes per triangle, and 16 per cell for the cells' `α` and `β`) no longer stay in the caches between the geometry and
-/// the forces, and writing and reading them cost more than they save
-/// (docs/benchmarks.md).
+/// bytes per triangle, and 32 per cell for the cells' `α`, `β` and positions)
+/// no longer stay in the caches between the geometry and the forces, and
+/// writing and reading them cost more than they save (docs/benchmarks.md).
 pub const SHAPE_CACHE_CELLS: usize = 1 << 16;
 
 /// The scratch a step works in, lent by the host for the duration of the step.
