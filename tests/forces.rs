@@ -401,8 +401,9 @@ fn shape_index_is_dimensionless() {
 /// columns (no room for them), bit for bit: moduli away from 1 (so `P0 = p0
 /// sqrt(A_0)` rounds), a shape index per cell, odd numbers of cells (a half
 /// last row), one part and split ones run in reverse, with and without the
-/// shape cache's stamp. The pairs written (and the measure's positions in
-/// pairs) are checked too, so that the test knows the path it compares ran.
+/// shape cache's stamp, and the forces summed in pairs (one part). The pairs
+/// written (the measure's positions too) are checked, so that the test knows
+/// the path it compares ran.
 #[test]
 fn the_cells_pairs_change_no_bit() {
     use confluent_core::geometry::{ShapeRow, shape_rows};
@@ -425,7 +426,7 @@ fn the_cells_pairs_change_no_bit() {
         let mut reference = t.cells.clone();
         forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
         let rows = shape_rows(t.sigma.len());
-        // After the blocks: the cells' α and β, then their positions.
+        // After the blocks: the cells' α and β, then their positions (or forces).
         let excess_from = rows - 2 * t.sigma.len().div_ceil(4);
         let positions_from = rows - t.sigma.len().div_ceil(4);
         for (parts, measured) in [(1, true), (1, false), (2, true), (3, false), (5, true)] {
@@ -465,6 +466,7 @@ fn the_cells_pairs_change_no_bit() {
                 &mut shapes,
             )
             .unwrap();
+            let fell_back = split.fallbacks() > 0;
             let case = format!("seed {seed}, N = {n}, {parts} parts, measured {measured}");
             assert_eq!(cells, reference, "{case}");
             let unit = moduli.preferred_area.sqrt();
@@ -476,9 +478,22 @@ fn the_cells_pairs_change_no_bit() {
                 let alpha = 2.0 * moduli.area * (cells.area[c] - moduli.preferred_area);
                 let beta = 2.0 * moduli.perimeter * (cells.perimeter[c] - cells.p0[c] * unit);
                 assert_eq!(pair(excess_from, c), [alpha, beta], "{case}, cell {c}");
-                if measured {
-                    let xy = [cells.x[c], cells.y[c]];
-                    assert_eq!(pair(positions_from, c), xy, "{case}, cell {c}'s position");
+                // The second column: the serial kernel's forces, summed there
+                // (a split that fell back runs it too); the split kernel leaves
+                // the measure's positions.
+                let second = pair(positions_from, c);
+                if parts == 1 || fell_back {
+                    assert_eq!(
+                        second,
+                        [cells.fx[c], cells.fy[c]],
+                        "{case}, cell {c}'s force"
+                    );
+                } else if measured {
+                    assert_eq!(
+                        second,
+                        [cells.x[c], cells.y[c]],
+                        "{case}, cell {c}'s position"
+                    );
                 }
             }
         }

@@ -22,9 +22,9 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    AHEAD, CHUNK, PART_ALIGN, Pairs, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
-    check_lanes, index_error, indices_below, load_shape_unchecked, pair_room, prefetch,
-    prefetch_corners, prefetches, write_pairs,
+    AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
+    check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch,
+    prefetch_corners, prefetches, read_pairs, write_pairs,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -88,7 +88,8 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
 ///
 /// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length,
 /// and every half-edge of `adj[t0..t0 + R::N]` below `3 sigma.len()`
-/// (`force_range` checks them); `excess` is empty or holds every cell.
+/// (`force_range` checks them); `excess` and `acc` are empty or hold every
+/// cell.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn force_block<R: Lanes>(
@@ -106,7 +107,7 @@ unsafe fn force_block<R: Lanes>(
     excess: &[ShapeRow],
     t0: usize,
     unit: f64,
-    mut add: impl FnMut(u32, f64, f64),
+    (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
 ) {
     // The block's own records, bounds-checked once: its lanes then index them
     // unchecked.
@@ -198,6 +199,16 @@ unsafe fn force_block<R: Lanes>(
         V2::new(-g1.x, -g1.y),
         V2::new(-g2.x, -g2.y),
     ];
+    if !acc.is_empty() {
+        // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
+        let at = acc.as_mut_ptr().cast::<[f64; 2]>();
+        // SAFETY: every vertex is below the cells' length (the caller's
+        // promise), all of whose pairs `acc` holds; a triangle's corners are
+        // distinct cells.
+        let (fx, fy) = (f.map(|fk| fk.x), f.map(|fk| fk.y));
+        unsafe { R::add_pairs(fx, fy, |l, k| at.add(tri[l][k] as usize)) };
+        return;
+    }
     let f = f.map(|fk| (fk.x.widen(), fk.y.widen()));
     for (l, cells) in tri.iter().enumerate() {
         for (&c, fk) in cells.iter().zip(&f) {
@@ -214,7 +225,10 @@ unsafe fn force_block<R: Lanes>(
 /// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
 /// forces either way, as with `rows`, the shape cache's blocks from the mesh's
 /// first (or empty: every shape measured afresh), and `excess` every cell's
-/// `α` and `β` (or empty: gathered from the cells' columns).
+/// `α` and `β` (or empty: gathered from the cells' columns). `acc`: every
+/// cell's force in pairs, which the corners' forces are added to in place of
+/// `add` (the same order), or empty. (A room too short for every cell is not
+/// used.)
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn force_range<R: Lanes>(
@@ -227,7 +241,7 @@ fn force_range<R: Lanes>(
     (rows, excess): (&[ShapeRow], &[ShapeRow]),
     range: Range<usize>,
     far: bool,
-    mut add: impl FnMut(u32, f64, f64),
+    (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
 ) -> Result<(), MeshError> {
     let CellsRef {
         x,
@@ -241,6 +255,8 @@ fn force_range<R: Lanes>(
     // for the compiler to keep in a register, not five.
     let n = x.len();
     let (y, p0, area, perimeter) = (&y[..n], &p0[..n], &area[..n], &perimeter[..n]);
+    let excess = if 2 * excess.len() >= n { excess } else { &[] };
+    let acc: &mut [ShapeRow] = if 2 * acc.len() >= n { acc } else { &mut [] };
     // Once per call, not per block: libm's square root is a legacy-SSE `sqrtsd`,
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
@@ -273,8 +289,21 @@ fn force_range<R: Lanes>(
             };
             unsafe {
                 force_block::<R>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, block, excess, t0,
-                    unit, &mut add,
+                    tri,
+                    adj,
+                    bx,
+                    moduli,
+                    x,
+                    y,
+                    p0,
+                    area,
+                    perimeter,
+                    sigma,
+                    block,
+                    excess,
+                    t0,
+                    unit,
+                    (&mut add, &mut *acc),
                 )
             };
         }
@@ -283,8 +312,21 @@ fn force_range<R: Lanes>(
         for t in full..end {
             unsafe {
                 force_block::<R::Scalar>(
-                    tri, adj, bx, moduli, x, y, p0, area, perimeter, sigma, none, excess, t, unit,
-                    &mut add,
+                    tri,
+                    adj,
+                    bx,
+                    moduli,
+                    x,
+                    y,
+                    p0,
+                    area,
+                    perimeter,
+                    sigma,
+                    none,
+                    excess,
+                    t,
+                    unit,
+                    (&mut add, &mut *acc),
                 )
             };
         }
@@ -345,18 +387,28 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, None)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
-    let (head, excess) = excess_room::<R>(shapes, tri.len(), mesh.cells());
+    let (head, [excess, acc]) = pair_rooms(shapes, tri.len(), mesh.cells());
+    let excess = excess_lanes::<R>(excess);
     let rows = cached::<R, T, C>(head, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
     let (view, fx, fy) = split_forces(cells);
     let n = view.x.len();
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
+    // The forces go to pairs where there is room (one 16-byte add per corner),
+    // then to the columns: the same additions in the same order.
     fx.fill(0.0);
     fy.fill(0.0);
+    acc.fill(ShapeRow::default());
     write_excess(&Serial, excess, &view, moduli);
     // SAFETY (`add`): its cell is below x.len() (`force_range`), the length of the
     // columns it writes.
+    let add = |c: u32, x: f64, y: f64| unsafe {
+        *fx.get_unchecked_mut(c as usize) += x;
+        *fy.get_unchecked_mut(c as usize) += y;
+    };
+    let (far, pairs) = (prefetches(tri.len()), (rows, &*excess));
+    let r = 0..tri.len();
     force_range::<R>(
         tri,
         adj,
@@ -364,26 +416,19 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         moduli,
         &view,
         sigma,
-        (rows, excess),
-        0..tri.len(),
-        prefetches(tri.len()),
-        move |c, x, y| unsafe {
-            *fx.get_unchecked_mut(c as usize) += x;
-            *fy.get_unchecked_mut(c as usize) += y;
-        },
-    )
+        pairs,
+        r,
+        far,
+        (add, acc),
+    )?;
+    read_pairs(acc, [fx, fy]);
+    Ok(())
 }
 
-/// The room for the cells' `α` and `β` ([`Pairs::Excess`]) after the shape
-/// cache's blocks, and the rows before it; no room for f32 lanes, which round
-/// each term their own way.
-fn excess_room<R: Lanes>(
-    shapes: &mut [ShapeRow],
-    triangles: usize,
-    cells: usize,
-) -> (&[ShapeRow], &mut [ShapeRow]) {
-    let (head, room) = pair_room(shapes, triangles, cells, Pairs::Excess);
-    (head, if R::ROUNDING == 0.0 { room } else { &mut [] })
+/// The room for the cells' `α` and `β` ([`pair_rooms`]) if the lanes are
+/// f64; none for f32 lanes, which round each term their own way.
+fn excess_lanes<R: Lanes>(room: &mut [ShapeRow]) -> &mut [ShapeRow] {
+    if R::ROUNDING == 0.0 { room } else { &mut [] }
 }
 
 /// Every cell's `α = 2 K_A (A - A_0)` and `β = 2 K_P (P - P0)` to `room`, as
@@ -472,7 +517,8 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
     check(mesh, cells, sigma, None)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
-    let (head, excess) = excess_room::<R>(shapes, tri.len(), mesh.cells());
+    let (head, [excess, _]) = pair_rooms(shapes, tri.len(), mesh.cells());
+    let excess = excess_lanes::<R>(excess);
     let rows = cached::<R, T, C>(head, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
@@ -504,7 +550,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
                 (rows, excess),
                 range,
                 far,
-                |c, x, y| unsafe { s.add(c, x, y) },
+                (|c, x, y| unsafe { s.add(c, x, y) }, &mut []),
             );
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
         });
@@ -620,7 +666,7 @@ mod tests {
                         (&[], &[]),
                         r,
                         far,
-                        add,
+                        (add, &mut []),
                     ),
                     _ => force_range::<f32x8>(
                         &tri,
@@ -632,7 +678,7 @@ mod tests {
                         (&[], &[]),
                         r,
                         far,
-                        add,
+                        (add, &mut []),
                     ),
                 };
                 assert_eq!(done, Ok(()));

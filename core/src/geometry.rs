@@ -109,33 +109,38 @@ const fn blocks_end(triangles: usize) -> usize {
     1 + SHAPE_ROWS * (triangles / 4)
 }
 
-/// The scratch columns of pairs after the shape cache's blocks (module notes).
-#[derive(Clone, Copy)]
-pub(crate) enum Pairs {
-    /// The cells' `α` and `β`, for the force kernel.
-    Excess,
-    /// The cells' positions, for the measure.
-    Positions,
-}
-
-/// `shapes` cut before the column `which`: the rows before it (the stamp and
-/// the blocks among them), and the column's rows for `cells` cells, empty if
-/// `shapes` has no room for all of them.
-pub(crate) fn pair_room(
+/// `shapes` cut where its blocks end: the stamp and the blocks, then the two
+/// scratch columns of pairs for `cells` cells (module notes), each empty if
+/// `shapes` has no room for all of it. The measure accumulates the cells'
+/// perimeters and areas in the first and reads their positions from the
+/// second; the force kernel writes `α` and `β` to the first and accumulates
+/// the forces in the second.
+pub(crate) fn pair_rooms(
     shapes: &mut [ShapeRow],
     triangles: usize,
     cells: usize,
-    which: Pairs,
-) -> (&mut [ShapeRow], &mut [ShapeRow]) {
-    let start = blocks_end(triangles) + which as usize * triangles.div_ceil(4);
-    let (head, rest) = shapes.split_at_mut(start.min(shapes.len()));
-    let rows = cells.div_ceil(2);
-    let fits = cells <= 2 * triangles.div_ceil(4);
-    let room = match rest.get_mut(..rows) {
-        Some(room) if fits => room,
-        _ => &mut [],
-    };
-    (head, room)
+) -> (&mut [ShapeRow], [&mut [ShapeRow]; 2]) {
+    let (head, rest) = shapes.split_at_mut(blocks_end(triangles).min(shapes.len()));
+    let (column, rows) = (triangles.div_ceil(4), cells.div_ceil(2));
+    let fits = cells <= 2 * column && rest.len() >= 2 * column;
+    if !fits {
+        return (head, [&mut [], &mut []]);
+    }
+    let (first, second) = rest.split_at_mut(column);
+    (head, [&mut first[..rows], &mut second[..rows]])
+}
+
+/// Copies the pairs `(a, b)` of `sums`'s rows (two cells a row) to the columns
+/// `a` and `b`, as many cells as both hold.
+pub(crate) fn read_pairs(sums: &[ShapeRow], [a, b]: [&mut [f64]; 2]) {
+    for ((row, a), b) in sums.iter().zip(a.chunks_mut(2)).zip(b.chunks_mut(2)) {
+        for (h, (a, b)) in a.iter_mut().zip(b).enumerate() {
+            (*a, *b) = (
+                f64::from_bits(row.0[2 * h]),
+                f64::from_bits(row.0[2 * h + 1]),
+            );
+        }
+    }
 }
 
 /// Writes `pair(a, b, c)` of every cell's values in the columns `cols` to
@@ -461,7 +466,7 @@ pub(crate) unsafe fn load_shape_unchecked<R: Lanes>(
     shape(V2::new(dx(1), dy(1)), V2::new(dx(2), dy(2)))
 }
 
-/// [`load_shape_unchecked`] from the cells' positions in pairs ([`Pairs::Positions`]):
+/// [`load_shape_unchecked`] from the cells' positions in pairs ([`pair_rooms`]):
 /// the same values, the same bits.
 ///
 /// # Safety
@@ -553,7 +558,7 @@ pub(crate) fn index_error(
 /// # Safety
 ///
 /// Every vertex of `tri[t0..t0 + R::N]` is below `x.len()` and `y.len()`, and
-/// `xy` is empty or holds every cell.
+/// `xy` and `acc` are empty or hold every cell.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn measure_block<R: Lanes>(
@@ -565,7 +570,7 @@ unsafe fn measure_block<R: Lanes>(
     slack: &mut [f64],
     rows: &mut [ShapeRow],
     base: usize,
-    mut add: impl FnMut(u32, f64, f64),
+    (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
     suspect: &mut impl FnMut(usize),
 ) {
     // The block's own records, bounds-checked once (as in the force kernel).
@@ -592,14 +597,22 @@ unsafe fn measure_block<R: Lanes>(
         suspect(t0 + suspects.trailing_zeros() as usize);
         suspects &= suspects - 1;
     }
-    let (record, dp, da) = (
-        c.record.map(R::widen),
-        c.dp.map(R::widen),
-        c.da.map(R::widen),
-    );
+    let record = c.record.map(R::widen);
     for l in 0..R::N {
         sigma[l] = [record[0][l], record[1][l], record[2][l]];
         slack[l] = record[3][l];
+    }
+    if !acc.is_empty() {
+        // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
+        let at = acc.as_mut_ptr().cast::<[f64; 2]>();
+        // SAFETY: every vertex is below the cells' length (the caller's
+        // promise), all of whose pairs `acc` holds; a triangle's corners are
+        // distinct cells.
+        unsafe { R::add_pairs(c.dp, c.da, |l, k| at.add(tri[l][k] as usize)) };
+        return;
+    }
+    let (dp, da) = (c.dp.map(R::widen), c.da.map(R::widen));
+    for l in 0..R::N {
         for (k, &v) in tri[l].iter().enumerate() {
             add(v, dp[k][l], da[k][l]);
         }
@@ -666,8 +679,10 @@ pub(crate) fn prefetch_corners<const K: usize>(
 /// ([`prefetch_corners`]); the same results either way. (Pointers, unlike the
 /// force kernel's flag: `add` holds these columns.)
 /// `rows`: the range's blocks of the shape cache, from its first, or empty.
-/// `xy`: every cell's position in pairs ([`Pairs::Positions`]), or empty (then
-/// the blocks read `x` and `y`; a room too short for every cell is not read).
+/// `xy`: every cell's position in pairs ([`pair_rooms`]), or empty (then the
+/// blocks read `x` and `y`). `acc`: every cell's perimeter and area in pairs,
+/// which the terms are added to in place of `add`, or empty. (A room too short
+/// for every cell is not used.)
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn measure_range<R: Lanes>(
@@ -679,13 +694,14 @@ fn measure_range<R: Lanes>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
     rows: &mut [ShapeRow],
-    mut add: impl FnMut(u32, f64, f64),
+    (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
     mut suspect: impl FnMut(usize),
 ) -> Result<(), MeshError> {
     // One length for both columns (see `forces::force_range`).
     let n = x.len();
     let y = &y[..n];
     let xy = if 2 * xy.len() >= n { xy } else { &[] };
+    let acc: &mut [ShapeRow] = if 2 * acc.len() >= n { acc } else { &mut [] };
     let base = range.start;
     for start in (base..range.end).step_by(CHUNK) {
         let end = (start + CHUNK).min(range.end);
@@ -709,7 +725,7 @@ fn measure_range<R: Lanes>(
                     slack,
                     rows,
                     base,
-                    &mut add,
+                    (&mut add, &mut *acc),
                     &mut suspect,
                 )
             };
@@ -718,6 +734,7 @@ fn measure_range<R: Lanes>(
         for t in full..end {
             let (a, s, none) = (&mut add, &mut suspect, &mut []);
             let pos = (x, y, xy);
+            let a = (a, &mut *acc);
             unsafe { measure_block::<R::Scalar>(tri, bx, pos, t, sigma, slack, none, base, a, s) };
         }
     }
@@ -759,28 +776,35 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     } = cells;
     let (x, y) = (&**x, &**y);
     let (area, perimeter) = (&mut area[..x.len()], &mut perimeter[..x.len()]);
+    // The sums go to pairs where there is room (one 16-byte add per corner),
+    // then to the columns: the same additions in the same order.
+    let (shapes, [acc, xy]) = pair_rooms(shapes, tri.len(), x.len());
     area.fill(0.0);
     perimeter.fill(0.0);
-    let (shapes, xy) = pair_room(shapes, tri.len(), x.len(), Pairs::Positions);
+    acc.fill(ShapeRow::default());
     write_pairs(&Serial, xy, [x, y, y], |x, y, _| [x, y]);
     let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
+    let add = |v: u32, dp: f64, da: f64| unsafe {
+        *perimeter.get_unchecked_mut(v as usize) += dp;
+        *area.get_unchecked_mut(v as usize) += da;
+    };
+    let (pos, rows) = ((x, y, &*xy), cache_begin::<R>(shapes, tri.len()));
+    let r = 0..tri.len();
     measure_range::<R>(
         tri,
         bx,
-        (x, y, xy),
-        0..tri.len(),
+        pos,
+        r,
         sums,
         sigma,
         slack,
-        cache_begin::<R>(shapes, tri.len()),
-        |v, dp, da| unsafe {
-            *perimeter.get_unchecked_mut(v as usize) += dp;
-            *area.get_unchecked_mut(v as usize) += da;
-        },
+        rows,
+        (add, acc),
         suspect,
     )?;
+    read_pairs(acc, [perimeter, area]);
     cache_done::<R, T, C>(shapes, mesh);
     Ok(())
 }
@@ -919,7 +943,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (x, y) = (&**x, &**y);
     area.fill(0.0);
     perimeter.fill(0.0);
-    let (head, xy) = pair_room(shapes, tri.len(), x.len(), Pairs::Positions);
+    let (head, [_, xy]) = pair_rooms(shapes, tri.len(), x.len());
     write_pairs(par, xy, [x, y, y], |x, y, _| [x, y]);
     let xy = &*xy;
     let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
@@ -958,9 +982,11 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             let add = |v, dp, da| unsafe { s.add(v, dp, da) };
             // Without room for a list, the kernel skips the suspects' test.
             let checked = if share == 0 {
+                let add = (add, &mut [][..]);
                 measure_range::<R>(tri, bx, (x, y, xy), range, sums, sig, sl, rows, add, |_| {})
             } else {
                 let push = |t| sink.push(t);
+                let add = (add, &mut [][..]);
                 measure_range::<R>(tri, bx, (x, y, xy), range, sums, sig, sl, rows, add, push)
             };
             (job.count, job.overflow) = (s.count, s.overflow || checked.is_err());
@@ -1151,8 +1177,11 @@ pub(crate) mod tests {
             // The positions in pairs, as a measure writes them.
             let mut xy = [ShapeRow::default(); C / 2];
             write_pairs(&Serial, &mut xy, [&x[..], &y[..], &y[..]], |x, y, _| [x, y]);
+            // `paired`: the positions read from pairs and the sums added in
+            // pairs, in place of the columns and `add`.
             let run = |lanes: usize, far: bool, paired: bool| {
                 let pos = (&x[..], &y[..], if paired { &xy[..] } else { &[] });
+                let mut acc = [ShapeRow::default(); C / 2];
                 let mut terms = [(0u32, 0u64, 0u64); 3 * T];
                 let (mut sigma, mut slack) = ([[0.0; 3]; T], [0.0; T]);
                 let (mut k, mut suspects, mut listed) = (0, [0usize; T], 0);
@@ -1167,6 +1196,7 @@ pub(crate) mod tests {
                 let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let rows: &mut [ShapeRow] = &mut [];
+                let add = (add, if paired { &mut acc[..] } else { &mut [] });
                 let done = match lanes {
                     4 => {
                         measure_range::<f64x4>(&tri, &bx, pos, r, sums, sig, sl, rows, add, suspect)
@@ -1176,7 +1206,17 @@ pub(crate) mod tests {
                     }
                 };
                 assert_eq!(done, Ok(()));
-                assert_eq!(k, 3 * range.len());
+                assert_eq!(k, if paired { 0 } else { 3 * range.len() });
+                // Each cell's sums: the pairs, or `add`'s terms added in order.
+                let (mut perimeter, mut area) = ([0.0; C], [0.0; C]);
+                for &(c, dp, da) in &terms[..k] {
+                    perimeter[c as usize] += f64::from_bits(dp);
+                    area[c as usize] += f64::from_bits(da);
+                }
+                if paired {
+                    read_pairs(&acc, [&mut perimeter, &mut area]);
+                }
+                let sums = (perimeter.map(f64::to_bits), area.map(f64::to_bits));
                 let mut expected = range
                     .clone()
                     .filter(|&t| !sigma[t].iter().all(|&s| s > slack[t]));
@@ -1186,7 +1226,7 @@ pub(crate) mod tests {
                 );
                 assert!(0 < listed && listed < range.len(), "{listed} suspects");
                 let bits = sigma.map(|r| r.map(f64::to_bits));
-                (terms, bits, slack.map(f64::to_bits))
+                (terms, sums, bits, slack.map(f64::to_bits))
             };
             for lanes in [4, 8] {
                 let columns = run(lanes, false, false);
@@ -1194,9 +1234,10 @@ pub(crate) mod tests {
                     columns == run(lanes, true, false),
                     "{lanes} lanes, {range:?}"
                 );
+                let (_, sums, records, slack) = run(lanes, false, true);
                 assert!(
-                    columns == run(lanes, false, true),
-                    "{lanes} lanes, {range:?}: the positions in pairs"
+                    (sums, records, slack) == (columns.1, columns.2, columns.3),
+                    "{lanes} lanes, {range:?}: in pairs"
                 );
             }
         }
@@ -1236,7 +1277,7 @@ pub(crate) mod tests {
             &mut sigma,
             &mut slack,
             &mut [],
-            |_, _, _| calls += 1,
+            (|_, _, _| calls += 1, &mut []),
             |_| {},
         );
         assert_eq!(
@@ -1254,7 +1295,7 @@ pub(crate) mod tests {
             sig,
             sl,
             &mut [],
-            add,
+            (add, &mut []),
             |_| {},
         );
         assert_eq!((r, calls), (Ok(()), 9));

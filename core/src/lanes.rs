@@ -333,6 +333,26 @@ pub(crate) trait Lanes: Real {
         l: f64,
         half: f64,
     ) -> Self;
+    /// Adds `(a[k][l], b[k][l])` to the pair at `at(l, k)`, lane by lane in
+    /// ascending order and, within a lane, corner by corner: the order of a
+    /// scalar loop over the triangles, so the sums' bits are its bits.
+    ///
+    /// # Safety
+    ///
+    /// Every `at(l, k)`, `l < N`, `k < 3`, is valid for reads and writes, and a
+    /// lane's three are distinct.
+    #[inline(always)]
+    unsafe fn add_pairs(a: [Self; 3], b: [Self; 3], at: impl Fn(usize, usize) -> *mut [f64; 2]) {
+        let (a, b) = (a.map(Self::widen), b.map(Self::widen));
+        for l in 0..Self::N {
+            for k in 0..3 {
+                // SAFETY: the caller's promise.
+                let p = unsafe { &mut *at(l, k) };
+                p[0] += a[k][l];
+                p[1] += b[k][l];
+            }
+        }
+    }
     /// [`Lanes::difference`] of both coordinates, from pairs `(x, y)`: `l` and
     /// `half` the box's sides and half-sides.
     ///
@@ -465,6 +485,49 @@ impl Lanes for f64x4 {
         half: f64,
     ) -> Self {
         min_image4(Self::gather(to) - Self::gather(from), l, half)
+    }
+    #[inline(always)]
+    unsafe fn add_pairs(a: [Self; 3], b: [Self; 3], at: impl Fn(usize, usize) -> *mut [f64; 2]) {
+        // Each corner's lanes 0 and 2 in one vector's halves, 1 and 3 in
+        // another's; each half then one 16-byte add to its cell.
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+        {
+            use core::arch::x86_64::{
+                __m256d, _mm_add_pd, _mm_loadu_pd, _mm_storeu_pd, _mm256_castpd256_pd128,
+                _mm256_extractf128_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+            };
+            // SAFETY: the caller's promise; the intrinsics' target feature,
+            // AVX, is enabled (cfg above); an f64x4 is an __m256d.
+            unsafe {
+                let m = |v: f64x4| core::mem::transmute::<f64x4, __m256d>(v);
+                let even = [0, 1, 2].map(|k| _mm256_unpacklo_pd(m(a[k]), m(b[k])));
+                let odd = [0, 1, 2].map(|k| _mm256_unpackhi_pd(m(a[k]), m(b[k])));
+                for l in 0..4 {
+                    for k in 0..3 {
+                        let half = match l {
+                            0 => _mm256_castpd256_pd128(even[k]),
+                            1 => _mm256_castpd256_pd128(odd[k]),
+                            2 => _mm256_extractf128_pd::<1>(even[k]),
+                            _ => _mm256_extractf128_pd::<1>(odd[k]),
+                        };
+                        let p = at(l, k).cast::<f64>();
+                        _mm_storeu_pd(p, _mm_add_pd(_mm_loadu_pd(p), half));
+                    }
+                }
+            }
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
+        {
+            let (a, b) = (a.map(Self::widen), b.map(Self::widen));
+            for l in 0..4 {
+                for k in 0..3 {
+                    // SAFETY: the caller's promise.
+                    let p = unsafe { &mut *at(l, k) };
+                    p[0] += a[k][l];
+                    p[1] += b[k][l];
+                }
+            }
+        }
     }
     #[inline(always)]
     unsafe fn differences(
