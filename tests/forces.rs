@@ -498,6 +498,49 @@ fn the_cells_pairs_change_no_bit() {
             }
         }
     }
+    // A buffer one row short of the pairs (a shape cache sized by an older
+    // `shape_rows`) keeps the shapes and uses the columns: the same bits.
+    for seed in [520, 521] {
+        let n = 257;
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
+        let mut reference = t.cells.clone();
+        forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
+        let mut shapes = vec![ShapeRow::default(); shape_rows(t.sigma.len()) - 1];
+        let (mut cells, f64) = (t.cells.clone(), Precision::F64);
+        let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
+        let (view, none) = (&mut cells.view_mut(), &mut Split::none());
+        geometry::measure_on(
+            &Serial,
+            none,
+            f64,
+            mesh,
+            bx,
+            view,
+            &mut sigma,
+            &mut slack,
+            &mut shapes,
+        )
+        .unwrap();
+        assert!(
+            geometry::holds_shapes(&shapes, mesh, f64),
+            "seed {seed}: no cache"
+        );
+        forces::forces_on(
+            &Serial,
+            none,
+            f64,
+            mesh,
+            bx,
+            moduli,
+            view,
+            &sigma,
+            &mut shapes,
+        )
+        .unwrap();
+        assert_eq!(cells, reference, "seed {seed}, one row short");
+    }
 }
 
 /// Lane `l` of a shape cache row, as f64.

@@ -203,8 +203,7 @@ unsafe fn force_block<R: Lanes>(
         // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
         let at = acc.as_mut_ptr().cast::<[f64; 2]>();
         // SAFETY: every vertex is below the cells' length (the caller's
-        // promise), all of whose pairs `acc` holds; a triangle's corners are
-        // distinct cells.
+        // promise), all of whose pairs `acc` holds.
         let (fx, fy) = (f.map(|fk| fk.x), f.map(|fk| fk.y));
         unsafe { R::add_pairs(fx, fy, |l, k| at.add(tri[l][k] as usize)) };
         return;
@@ -387,13 +386,14 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
 ) -> Result<(), MeshError> {
     check(mesh, cells, sigma, None)?;
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
-    let (head, [excess, acc]) = pair_rooms(shapes, tri.len(), mesh.cells());
+    let (view, fx, fy) = split_forces(cells);
+    let n = view.x.len();
+    let (head, [excess, acc]) = pair_rooms(shapes, tri.len(), n);
     let excess = excess_lanes::<R>(excess);
+    let acc: &mut [ShapeRow] = if 2 * acc.len() >= n { acc } else { &mut [] };
     let rows = cached::<R, T, C>(head, mesh, mesh.edits());
     check_lanes::<R>(bx, mesh.cells())?;
     check_moduli::<R>(moduli)?;
-    let (view, fx, fy) = split_forces(cells);
-    let n = view.x.len();
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     // The forces go to pairs where there is room (one 16-byte add per corner),
     // then to the columns: the same additions in the same order.
@@ -409,7 +409,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     let (far, pairs) = (prefetches(tri.len()), (rows, &*excess));
     let r = 0..tri.len();
-    force_range::<R>(
+    let done = force_range::<R>(
         tri,
         adj,
         bx,
@@ -420,9 +420,10 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         r,
         far,
         (add, acc),
-    )?;
+    );
+    // Even after an error: the forces so far, as the columns would hold them.
     read_pairs(acc, [fx, fy]);
-    Ok(())
+    done
 }
 
 /// The room for the cells' `α` and `β` ([`pair_rooms`]) if the lanes are
@@ -444,7 +445,9 @@ fn write_excess<P: Parallel>(
     let (two_ka, two_kp) = (2.0 * moduli.area, 2.0 * moduli.perimeter);
     let (a0, unit) = (moduli.preferred_area, moduli.perimeter_unit());
     let cols = [cells.area, cells.perimeter, cells.p0];
-    let pair = |a: f64, p: f64, q: f64| [two_ka * (a - a0 * 1.0), two_kp * (p - q * unit)];
+    // The kernel's own expression, so that the pairs are the lanes' bits.
+    let excess = |v: f64, base: f64, unit: f64| <f64 as Lanes>::excess(|_| v, |_| base, unit);
+    let pair = |a: f64, p: f64, q: f64| [two_ka * excess(a, a0, 1.0), two_kp * excess(p, q, unit)];
     write_pairs(par, room, cols, pair);
 }
 
@@ -475,11 +478,13 @@ fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64]
 /// same bits (see [`crate::parallel`]); serial for one part, or when a part's
 /// share of `split`'s deferred list overflows. `precision` picks the kernel's
 /// arithmetic: [`Precision::F64`] is [`forces`]. `shapes`: the shape cache of
-/// the latest measure of these positions ([`crate::geometry`]), or `&[]`; read
-/// if its stamp matches this mesh and precision, and the same bits either way.
-/// A cache from an older measure whose stamp still matches (the positions moved,
-/// the topology did not, and the measure since was given no cache) gives wrong
-/// forces, as an old `sigma` does.
+/// the latest measure of these positions ([`crate::geometry`]), or `&mut []`;
+/// read if its stamp matches this mesh and precision, and the same bits either
+/// way. The kernel also writes the scratch columns after the blocks, where it
+/// has room for them (the module notes of [`crate::geometry`]). A cache from an
+/// older measure whose stamp still matches (the positions moved, the topology
+/// did not, and the measure since was given no cache) gives wrong forces, as an
+/// old `sigma` does.
 #[allow(clippy::too_many_arguments)]
 pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,

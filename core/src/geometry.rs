@@ -44,11 +44,13 @@
 //! fresh measure.
 //!
 //! After the blocks, the same rows hold two scratch columns of pairs, two
-//! cells a row, each written by the kernel that reads it, before it reads,
-//! whatever the stamp: the cells' `α` and `β` for the f64 force kernel
-//! ([`crate::forces`]), and their positions `(x, y)` for the measure. A
-//! triangle then gathers one pair per corner and lane, not two or three
-//! columns (docs/benchmarks.md, "The cells' α and β, and their positions, in pairs").
+//! cells a row, each written by the kernel that uses it, whatever the stamp.
+//! The measure sums each cell's perimeter and area in the first and reads the
+//! positions `(x, y)` it wrote to the second; the force kernel then writes the
+//! cells' `α` and `β` to the first (f64 lanes) and sums the forces in the
+//! second (a split kernel's parts keep the columns). A triangle then gathers
+//! or adds one pair per corner and lane, not two or three columns
+//! (docs/benchmarks.md, "The cells' α and β, and their positions, in pairs").
 
 // Crate-level API: `load_shape` and `load_shape_unchecked` (one triangle's `Shape`,
 // or four's), `contribution` (what a triangle adds to its cells, and its record)
@@ -110,8 +112,11 @@ const fn blocks_end(triangles: usize) -> usize {
 }
 
 /// `shapes` cut where its blocks end: the stamp and the blocks, then the two
-/// scratch columns of pairs for `cells` cells (module notes), each empty if
-/// `shapes` has no room for all of it. The measure accumulates the cells'
+/// scratch columns of pairs for `cells` cells (module notes), both empty if
+/// `shapes` has no room for them, or where the kernels prefetch
+/// ([`prefetches`]: their prefetches read the columns, and at N = 10^6 the
+/// pairs without them made the force stage slower, 51.9 against 40.4 ns per
+/// cell-step). The measure accumulates the cells'
 /// perimeters and areas in the first and reads their positions from the
 /// second; the force kernel writes `α` and `β` to the first and accumulates
 /// the forces in the second.
@@ -122,7 +127,7 @@ pub(crate) fn pair_rooms(
 ) -> (&mut [ShapeRow], [&mut [ShapeRow]; 2]) {
     let (head, rest) = shapes.split_at_mut(blocks_end(triangles).min(shapes.len()));
     let (column, rows) = (triangles.div_ceil(4), cells.div_ceil(2));
-    let fits = cells <= 2 * column && rest.len() >= 2 * column;
+    let fits = cells <= 2 * column && rest.len() >= 2 * column && !prefetches(triangles);
     if !fits {
         return (head, [&mut [], &mut []]);
     }
@@ -152,6 +157,9 @@ pub(crate) fn write_pairs<P: Parallel>(
     cols: [&[f64]; 3],
     pair: impl Fn(f64, f64, f64) -> [f64; 2] + Sync,
 ) {
+    if room.is_empty() {
+        return;
+    }
     let cells = cols.iter().map(|c| c.len()).min().unwrap_or(0);
     // Whole rows in one loop the compiler can unroll; then a last half row.
     let write = |rows: &mut [ShapeRow], first: usize| {
@@ -606,8 +614,7 @@ unsafe fn measure_block<R: Lanes>(
         // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
         let at = acc.as_mut_ptr().cast::<[f64; 2]>();
         // SAFETY: every vertex is below the cells' length (the caller's
-        // promise), all of whose pairs `acc` holds; a triangle's corners are
-        // distinct cells.
+        // promise), all of whose pairs `acc` holds.
         unsafe { R::add_pairs(c.dp, c.da, |l, k| at.add(tri[l][k] as usize)) };
         return;
     }
@@ -779,6 +786,11 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // The sums go to pairs where there is room (one 16-byte add per corner),
     // then to the columns: the same additions in the same order.
     let (shapes, [acc, xy]) = pair_rooms(shapes, tri.len(), x.len());
+    let acc: &mut [ShapeRow] = if 2 * acc.len() >= x.len() {
+        acc
+    } else {
+        &mut []
+    };
     area.fill(0.0);
     perimeter.fill(0.0);
     acc.fill(ShapeRow::default());
@@ -792,7 +804,7 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     let (pos, rows) = ((x, y, &*xy), cache_begin::<R>(shapes, tri.len()));
     let r = 0..tri.len();
-    measure_range::<R>(
+    let measured = measure_range::<R>(
         tri,
         bx,
         pos,
@@ -803,8 +815,10 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         rows,
         (add, acc),
         suspect,
-    )?;
+    );
+    // Even after an error: the sums so far, as the columns would hold them.
     read_pairs(acc, [perimeter, area]);
+    measured?;
     cache_done::<R, T, C>(shapes, mesh);
     Ok(())
 }

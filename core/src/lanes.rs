@@ -17,6 +17,7 @@ use wide::{f32x4, f32x8, f64x2, f64x4, u64x4};
 /// Sine and cosine of four angles, with the bits of `wide`'s `f64x4::sin_cos`
 /// (the vector class library's reduction by `π/2` in three parts and Cephes'
 /// polynomials) for every `|x| < 2^50`; other lanes (and NaN) go through it.
+/// (`tests::sin_cos_has_wides_bits` holds it to the `wide` this builds with.)
 ///
 /// On AVX2, which has no f64 → i64 conversion, `wide` converts the quadrant
 /// lane by lane; here its low two bits, all the signs and the swap need, are
@@ -339,8 +340,7 @@ pub(crate) trait Lanes: Real {
     ///
     /// # Safety
     ///
-    /// Every `at(l, k)`, `l < N`, `k < 3`, is valid for reads and writes, and a
-    /// lane's three are distinct.
+    /// Every `at(l, k)`, `l < N`, `k < 3`, is valid for reads and writes.
     #[inline(always)]
     unsafe fn add_pairs(a: [Self; 3], b: [Self; 3], at: impl Fn(usize, usize) -> *mut [f64; 2]) {
         let (a, b) = (a.map(Self::widen), b.map(Self::widen));
@@ -438,12 +438,13 @@ impl Lanes for f64x4 {
     fn gather(f: impl Fn(usize) -> f64) -> Self {
         f64x4::new([f(0), f(1), f(2), f(3)])
     }
+    // Without AVX, the trait's default (the same values).
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
     #[inline(always)]
     unsafe fn pairs(at: impl Fn(usize) -> *const [f64; 2]) -> (Self, Self) {
         // Lanes 0 and 2's pairs in one vector, 1 and 3's in another: unpacking
         // their halves then gives the lanes in order. (Built from arrays, the
         // compiler loaded each value on its own.)
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
         {
             use core::arch::x86_64::{
                 __m256d, _mm_loadu_pd, _mm256_set_m128d, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
@@ -463,15 +464,6 @@ impl Lanes for f64x4 {
                 )
             }
         }
-        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
-        {
-            // SAFETY: the caller's promise.
-            let p: [[f64; 2]; 4] = core::array::from_fn(|l| unsafe { *at(l) });
-            (
-                f64x4::new([p[0][0], p[1][0], p[2][0], p[3][0]]),
-                f64x4::new([p[0][1], p[1][1], p[2][1], p[3][1]]),
-            )
-        }
     }
     #[inline(always)]
     fn widen(self) -> [f64; 4] {
@@ -486,11 +478,12 @@ impl Lanes for f64x4 {
     ) -> Self {
         min_image4(Self::gather(to) - Self::gather(from), l, half)
     }
+    // Without AVX, the trait's default (the same additions).
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
     #[inline(always)]
     unsafe fn add_pairs(a: [Self; 3], b: [Self; 3], at: impl Fn(usize, usize) -> *mut [f64; 2]) {
         // Each corner's lanes 0 and 2 in one vector's halves, 1 and 3 in
         // another's; each half then one 16-byte add to its cell.
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
         {
             use core::arch::x86_64::{
                 __m256d, _mm_add_pd, _mm_loadu_pd, _mm_storeu_pd, _mm256_castpd256_pd128,
@@ -513,18 +506,6 @@ impl Lanes for f64x4 {
                         let p = at(l, k).cast::<f64>();
                         _mm_storeu_pd(p, _mm_add_pd(_mm_loadu_pd(p), half));
                     }
-                }
-            }
-        }
-        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
-        {
-            let (a, b) = (a.map(Self::widen), b.map(Self::widen));
-            for l in 0..4 {
-                for k in 0..3 {
-                    // SAFETY: the caller's promise.
-                    let p = unsafe { &mut *at(l, k) };
-                    p[0] += a[k][l];
-                    p[1] += b[k][l];
                 }
             }
         }

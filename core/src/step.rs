@@ -115,9 +115,10 @@ pub struct Workspace<'a> {
     pub stack: &'a mut [u32],
     /// The shape cache ([`crate::geometry`]), `StepSizes::shapes` long: the
     /// geometry keeps each triangle's shape there for the forces, which then do
-    /// not measure it again, and the forces their cells' `α` and `β` after it.
-    /// Any length works (the same bits): too short, or `&mut []`, and the
-    /// forces measure every shape afresh (and read the cells' columns).
+    /// not measure it again; after it, two scratch columns of pairs (the cells'
+    /// sums, positions, `α` and `β`). Any length works (the same bits): without
+    /// room for the pairs the kernels use the cells' columns, and too short for
+    /// the shapes too, or `&mut []`, the forces measure every shape afresh.
     pub shapes: &'a mut [geometry::ShapeRow],
     /// Heun's scratch, `StepSizes::predictor` long ([`Integrator::Heun`]); an Euler
     /// step ignores it (pass `&mut []`).
