@@ -407,17 +407,9 @@ fn shape_index_is_dimensionless() {
 #[test]
 fn the_cells_pairs_change_no_bit() {
     use confluent_core::geometry::{ShapeRow, shape_rows};
-    use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
+    use confluent_core::parallel::{Deferred, Serial, Split, SplitSizes};
     use confluent_core::{Precision, forces, geometry};
-    struct Reversed(usize);
-    impl Parallel for Reversed {
-        fn parts(&self) -> usize {
-            self.0
-        }
-        fn each<J: Send>(&self, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
-            jobs.iter_mut().rev().for_each(f);
-        }
-    }
+    use confluent_suite::Reversed;
     for seed in 500..512 {
         let n = [65, 67, 256, 1001][seed as usize % 4];
         let mut t = random_tissue(n, seed);
@@ -429,9 +421,18 @@ fn the_cells_pairs_change_no_bit() {
         // After the blocks: the cells' α and β, then their positions (or forces).
         let excess_from = rows - 2 * t.sigma.len().div_ceil(4);
         let positions_from = rows - t.sigma.len().div_ceil(4);
-        for (parts, measured) in [(1, true), (1, false), (2, true), (3, false), (5, true)] {
+        // `short`: a buffer one row short of the pairs (a shape cache sized by
+        // an older `shape_rows`), which keeps the shapes and uses the columns.
+        let cases = [
+            (1, true, false),
+            (1, false, false),
+            (2, true, false),
+            (3, false, false),
+        ];
+        for (parts, measured, short) in cases.into_iter().chain([(5, true, false), (1, true, true)])
+        {
             let mut cells = t.cells.clone();
-            let mut shapes = vec![ShapeRow::default(); rows];
+            let mut shapes = vec![ShapeRow::default(); rows - usize::from(short)];
             let sizes = SplitSizes::for_cells(n);
             let mut first = vec![0u32; sizes.first];
             let mut deferred = vec![Deferred::default(); sizes.deferred];
@@ -468,7 +469,14 @@ fn the_cells_pairs_change_no_bit() {
             .unwrap();
             let fell_back = split.fallbacks() > 0;
             let case = format!("seed {seed}, N = {n}, {parts} parts, measured {measured}");
-            assert_eq!(cells, reference, "{case}");
+            assert_eq!(cells, reference, "{case}, short {short}");
+            if short {
+                assert!(
+                    geometry::holds_shapes(&shapes, mesh, f64),
+                    "{case}: no cache"
+                );
+                continue;
+            }
             let unit = moduli.preferred_area.sqrt();
             let pair = |from: usize, c: usize| {
                 let row = shapes[from + c / 2];
@@ -497,49 +505,6 @@ fn the_cells_pairs_change_no_bit() {
                 }
             }
         }
-    }
-    // A buffer one row short of the pairs (a shape cache sized by an older
-    // `shape_rows`) keeps the shapes and uses the columns: the same bits.
-    for seed in [520, 521] {
-        let n = 257;
-        let mut t = random_tissue(n, seed);
-        t.evaluate().unwrap();
-        let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
-        let mut reference = t.cells.clone();
-        forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
-        let mut shapes = vec![ShapeRow::default(); shape_rows(t.sigma.len()) - 1];
-        let (mut cells, f64) = (t.cells.clone(), Precision::F64);
-        let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
-        let (view, none) = (&mut cells.view_mut(), &mut Split::none());
-        geometry::measure_on(
-            &Serial,
-            none,
-            f64,
-            mesh,
-            bx,
-            view,
-            &mut sigma,
-            &mut slack,
-            &mut shapes,
-        )
-        .unwrap();
-        assert!(
-            geometry::holds_shapes(&shapes, mesh, f64),
-            "seed {seed}: no cache"
-        );
-        forces::forces_on(
-            &Serial,
-            none,
-            f64,
-            mesh,
-            bx,
-            moduli,
-            view,
-            &sigma,
-            &mut shapes,
-        )
-        .unwrap();
-        assert_eq!(cells, reference, "seed {seed}, one row short");
     }
 }
 

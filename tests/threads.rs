@@ -9,7 +9,7 @@ use confluent::tissue::OwnedMesh;
 use confluent_core::geometry::{ShapeRow, shape_rows};
 use confluent_core::parallel::{Deferred, Parallel, Serial, Split, SplitSizes};
 use confluent_core::{Cells, Moduli, PeriodicBox, Precision, forces, geometry, update};
-use confluent_suite::{Points, Rng};
+use confluent_suite::{Points, Reversed, Rng};
 
 fn scene(sets: &[String]) -> Scene {
     Scene::with_overrides("", sets).unwrap()
@@ -104,19 +104,6 @@ fn built(bx: PeriodicBox, x: &[f64], y: &[f64]) -> OwnedMesh {
     Tissue::new(bx, x.to_vec(), y.to_vec(), p0, Moduli::default())
         .unwrap()
         .mesh
-}
-
-/// Runs jobs in reverse, with `parts` parts: a split kernel's result may not
-/// depend on the order its parts run in.
-struct Reversed(usize);
-
-impl Parallel for Reversed {
-    fn parts(&self) -> usize {
-        self.0
-    }
-    fn each<J: Send>(&self, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
-        jobs.iter_mut().rev().for_each(f);
-    }
 }
 
 /// The split kernels against the serial ones, for cells numbered along the build's

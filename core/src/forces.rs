@@ -397,8 +397,10 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
     // The forces go to pairs where there is room (one 16-byte add per corner),
     // then to the columns: the same additions in the same order.
-    fx.fill(0.0);
-    fy.fill(0.0);
+    if acc.is_empty() {
+        fx.fill(0.0);
+        fy.fill(0.0);
+    }
     acc.fill(ShapeRow::default());
     write_excess(&Serial, excess, &view, moduli);
     // SAFETY (`add`): its cell is below x.len() (`force_range`), the length of the

@@ -791,8 +791,12 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     } else {
         &mut []
     };
-    area.fill(0.0);
-    perimeter.fill(0.0);
+    // The sums start from zero where they are added up (the pairs are then
+    // copied over the columns).
+    if acc.is_empty() {
+        area.fill(0.0);
+        perimeter.fill(0.0);
+    }
     acc.fill(ShapeRow::default());
     write_pairs(&Serial, xy, [x, y, y], |x, y, _| [x, y]);
     let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);

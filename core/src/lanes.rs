@@ -445,24 +445,22 @@ impl Lanes for f64x4 {
         // Lanes 0 and 2's pairs in one vector, 1 and 3's in another: unpacking
         // their halves then gives the lanes in order. (Built from arrays, the
         // compiler loaded each value on its own.)
-        {
-            use core::arch::x86_64::{
-                __m256d, _mm_loadu_pd, _mm256_set_m128d, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
-            };
-            // SAFETY: the caller's promise; the intrinsics' target feature, AVX,
-            // is enabled (cfg above); an f64x4 is an __m256d.
-            unsafe {
-                let half = |l: usize| _mm_loadu_pd(at(l).cast::<f64>());
-                let (even, odd) = (
-                    _mm256_set_m128d(half(2), half(0)),
-                    _mm256_set_m128d(half(3), half(1)),
-                );
-                let lanes = |v: __m256d| core::mem::transmute::<__m256d, f64x4>(v);
-                (
-                    lanes(_mm256_unpacklo_pd(even, odd)),
-                    lanes(_mm256_unpackhi_pd(even, odd)),
-                )
-            }
+        use core::arch::x86_64::{
+            __m256d, _mm_loadu_pd, _mm256_set_m128d, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+        };
+        // SAFETY: the caller's promise; the intrinsics' target feature, AVX,
+        // is enabled (cfg above); an f64x4 is an __m256d.
+        unsafe {
+            let half = |l: usize| _mm_loadu_pd(at(l).cast::<f64>());
+            let (even, odd) = (
+                _mm256_set_m128d(half(2), half(0)),
+                _mm256_set_m128d(half(3), half(1)),
+            );
+            let lanes = |v: __m256d| core::mem::transmute::<__m256d, f64x4>(v);
+            (
+                lanes(_mm256_unpacklo_pd(even, odd)),
+                lanes(_mm256_unpackhi_pd(even, odd)),
+            )
         }
     }
     #[inline(always)]
@@ -484,28 +482,26 @@ impl Lanes for f64x4 {
     unsafe fn add_pairs(a: [Self; 3], b: [Self; 3], at: impl Fn(usize, usize) -> *mut [f64; 2]) {
         // Each corner's lanes 0 and 2 in one vector's halves, 1 and 3 in
         // another's; each half then one 16-byte add to its cell.
-        {
-            use core::arch::x86_64::{
-                __m256d, _mm_add_pd, _mm_loadu_pd, _mm_storeu_pd, _mm256_castpd256_pd128,
-                _mm256_extractf128_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
-            };
-            // SAFETY: the caller's promise; the intrinsics' target feature,
-            // AVX, is enabled (cfg above); an f64x4 is an __m256d.
-            unsafe {
-                let m = |v: f64x4| core::mem::transmute::<f64x4, __m256d>(v);
-                let even = [0, 1, 2].map(|k| _mm256_unpacklo_pd(m(a[k]), m(b[k])));
-                let odd = [0, 1, 2].map(|k| _mm256_unpackhi_pd(m(a[k]), m(b[k])));
-                for l in 0..4 {
-                    for k in 0..3 {
-                        let half = match l {
-                            0 => _mm256_castpd256_pd128(even[k]),
-                            1 => _mm256_castpd256_pd128(odd[k]),
-                            2 => _mm256_extractf128_pd::<1>(even[k]),
-                            _ => _mm256_extractf128_pd::<1>(odd[k]),
-                        };
-                        let p = at(l, k).cast::<f64>();
-                        _mm_storeu_pd(p, _mm_add_pd(_mm_loadu_pd(p), half));
-                    }
+        use core::arch::x86_64::{
+            __m256d, _mm_add_pd, _mm_loadu_pd, _mm_storeu_pd, _mm256_castpd256_pd128,
+            _mm256_extractf128_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+        };
+        // SAFETY: the caller's promise; the intrinsics' target feature,
+        // AVX, is enabled (cfg above); an f64x4 is an __m256d.
+        unsafe {
+            let m = |v: f64x4| core::mem::transmute::<f64x4, __m256d>(v);
+            let even = [0, 1, 2].map(|k| _mm256_unpacklo_pd(m(a[k]), m(b[k])));
+            let odd = [0, 1, 2].map(|k| _mm256_unpackhi_pd(m(a[k]), m(b[k])));
+            for l in 0..4 {
+                for k in 0..3 {
+                    let half = match l {
+                        0 => _mm256_castpd256_pd128(even[k]),
+                        1 => _mm256_castpd256_pd128(odd[k]),
+                        2 => _mm256_extractf128_pd::<1>(even[k]),
+                        _ => _mm256_extractf128_pd::<1>(odd[k]),
+                    };
+                    let p = at(l, k).cast::<f64>();
+                    _mm_storeu_pd(p, _mm_add_pd(_mm_loadu_pd(p), half));
                 }
             }
         }

@@ -304,3 +304,16 @@ pub fn scene_with(defaults: &[&str], sets: &[&str]) -> confluent::config::Scene 
         .collect();
     confluent::config::Scene::with_overrides("", &all).unwrap_or_else(|e| panic!("{all:?}: {e:#}"))
 }
+
+/// Runs jobs in reverse, with `parts` parts: a split kernel's result may not
+/// depend on the order its parts run in.
+pub struct Reversed(pub usize);
+
+impl confluent_core::parallel::Parallel for Reversed {
+    fn parts(&self) -> usize {
+        self.0
+    }
+    fn each<J: Send>(&self, jobs: &mut [J], f: impl Fn(&mut J) + Sync) {
+        jobs.iter_mut().rev().for_each(f);
+    }
+}
