@@ -446,6 +446,116 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
     }
 }
 
+/// The serial update scans the suspects inside the measure, a chunk of
+/// `geometry::SCAN_CHUNK` triangles at a time, and a suspect whose twin lies in
+/// a later chunk waits for the end; the split update scans each part's list
+/// after the measure. Over several chunks both give the same flips, mesh and
+/// bits, and on moves that invert triangles the same first inverted triangle,
+/// with room for the lists and without (the serial scan of every record).
+#[test]
+fn the_serial_scan_in_chunks_equals_the_listed_scan() {
+    let pts = Points::hexagonal(120, 150);
+    let (bx, mut x0, mut y0) = (pts.bx, pts.x, pts.y);
+    let n = x0.len();
+    // Numbered at random: a triangle's twins are stored anywhere, as often as
+    // not in a later chunk.
+    let mut rng = Rng::new(4);
+    for i in (1..n).rev() {
+        let j = rng.below(i + 1);
+        x0.swap(i, j);
+        y0.swap(i, j);
+    }
+    assert!(2 * n > 2 * geometry::SCAN_CHUNK, "fewer than three chunks");
+    let (mut inverted, mut flips) = (0, 0);
+    for (precision, stack_len) in [
+        (Precision::F64, 3 * n),
+        (Precision::F32, 3 * n),
+        (Precision::F64, 2 * 300),
+    ] {
+        let mut rng = Rng::new(5);
+        let (mut x, mut y) = (x0.clone(), y0.clone());
+        let jitter = |x: &mut [f64], y: &mut [f64], rng: &mut Rng, amp: f64| {
+            for i in 0..n {
+                (x[i], y[i]) = bx.wrap(
+                    x[i] + amp * (rng.uniform() - 0.5),
+                    y[i] + amp * (rng.uniform() - 0.5),
+                );
+            }
+        };
+        jitter(&mut x, &mut y, &mut rng, 0.6);
+        let (mut serial_mesh, mut split_mesh) = (built(bx, &x, &y), built(bx, &x, &y));
+        let sz = SplitSizes::for_cells(n);
+        let mut first = vec![0u32; sz.first];
+        let mut list = vec![Deferred::default(); sz.deferred];
+        let mut split = Split::new(&mut first, &mut list);
+        let records = || (vec![[0.0; 3]; 2 * n], vec![0.0; 2 * n]);
+        let ((mut sigma, mut slack), (mut sig, mut sl)) = (records(), records());
+        let (mut stack, mut other) = (vec![0u32; stack_len], vec![0u32; stack_len]);
+        for round in 0..8 {
+            // Every third round moves far enough to invert some triangles.
+            let amp = if round % 3 == 2 { 1.2 } else { 0.05 };
+            jitter(&mut x, &mut y, &mut rng, amp);
+            // Records that would certify every edge: a scan that read one
+            // before the measure rewrote it would miss flips.
+            for (records, slacks) in [(&mut sigma, &mut slack), (&mut sig, &mut sl)] {
+                records.fill([1e300; 3]);
+                slacks.fill(0.0);
+            }
+            let (mut serial, mut cells) = (cells_at(&x, &y), cells_at(&x, &y));
+            let r = update::update_on(
+                &Serial,
+                &mut Split::none(),
+                precision,
+                &mut serial_mesh,
+                &bx,
+                &mut serial.view_mut(),
+                &mut sigma,
+                &mut slack,
+                &mut [],
+                &mut stack,
+            );
+            let s = update::update_on(
+                &Reversed(2),
+                &mut split,
+                precision,
+                &mut split_mesh,
+                &bx,
+                &mut cells.view_mut(),
+                &mut sig,
+                &mut sl,
+                &mut [],
+                &mut other,
+            );
+            let what = format!("{precision:?}, a stack of {stack_len}, round {round}");
+            match (r, s) {
+                (Ok(r), Ok(s)) => {
+                    let report =
+                        |r: confluent_core::mesh::RepairReport| (r.flips, r.passes, r.exact_tests);
+                    assert_eq!(report(r), report(s), "{what}");
+                    flips += r.flips;
+                }
+                (Err(r), Err(s)) => {
+                    assert_eq!(format!("{r:?}"), format!("{s:?}"), "{what}");
+                    inverted += 1;
+                    // Both meshes afresh for the moved cells, as a step rebuilds.
+                    (serial_mesh, split_mesh) = (built(bx, &x, &y), built(bx, &x, &y));
+                    continue;
+                }
+                (r, s) => panic!("{what}: {r:?} against {s:?}"),
+            }
+            assert_eq!(split_mesh.triangles(), serial_mesh.triangles(), "{what}");
+            let bits = |v: &[[f64; 3]]| v.iter().flatten().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&sig), bits(&sigma), "{what}");
+            assert_eq!(cells, serial, "{what}");
+        }
+    }
+    assert!(flips > 100, "the moves should flip edges: {flips}");
+    assert!(
+        inverted >= 3,
+        "the far moves should invert triangles: {inverted}"
+    );
+}
+
 /// A split update refuses bad positions with the serial update's error: the
 /// lowest bad cell, whichever part finds it and in whatever order the parts run.
 #[test]

@@ -762,12 +762,44 @@ fn measure_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
 ) -> Result<(), MeshError> {
-    measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, &mut [], |_| {})
+    measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, &mut [], &mut ())
+}
+
+/// Triangles a one-thread update ([`crate::update::update`]) measures before
+/// it scans their suspects: 16384 triangles' records are 512 KiB, which the
+/// L2 still holds when the scan reads them back (at N = 10^6 a scan of the
+/// whole mesh's records after the measure took 9 ns per cell-step,
+/// docs/benchmarks.md). A multiple of the kernels' blocks, so the blocks are
+/// those of an unchunked pass; the same bits as one chunk.
+///
+/// ```
+/// assert_eq!(confluent_core::geometry::SCAN_CHUNK, 16384);
+/// ```
+pub const SCAN_CHUNK: usize = 1 << 14;
+const _: () = assert!(SCAN_CHUNK.is_multiple_of(CHUNK));
+
+/// What a serial measure tells its caller as it goes.
+pub(crate) trait Visit {
+    /// Triangle `t` has a σ not above its slack (in ascending order).
+    fn suspect(&mut self, t: usize);
+    /// Triangles `..end` are measured: their records in `sigma` and `slack`
+    /// are final (every [`SCAN_CHUNK`] triangles, and at the end). Not called
+    /// after an error.
+    fn measured(&mut self, end: usize, sigma: &[[f64; 3]], slack: &[f64], x: &[f64], y: &[f64]);
+}
+
+/// No suspects wanted: the kernel's test compiles out.
+impl Visit for () {
+    #[inline(always)]
+    fn suspect(&mut self, _: usize) {}
+    #[inline(always)]
+    fn measured(&mut self, _: usize, _: &[[f64; 3]], _: &[f64], _: &[f64], _: &[f64]) {}
 }
 
 /// [`measure`] in one part, listing each triangle with a σ not above its slack
-/// to `suspect`, in ascending order, and filling the shape cache `shapes` if it
-/// has room.
+/// to `visit`, in ascending order, with the records of every [`SCAN_CHUNK`]
+/// triangles as soon as they are measured, and filling the shape cache `shapes`
+/// if it has room.
 fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     bx: &PeriodicBox,
@@ -775,7 +807,7 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
     shapes: &mut [ShapeRow],
-    suspect: impl FnMut(usize),
+    visit: &mut impl Visit,
 ) -> Result<(), MeshError> {
     cache_clear(shapes);
     check(mesh, cells, sigma, Some(slack))?;
@@ -809,24 +841,37 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
-    let add = |v: u32, dp: f64, da: f64| unsafe {
+    let mut add = |v: u32, dp: f64, da: f64| unsafe {
         *perimeter.get_unchecked_mut(v as usize) += dp;
         *area.get_unchecked_mut(v as usize) += da;
     };
     let (pos, rows) = ((x, y, &*xy), cache_begin::<R>(shapes, tri.len()));
-    let r = 0..tri.len();
-    let measured = measure_range::<R>(
-        tri,
-        bx,
-        pos,
-        r,
-        sums,
-        sigma,
-        slack,
-        rows,
-        (add, acc),
-        suspect,
-    );
+    let mut measured = Ok(());
+    for start in (0..tri.len()).step_by(SCAN_CHUNK) {
+        let end = (start + SCAN_CHUNK).min(tri.len());
+        // The chunk's blocks of the cache, from its first (`measure_range`).
+        let rows = rows
+            .get_mut(start / R::N * SHAPE_ROWS..)
+            .unwrap_or_default();
+        let records = (&mut sigma[start..], &mut slack[start..]);
+        let sink = (&mut add, &mut *acc);
+        measured = measure_range::<R>(
+            tri,
+            bx,
+            pos,
+            start..end,
+            sums,
+            records.0,
+            records.1,
+            rows,
+            sink,
+            |t| visit.suspect(t),
+        );
+        if measured.is_err() {
+            break;
+        }
+        visit.measured(end, sigma, slack, x, y);
+    }
     // Even after an error: the sums so far, as the columns would hold them.
     read_pairs(acc, [perimeter, area]);
     measured?;
@@ -847,9 +892,18 @@ pub(crate) struct Suspects {
 }
 
 /// A sink for one part's suspects: `list`, until it is full, and their count.
-struct Listing<'a> {
-    list: &'a mut [u32],
-    count: usize,
+pub(crate) struct Listing<'a> {
+    pub(crate) list: &'a mut [u32],
+    pub(crate) count: usize,
+}
+
+impl Visit for Listing<'_> {
+    #[inline(always)]
+    fn suspect(&mut self, t: usize) {
+        self.push(t);
+    }
+    #[inline(always)]
+    fn measured(&mut self, _: usize, _: &[[f64; 3]], _: &[f64], _: &[f64], _: &[f64]) {}
 }
 
 impl Listing<'_> {
@@ -863,7 +917,7 @@ impl Listing<'_> {
 
     /// The number listed, or `None` if they did not fit, or if there was no
     /// room at all (the kernel then skips the suspects' test: nothing listed).
-    fn count(&self) -> Option<usize> {
+    pub(crate) fn listed(&self) -> Option<usize> {
         (!self.list.is_empty() && self.count <= self.list.len()).then_some(self.count)
     }
 }
@@ -892,6 +946,27 @@ pub(crate) fn measure_listing<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     }
 }
 
+/// [`measure`] in one part at `precision`, handing `visit` the suspects and
+/// the records as they are measured ([`Visit`]): what lets a serial update
+/// scan each chunk's records while the caches still hold them.
+pub(crate) fn measure_visiting<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+    precision: Precision,
+    mesh: &Mesh<T, C>,
+    bx: &PeriodicBox,
+    cells: &mut CellsMut<'_>,
+    (sigma, slack, shapes): Records<'_>,
+    visit: &mut impl Visit,
+) -> Result<(), MeshError> {
+    match precision {
+        Precision::F64 => {
+            measure_serial::<f64x4, T, C>(mesh, bx, cells, sigma, slack, shapes, visit)
+        }
+        Precision::F32 => {
+            measure_serial::<f32x8, T, C>(mesh, bx, cells, sigma, slack, shapes, visit)
+        }
+    }
+}
+
 /// What a measure writes besides the cells' sums: `sigma`, `slack` and the
 /// shape cache.
 pub(crate) type Records<'a> = (&'a mut [[f64; 3]], &'a mut [f64], &'a mut [ShapeRow]);
@@ -907,13 +982,12 @@ fn measure_serial_listing<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let share = list.len();
     let mut sink = Listing { list, count: 0 };
     if share == 0 {
-        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, |_| {})?;
+        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, &mut ())?;
     } else {
-        let push = |t| sink.push(t);
-        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, push)?;
+        measure_serial::<R, T, C>(mesh, bx, cells, sigma, slack, shapes, &mut sink)?;
     }
     let mut counts = heapless::Vec::new();
-    let _ = counts.push(sink.count());
+    let _ = counts.push(sink.listed());
     Ok(Suspects { share, counts })
 }
 
@@ -1023,7 +1097,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         let records = (sigma, slack, shapes);
         return measure_serial_listing::<R, T, C>(mesh, bx, cells, records, list);
     }
-    let counts = jobs.iter().map(|j| j.extra.2.count()).collect();
+    let counts = jobs.iter().map(|j| j.extra.2.listed()).collect();
     drop(jobs);
     cache_done::<R, T, C>(shapes, mesh);
     Ok(Suspects { share, counts })

@@ -22,8 +22,8 @@
 use crate::cells::{Cells, CellsMut};
 use crate::error::MeshError;
 use crate::geometry::{
-    self, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, Suspects, cache_shape, contribution,
-    load_shape,
+    self, Listing, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, Suspects, Visit, cache_shape,
+    contribution, load_shape,
 };
 use crate::lanes::Lanes;
 use crate::mesh::{Buffer, Mesh, RepairReport, oriented};
@@ -100,10 +100,19 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     // rest; until the flips, that rest holds the measure's suspects, a share
     // for each of its parts.
     let half = stack.len() / 2;
-    let list = &mut stack[half..];
     let records = (&mut *sigma, &mut *slack, &mut *shapes);
-    let suspects =
-        geometry::measure_listing(par, split, precision, mesh, bx, cells, records, list)?;
+    let measured = if par.parts() <= 1 {
+        // One part: the scan runs inside the measure, a chunk at a time.
+        let (candidates, list) = stack.split_at_mut(half);
+        let mut scan = Interleaved::new(mesh, bx, list, candidates);
+        geometry::measure_visiting(precision, mesh, bx, cells, records, &mut scan)?;
+        Measured::Scanned(scan.finish())
+    } else {
+        let list = &mut stack[half..];
+        let listed =
+            geometry::measure_listing(par, split, precision, mesh, bx, cells, records, list)?;
+        Measured::Listed(listed)
+    };
     let before = mesh.edits();
     let Cells {
         x,
@@ -119,25 +128,35 @@ pub fn update_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     // The suspects the measure listed (or, where a part's list overflowed, that
     // part's records) check the triangles of non-finite slack exactly and list
-    // the candidate edges (`candidates_in`), in the measure's parts.
+    // the candidate edges (`candidates_in`), in the measure's parts; a
+    // one-thread measure has scanned them already.
     let (candidates, stack) = stack.split_at_mut(half);
     let (tri, adj) = (mesh.triangles(), mesh.adjacency());
     let check = |t: usize| oriented(bx, x, y, tri[t]);
-    let listed = Listed {
-        list: stack,
-        suspects: &suspects,
+    let every = |candidates: &mut [u32]| {
+        candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check)
     };
-    let scan = match (suspects.counts.len(), listed.part(0)) {
-        (1, Some(list)) => candidates_listed(sigma, slack, adj, list, candidates, &check),
-        // A serial measure, or a split one that fell back to serial (counted
-        // there): the scan of its list is serial too.
-        (1, None) => candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check),
-        _ => candidates_on(par, sigma, slack, adj, &listed, candidates, &check).unwrap_or_else(
-            || {
-                split.fell_back();
-                candidates_in(sigma, slack, adj, 0..sigma.len(), candidates, &check)
-            },
-        ),
+    let scan = match measured {
+        Measured::Scanned(Some(scan)) => scan,
+        // The suspects overflowed their list: every record is scanned.
+        Measured::Scanned(None) => every(candidates),
+        Measured::Listed(suspects) => {
+            let listed = Listed {
+                list: stack,
+                suspects: &suspects,
+            };
+            match (suspects.counts.len(), listed.part(0)) {
+                (1, Some(list)) => candidates_listed(sigma, slack, adj, list, candidates, &check),
+                // A split measure that fell back to serial (counted there):
+                // the scan of its list is serial too.
+                (1, None) => every(candidates),
+                _ => candidates_on(par, sigma, slack, adj, &listed, candidates, &check)
+                    .unwrap_or_else(|| {
+                        split.fell_back();
+                        every(candidates)
+                    }),
+            }
+        }
     };
     if let Some(triangle) = scan.inverted {
         return Err(MeshError::Inverted { triangle });
@@ -321,8 +340,10 @@ impl Scan {
 
 /// The scan of the records of `triangles` (ascending) before any flip, in one
 /// pass over their own records, sequentially: every triangle of a range, or the
-/// suspects the measure listed (all of a serial one's, or one part's of a split
-/// one), those of a σ not above their slack (the others it would skip).
+/// suspects the measure listed (all of a split measure's that fell back to one
+/// part, or one part's of a split one; a one-thread update scans its own in
+/// chunks as the measure goes, [`Interleaved`]), those of a σ not above their
+/// slack (the others it would skip).
 ///
 /// Triangles of non-finite slack (nearly flat, inverted, or with an edge near the
 /// length limit) go to `check`, the exact test: checking them makes every
@@ -359,6 +380,17 @@ fn candidates_in(
                 return scan;
             }
         }
+        scan.edges(t, (sigma, slack, adj), out);
+    }
+    scan
+}
+
+impl Scan {
+    /// Lists to `out` the edges of triangle `t` whose σ is not above its slack
+    /// and that its twin's record does not certify ([`candidates_in`]).
+    #[inline(always)]
+    fn edges(&mut self, t: usize, (sigma, slack, adj): Sides<'_>, out: &mut [u32]) {
+        let (rt, st) = (&sigma[t], slack[t]);
         for m in 0..3 {
             if rt[m] > st {
                 continue;
@@ -367,16 +399,135 @@ fn candidates_in(
             if certain(rt[m], st, sigma, slack, twin) {
                 continue;
             }
-            if scan.count == out.len() {
-                scan.complete = false;
+            if self.count == out.len() {
+                self.complete = false;
                 continue;
             }
             // Each edge once, from its lower half-edge, as `Mesh::repair` visits it.
-            out[scan.count] = (3 * t as u32 + m as u32).min(twin);
-            scan.count += 1;
+            out[self.count] = (3 * t as u32 + m as u32).min(twin);
+            self.count += 1;
         }
     }
-    scan
+}
+
+/// What the scan reads of both sides of an edge: the records and the twins.
+type Sides<'a> = (&'a [[f64; 3]], &'a [f64], &'a [[u32; 3]]);
+
+/// How the measure left the suspects for the scan.
+// One a step, on the stack: a boxed list needs an allocator core does without.
+#[allow(clippy::large_enum_variant)]
+enum Measured {
+    /// Scanned as it went ([`Interleaved`]), or `None` if its list overflowed.
+    Scanned(Option<Scan>),
+    /// Listed by part ([`geometry::measure_listing`]).
+    Listed(Suspects),
+}
+
+/// The serial update's scan ([`candidates_in`] over the measure's suspects),
+/// run inside the measure each time it has measured [`geometry::SCAN_CHUNK`]
+/// more triangles, while the caches still hold their records: at N = 10^6 the
+/// scan of the list after the whole measure read every record again from the
+/// L3 (9 ns per cell-step, docs/benchmarks.md). A suspect whose twin at a
+/// suspect side is not measured yet waits, at the front of the list, for the
+/// end of the measure. The inverted triangles are tested in the list's order
+/// and the first stops the scan, and the candidates are sorted after, so the
+/// result is the list's scan: the same edges, count and first inverted
+/// triangle.
+struct Interleaved<'a, 'm> {
+    listing: Listing<'a>,
+    candidates: &'a mut [u32],
+    tri: &'m [[u32; 3]],
+    adj: &'m [[u32; 3]],
+    bx: &'m PeriodicBox,
+    /// Suspects listed so far that were scanned.
+    cursor: usize,
+    /// Suspects waiting for their twins, at the front of the list.
+    waiting: usize,
+    scan: Scan,
+    /// Whether the list held every suspect so far.
+    listed: bool,
+    /// Whether to prefetch each suspect's twins ([`geometry::prefetches`]).
+    far: bool,
+}
+
+impl<'a, 'm> Interleaved<'a, 'm> {
+    fn new<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
+        mesh: &'m Mesh<T, C>,
+        bx: &'m PeriodicBox,
+        list: &'a mut [u32],
+        candidates: &'a mut [u32],
+    ) -> Self {
+        Self {
+            listing: Listing { list, count: 0 },
+            candidates,
+            tri: mesh.triangles(),
+            adj: mesh.adjacency(),
+            bx,
+            cursor: 0,
+            waiting: 0,
+            scan: Scan::EMPTY,
+            listed: true,
+            far: geometry::prefetches(mesh.triangles().len()),
+        }
+    }
+
+    /// The scan, or `None` if the suspects did not fit their list.
+    fn finish(self) -> Option<Scan> {
+        self.listed.then_some(self.scan)
+    }
+}
+
+impl Visit for Interleaved<'_, '_> {
+    #[inline(always)]
+    fn suspect(&mut self, t: usize) {
+        self.listing.suspect(t);
+        if self.far {
+            // The scan reads the suspect's twins soon; the measure does not
+            // read the adjacency, so it would wait on the L3 for it.
+            geometry::prefetch(self.adj.as_ptr(), t);
+        }
+    }
+
+    fn measured(&mut self, end: usize, sigma: &[[f64; 3]], slack: &[f64], x: &[f64], y: &[f64]) {
+        if !self.listed || self.scan.inverted.is_some() {
+            return;
+        }
+        let Some(count) = self.listing.listed() else {
+            self.listed = false;
+            return;
+        };
+        let sides = (sigma, slack, self.adj);
+        for k in self.cursor..count {
+            let t = self.listing.list[k] as usize;
+            let (rt, st) = (&sigma[t], slack[t]);
+            if !st.is_finite() {
+                self.scan.tested += 1;
+                if !oriented(self.bx, x, y, self.tri[t]) {
+                    self.scan.inverted = Some(t as u32);
+                    return;
+                }
+            }
+            // A side `edges` tests (σ not above the slack, or either NaN)
+            // whose twin lies in a triangle not measured yet.
+            let tested = |m: usize| rt[m].partial_cmp(&st) != Some(core::cmp::Ordering::Greater);
+            let unmeasured = |m: usize| tested(m) && self.adj[t][m] as usize / 3 >= end;
+            if (0..3).any(unmeasured) {
+                // Behind the cursor: every slot up to `k` is read already.
+                self.listing.list[self.waiting] = t as u32;
+                self.waiting += 1;
+                continue;
+            }
+            self.scan.edges(t, sides, self.candidates);
+        }
+        self.cursor = count;
+        if end == self.tri.len() {
+            for k in 0..self.waiting {
+                let t = self.listing.list[k] as usize;
+                self.scan.edges(t, sides, self.candidates);
+            }
+            self.waiting = 0;
+        }
+    }
 }
 
 /// [`candidates_in`] over the triangles of `list`.
