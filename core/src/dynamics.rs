@@ -670,7 +670,8 @@ fn integrate_with<P: Parallel, A: Activity, const CAPPED: bool>(
             &mut *motion.dy,
         ];
         let read = [&*cells.fx, &*cells.fy, &*motion.theta];
-        let mut jobs = cut(write, read, &parallel::ranges(n, par.parts(), 4));
+        let mut jobs = Jobs::new();
+        cut(write, read, &parallel::ranges(n, par.parts(), 4), &mut jobs);
         each(par, &mut jobs, |j| {
             let [x, y, ux, uy] = &mut j.write;
             let [fx, fy, theta] = j.read;
@@ -718,7 +719,8 @@ fn rotate_on<P: Parallel, A: Activity>(
     key: u64,
 ) {
     let ranges = parallel::ranges(theta.len(), par.parts(), NOISE_BLOCK);
-    let mut jobs = cut([theta], [], &ranges);
+    let mut jobs = Jobs::new();
+    cut([theta], [], &ranges, &mut jobs);
     each(par, &mut jobs, |j| {
         let [theta] = &mut j.write;
         activity.rotate(theta, j.first, dt, key)
@@ -831,7 +833,8 @@ pub fn heun_predict_on<P: Parallel, A: Activity>(
             &mut *saved.vy,
         ];
         let read = [&*cells.fx, &*cells.fy, theta];
-        let mut jobs = cut(write, read, &parallel::ranges(n, par.parts(), 4));
+        let mut jobs = Jobs::new();
+        cut(write, read, &parallel::ranges(n, par.parts(), 4), &mut jobs);
         each(par, &mut jobs, |j| {
             let [x, y, sx, sy, vx, vy] = &mut j.write;
             let [fx, fy, theta] = j.read;
@@ -941,7 +944,8 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
     let ranges = parallel::ranges(n, par.parts(), 4);
     let read = [saved.vx, saved.vy, &*cells.fx, &*cells.fy, saved.theta];
     let (ok, longest) = {
-        let mut jobs = cut([], read, &ranges);
+        let mut jobs = Jobs::new();
+        cut([], read, &ranges, &mut jobs);
         each(par, &mut jobs, |j| {
             for i in (0..j.read[0].len()).step_by(4) {
                 let (ddx, ddy) = step(&j.read, i);
@@ -972,7 +976,13 @@ pub fn heun_correct_on<P: Parallel, A: Activity>(
         &mut *motion.theta,
     ];
     let [vx, vy, fx, fy, th] = read;
-    let mut jobs = cut(write, [vx, vy, fx, fy, th, saved.x, saved.y], &ranges);
+    let mut jobs = Jobs::new();
+    cut(
+        write,
+        [vx, vy, fx, fy, th, saved.x, saved.y],
+        &ranges,
+        &mut jobs,
+    );
     each(par, &mut jobs, |j| {
         let [x, y, dx, dy, theta] = &mut j.write;
         let r = j.read;
@@ -1002,14 +1012,20 @@ struct Cut<'a, const W: usize, const R: usize> {
     longest: f64x4,
 }
 
+/// The parts of a pass over the cells ([`cut`]).
+type Jobs<'a, const W: usize, const R: usize> =
+    heapless::Vec<Cut<'a, W, R>, { parallel::MAX_PARTS }>;
+
 /// Every column of `write` and `read` (each as long as the cells) cut at
-/// `ranges`: one part a range.
+/// `ranges` into `parts`, one part a range. Filled in place, not returned: a
+/// returned `Vec` of room for every part was copied whole, some 10 KB twice a
+/// step (callgrind: 10 instructions per cell-step at N = 1024).
 fn cut<'a, const W: usize, const R: usize>(
     mut write: [&'a mut [f64]; W],
     mut read: [&'a [f64]; R],
     ranges: &[Range<usize>],
-) -> heapless::Vec<Cut<'a, W, R>, { parallel::MAX_PARTS }> {
-    let mut parts = heapless::Vec::new();
+    parts: &mut Jobs<'a, W, R>,
+) {
     for r in ranges {
         let write = core::array::from_fn(|k| {
             let (mine, rest) = core::mem::take(&mut write[k]).split_at_mut(r.len());
@@ -1029,7 +1045,6 @@ fn cut<'a, const W: usize, const R: usize>(
             longest: f64x4::ZERO,
         });
     }
-    parts
 }
 
 /// Runs `f` on every part: on this thread if there is one.
