@@ -373,12 +373,8 @@ fn candidates_in(
         if rt[0] > st && rt[1] > st && rt[2] > st {
             continue;
         }
-        if !st.is_finite() {
-            scan.tested += 1;
-            if !check(t) {
-                scan.inverted = Some(t as u32);
-                return scan;
-            }
+        if !scan.oriented(t, st, check) {
+            return scan;
         }
         scan.edges(t, (sigma, slack, adj), out);
     }
@@ -386,6 +382,22 @@ fn candidates_in(
 }
 
 impl Scan {
+    /// Whether triangle `t`, of slack `st`, is positively oriented: certainly if
+    /// its slack is finite, else by `check`, the exact test (counted). A
+    /// triangle found inverted is recorded, and the scan stops there.
+    #[inline(always)]
+    fn oriented(&mut self, t: usize, st: f64, check: impl FnOnce(usize) -> bool) -> bool {
+        if st.is_finite() {
+            return true;
+        }
+        self.tested += 1;
+        let ok = check(t);
+        if !ok {
+            self.inverted = Some(t as u32);
+        }
+        ok
+    }
+
     /// Lists to `out` the edges of triangle `t` whose σ is not above its slack
     /// and that its twin's record does not certify ([`candidates_in`]).
     #[inline(always)]
@@ -500,12 +512,9 @@ impl Visit for Interleaved<'_, '_> {
         for k in self.cursor..count {
             let t = self.listing.list[k] as usize;
             let (rt, st) = (&sigma[t], slack[t]);
-            if !st.is_finite() {
-                self.scan.tested += 1;
-                if !oriented(self.bx, x, y, self.tri[t]) {
-                    self.scan.inverted = Some(t as u32);
-                    return;
-                }
+            let (bx, tri) = (self.bx, self.tri);
+            if !self.scan.oriented(t, st, |t| oriented(bx, x, y, tri[t])) {
+                return;
             }
             // A side `edges` tests (σ not above the slack, or either NaN)
             // whose twin lies in a triangle not measured yet.
