@@ -290,6 +290,52 @@ fn an_unfinished_run_needs_resume_or_force() {
     std::fs::remove_dir_all(&d2).unwrap();
 }
 
+/// A run whose scene.toml was edited after it started is not resumed: the
+/// checkpoint's scene would run, and the file would describe other results.
+/// Restored, the file lets it resume.
+#[test]
+fn a_run_whose_scene_file_was_edited_is_not_resumed() {
+    let d = dir("edited");
+    let sc = scene(&[]);
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(150, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(&d).unwrap();
+    let file = d.join("scene.toml");
+    std::fs::write(&file, sc.to_toml()).unwrap();
+    checkpoint(&d, &part, 1.0).unwrap();
+    let original = std::fs::read_to_string(&file).unwrap();
+    let edited = original.replace("shape_index = 3.85", "shape_index = 3.95");
+    assert_ne!(edited, original, "the scene names its shape index");
+    for (text, says) in [
+        (edited, "`tissue.shape_index` = 3.95, the run's is 3.85"),
+        (
+            format!("{original}\nextra = 1\n"),
+            "`output.extra` = 1 is no key",
+        ),
+        ("[tissue\n".to_string(), "no longer a valid scene file"),
+    ] {
+        std::fs::write(&file, &text).unwrap();
+        // The folder's lock (taken before the checkpoint is read) aside.
+        let files = || -> Vec<_> {
+            snapshot(&d)
+                .into_iter()
+                .filter(|f| f.0 != ".lock")
+                .collect()
+        };
+        let before = files();
+        let e = format!(
+            "{:#}",
+            run(sc.clone(), &opts(&d, true, false)).err().unwrap()
+        );
+        assert!(e.contains(says) && e.contains("scene.toml"), "{e}");
+        assert_eq!(files(), before, "a refused resume wrote something");
+    }
+    std::fs::write(&file, &original).unwrap();
+    run(sc, &opts(&d, true, false)).unwrap();
+    assert_eq!(inspect(&d).unwrap(), Folder::Finished);
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
 /// An active gas (K_A = K_P = 0) keeps no tessellation: its outputs hold what is
 /// defined (positions, zero energy) and leave out what is not (q, areas,
 /// perimeters); it resumes like any run.

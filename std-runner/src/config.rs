@@ -1062,6 +1062,55 @@ fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
     }
 }
 
+/// Every key of a scene table with its value, dotted (`tissue.cells`), in the
+/// table's order.
+pub(crate) fn toml_pairs(prefix: &str, t: &toml::Table, out: &mut Vec<(String, String)>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(inner) => toml_pairs(&key, inner, out),
+            other => out.push((key, other.to_string())),
+        }
+    }
+}
+
+/// What changed from scene table `was` to `is`, key by key, as a user reads it:
+/// "`k` = new, was old", "`k` = v is new", "`k` is gone (was v)".
+pub(crate) fn key_changes(was: &toml::Table, is: &toml::Table) -> Vec<String> {
+    let (mut old, mut new) = (Vec::new(), Vec::new());
+    toml_pairs("", was, &mut old);
+    toml_pairs("", is, &mut new);
+    let mut changes = Vec::new();
+    for (k, v) in &new {
+        match old.iter().find(|(w, _)| w == k) {
+            None => changes.push(format!("`{k}` = {v} is new")),
+            Some((_, w)) if w != v => changes.push(format!("`{k}` = {v}, was {w}")),
+            _ => {}
+        }
+    }
+    for (k, w) in &old {
+        if !new.iter().any(|(i, _)| i == k) {
+            changes.push(format!("`{k}` is gone (was {w})"));
+        }
+    }
+    changes
+}
+
+/// The first three of `changes`, joined, and how many more there are.
+pub(crate) fn first_changes(changes: &[String]) -> String {
+    let more = changes.len().saturating_sub(3);
+    let shown = changes[..changes.len().min(3)].join("; ");
+    if more > 0 {
+        format!("{shown} (and {more} more)")
+    } else {
+        shown
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -370,6 +370,7 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
             return Ok(done);
         }
         let cp = read_checkpoint(out)?;
+        check_scene_file(out, &cp.state.scene)?;
         let report = preparing(opts.progress);
         (
             Simulation::from_state_reporting(cp.state, &report)?,
@@ -551,6 +552,43 @@ fn resumable(out: &Path) -> Result<Option<Outcome>> {
         Folder::Unfinished(Saved::At(_)) => {}
     }
     Ok(None)
+}
+
+/// Refuses to resume the run in `out` if its `scene.toml` was edited since the
+/// run started: a resumed run continues its checkpoint's scene, and the folder's
+/// scene.toml would then describe results the run did not produce. Keys only
+/// the checkpoint has (a later confluent's, at their defaults) are not changes.
+fn check_scene_file(out: &Path, scene: &Scene) -> Result<()> {
+    let path = out.join(SCENE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let file: toml::Table = text.parse().map_err(|e| {
+        anyhow::anyhow!(
+            "{} is no longer a valid scene file ({e}); it must match the run's checkpoint to resume",
+            path.display()
+        )
+    })?;
+    let run: toml::Table = scene.to_toml().parse().expect("a scene's TOML parses");
+    let (mut was, mut is) = (Vec::new(), Vec::new());
+    crate::config::toml_pairs("", &run, &mut was);
+    crate::config::toml_pairs("", &file, &mut is);
+    let changes: Vec<String> = is
+        .iter()
+        .filter_map(|(k, v)| match was.iter().find(|(w, _)| w == k) {
+            Some((_, w)) if w == v => None,
+            Some((_, w)) => Some(format!("`{k}` = {v}, the run's is {w}")),
+            None => Some(format!("`{k}` = {v} is no key of the run's scene")),
+        })
+        .collect();
+    if changes.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{} was edited after the run started ({}): --resume continues the scene of the run's checkpoint; restore the file, or run the edited scene in a new folder (confluent run {} --out NEW)",
+        path.display(),
+        crate::config::first_changes(&changes),
+        path.display()
+    )
 }
 
 /// Writes `failed.json` (best effort: the error itself is what the caller reports).

@@ -549,16 +549,16 @@ fn added_default_keys(out: &Path, sweep: &Sweep) -> Vec<String> {
         return Vec::new();
     };
     let mut was = Vec::new();
-    toml_pairs("", &old, &mut was);
+    crate::config::toml_pairs("", &old, &mut was);
     let mut is = Vec::new();
     let new: toml::Table = run.scene.to_toml().parse().expect("a scene's TOML parses");
-    toml_pairs("", &new, &mut is);
+    crate::config::toml_pairs("", &new, &mut is);
     let mut defaults = Vec::new();
     let base: toml::Table = Scene::default()
         .to_toml()
         .parse()
         .expect("a scene's TOML parses");
-    toml_pairs("", &base, &mut defaults);
+    crate::config::toml_pairs("", &base, &mut defaults);
     let mut added = Vec::new();
     for (k, v) in &is {
         if !was.iter().any(|(w, _)| w == k) {
@@ -677,39 +677,16 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
     let Some((run, old)) = started else {
         return "the sweep file or its --set options differ from those it was started with".into();
     };
-    let mut was = Vec::new();
-    toml_pairs("", &old, &mut was);
     let new: toml::Table = run.scene.to_toml().parse().expect("a scene's TOML parses");
-    let mut is = Vec::new();
-    toml_pairs("", &new, &mut is);
-    let mut changes = Vec::new();
-    for (k, v) in &is {
-        match was.iter().find(|(w, _)| w == k) {
-            None => changes.push(format!("`{k}` = {v} is new")),
-            Some((_, w)) if w != v => changes.push(format!("`{k}` = {v}, was {w}")),
-            _ => {}
-        }
-    }
-    for (k, w) in &was {
-        if !is.iter().any(|(i, _)| i == k) {
-            changes.push(format!("`{k}` is gone (was {w})"));
-        }
-    }
+    let changes = crate::config::key_changes(&old, &new);
     if changes.is_empty() {
         return "the sweep file or its --set options differ from those it was started with".into();
     }
     let added = changes.iter().any(|c| c.ends_with(" is new"));
-    let more = changes.len().saturating_sub(3);
-    changes.truncate(3);
     format!(
-        "the scene of {} differs: {}{}{}",
+        "the scene of {} differs: {}{}",
         run.folder.display(),
-        changes.join("; "),
-        if more > 0 {
-            format!(" (and {more} more)")
-        } else {
-            String::new()
-        },
+        crate::config::first_changes(&changes),
         if added {
             " (a new key: an older confluent started these runs)"
         } else {
@@ -719,20 +696,6 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
 }
 
 /// `table.key = value` pairs of a TOML table, dotted, in file order.
-fn toml_pairs(prefix: &str, t: &toml::Table, out: &mut Vec<(String, String)>) {
-    for (k, v) in t {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
-        match v {
-            toml::Value::Table(inner) => toml_pairs(&key, inner, out),
-            other => out.push((key, other.to_string())),
-        }
-    }
-}
-
 enum Step {
     Skipped,
     Done { resumed: bool, seconds: f64 },
