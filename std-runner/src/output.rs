@@ -45,9 +45,12 @@ fn write_into_place(path: &Path, bytes: &[u8], clobber: bool) -> Result<bool> {
         .suffix(".tmp")
         .tempfile_in(dir)
         .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
-    tmp.write_all(bytes)
-        .and_then(|()| tmp.as_file().sync_all())
-        .with_context(|| format!("writing {}", tmp.path().display()))?;
+    // The file's own error, named by the file written: the temporary file's
+    // wrapper would add its hidden name.
+    let file = tmp.as_file_mut();
+    file.write_all(bytes)
+        .and_then(|()| file.sync_all())
+        .with_context(|| format!("writing {}", path.display()))?;
     if clobber {
         tmp.persist(path)
             .map_err(|e| e.error)

@@ -385,7 +385,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
         let sim =
-            Simulation::new_reporting(scene, &report).inspect_err(|e| record_failure(out, 0, e))?;
+            Simulation::new_reporting(scene, &report).inspect_err(|e| {
+                let _ = record_failure(out, 0, e);
+            })?;
         (sim, 0.0)
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -419,7 +421,10 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         let written = write_frames(&mut sim, trajectory.as_mut());
         if let Err(e) = ran.and(written) {
             progress.finish();
-            record_failure(out, sim.step, &e);
+            let recorded = match record_failure(out, sim.step, &e) {
+                Ok(()) => "failed.json records the error".to_string(),
+                Err(why) => format!("failed.json could not be written either: {why:#}"),
+            };
             let kept = match saved(out) {
                 Saved::At(k) => format!("its last checkpoint, at step {k}, is kept"),
                 Saved::Unreadable(why) => format!("its checkpoint cannot be read: {why}"),
@@ -429,7 +434,7 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
                 Saved::Nothing => "it failed before its first checkpoint".into(),
             };
             return Err(e.context(format!(
-                "the run in {} failed ({kept}; failed.json records the error)",
+                "the run in {} failed ({kept}; {recorded})",
                 out.display()
             )));
         }
@@ -591,16 +596,17 @@ fn check_scene_file(out: &Path, scene: &Scene) -> Result<()> {
     )
 }
 
-/// Writes `failed.json` (best effort: the error itself is what the caller reports).
-fn record_failure(out: &Path, step: u64, e: &anyhow::Error) {
+/// Writes `failed.json`, best effort: the error itself is what the caller
+/// reports, saying whether this was written (why not, if not: on a full disk
+/// it is not).
+fn record_failure(out: &Path, step: u64, e: &anyhow::Error) -> Result<()> {
     let f = Failure {
         error: format!("{e:#}"),
         failed_at_step: step,
         checkpoint_step: saved(out).step(),
     };
-    if let Ok(text) = serde_json::to_string_pretty(&f) {
-        let _ = write_atomic(&out.join(FAILED), text.as_bytes());
-    }
+    let text = serde_json::to_string_pretty(&f)?;
+    write_atomic(&out.join(FAILED), text.as_bytes())
 }
 
 /// Writes `out/checkpoint.json` for `sim` (what `--resume` reads).
