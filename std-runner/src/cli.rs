@@ -195,7 +195,7 @@ enum Command {
         color: crate::movie::Color,
     },
     /// Measures what a step costs on this machine: ns per cell-step of the whole
-    /// step and of each of its stages, for each N, on one thread.
+    /// step and of each of its stages, for each N, on one thread unless --threads.
     ///
     /// For each N the scene (with tissue.cells = N) is built and relaxed as a run
     /// relaxes it (run.relax_steps; this start-up takes most of the command's time,
@@ -226,7 +226,8 @@ enum Command {
         #[arg(long)]
         steps: Option<u64>,
         /// Also write the table's rows to FILE as CSV: cells, stage,
-        /// ns_per_cell_step (the median), low, high, steps, flips_per_step, rebuilds.
+        /// ns_per_cell_step (the median), low, high, steps, flips_per_step, rebuilds,
+        /// recoveries, serial_fallbacks. Checked before the first N is timed.
         #[arg(long, value_name = "FILE")]
         csv: Option<PathBuf>,
         /// No progress output.
@@ -691,6 +692,11 @@ fn bench(
     for w in first.warnings() {
         say(&format!("confluent: warning: {w}"));
     }
+    // A CSV that could not be written would lose the whole bench: its folder is
+    // tried before the first N is timed.
+    if let Some(path) = csv {
+        crate::output::check_writable(path).context("--csv")?;
+    }
     // The machine as it was before the bench loaded it.
     let host = crate::bench::Host::current();
     let mut rows = Vec::with_capacity(scenes.len());
@@ -706,14 +712,16 @@ fn bench(
         }
         rows.push(crate::bench::measure(sc, &opts).with_context(|| format!("N = {n}"))?);
     }
-    if let Some(path) = csv {
-        write_atomic(path, crate::bench::csv(&rows).as_bytes())?;
-    }
+    // The table first: it is on the screen even if the CSV fails after all.
     let table = crate::bench::table(&host, first, &rows);
     let mut o = std::io::stdout().lock();
     o.write_all(table.as_bytes())
         .and_then(|()| o.flush())
-        .context("writing standard output")
+        .context("writing standard output")?;
+    if let Some(path) = csv {
+        write_atomic(path, crate::bench::csv(&rows).as_bytes())?;
+    }
+    Ok(())
 }
 
 fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {

@@ -3,7 +3,7 @@
 //! flushed too; a killed run (or a crashed machine) never leaves a half-written file
 //! under a real name.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use std::io::Write;
 use std::path::Path;
 
@@ -17,6 +17,34 @@ pub fn is_temporary_of(name: &str, file: &str) -> bool {
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_into_place(path, bytes, true).map(|_| ())
+}
+
+/// Whether a file could be written at `path` ([`write_atomic`]): its folder
+/// exists and takes a file, and `path` is not a folder. Writes nothing that stays.
+pub fn check_writable(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        bail!("{} is a folder, not a file", path.display());
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        bail!(
+            "cannot write {}: there is no folder {}",
+            path.display(),
+            dir.display()
+        );
+    }
+    // The error's kind only: its own text names the probe's hidden file.
+    tempfile::Builder::new()
+        .prefix(".confluent-check.")
+        .tempfile_in(dir)
+        .map(drop)
+        .map_err(|e| {
+            let why = std::io::Error::from(e.kind());
+            anyhow::anyhow!("cannot write {} ({}): {why}", path.display(), dir.display())
+        })
 }
 
 /// Writes `bytes` to `path` atomically unless `path` exists (checked and created in

@@ -384,10 +384,9 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         }
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
-        let sim =
-            Simulation::new_reporting(scene, &report).inspect_err(|e| {
-                let _ = record_failure(out, 0, e);
-            })?;
+        let sim = Simulation::new_reporting(scene, &report).inspect_err(|e| {
+            let _ = record_failure(out, 0, e);
+        })?;
         (sim, 0.0)
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

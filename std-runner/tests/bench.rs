@@ -245,6 +245,10 @@ fn refused(args: &[&str], words: &[&str]) {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{args:?} was accepted");
     assert!(o.stdout.is_empty(), "{args:?} measured before failing");
+    assert!(
+        !err.contains("relaxing"),
+        "{args:?} started before failing: {err}"
+    );
     for w in words {
         assert!(err.contains(w), "{args:?}: no `{w}` in: {err}");
     }
@@ -268,4 +272,16 @@ fn bad_values_are_refused_naming_them() {
     );
     refused(&["--set", "run.dt=7"], &["run.dt", "7"]);
     refused(&["no-such-scene.toml"], &["no-such-scene.toml"]);
+    // A CSV that could not be written would lose the whole bench.
+    let missing = "/no-such-confluent-folder/x.csv";
+    refused(
+        &["--cells", "64", "--csv", missing],
+        &["--csv", missing, "no folder"],
+    );
+    let folder = std::env::temp_dir();
+    let folder = folder.to_str().unwrap();
+    refused(
+        &["--cells", "64", "--csv", folder],
+        &["--csv", "is a folder"],
+    );
 }
