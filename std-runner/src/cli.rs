@@ -618,7 +618,7 @@ fn run(cli: Cli) -> Result<()> {
                         say(&format!("confluent: warning: {w}"));
                     }
                     format!(
-                        "D = {:.6e} ± {:.2e}   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
+                        "D = {:.6e} ± {:.2e} (fit; a lower bound)   q = {}   steps/s x cells = {:.3e}   ({:.1} s)   -> {}",
                         s.d,
                         s.d_stderr,
                         s.q_mean.map_or("n/a".to_string(), |q| format!("{q:.4}")),

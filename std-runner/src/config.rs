@@ -811,6 +811,22 @@ impl Scene {
                 ));
             }
         }
+        // A self-propelled cell moves ballistically for about its persistence
+        // time 1/D_r: an MSD fitted over a few of them has not reached its slope.
+        let (r, m) = (&self.run, &self.motility);
+        if m.v0 > 0.0 && m.rotational_diffusion > 0.0 {
+            let tau = 1.0 / m.rotational_diffusion;
+            let (from, to) = (r.fit_from_step as f64 * r.dt, r.steps as f64 * r.dt);
+            if to - from < 10.0 * tau || from < tau {
+                w.push(format!(
+                    "D is fitted over production times {from} to {to} (run.fit_from_step, run.steps, run.dt): \
+                     that starts at {:.2} and lasts {:.2} persistence times (1/motility.rotational_diffusion = {tau}), \
+                     where the MSD is not diffusive yet, so D and D_stderr mean little; fit from one persistence time at least, over ten at least",
+                    from / tau,
+                    (to - from) / tau
+                ));
+            }
+        }
         if self.disorder.kind == DisorderKind::Substrate {
             let n = self.tiles_per_side() as f64;
             let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
@@ -1337,6 +1353,50 @@ mod tests {
         let w = ok(&["output.trajectory_every=1"]).warnings();
         assert!(w.iter().any(|l| l.contains("about 4.9 GB")), "{w:?}");
         assert!(ok(&["output.trajectory_every=100"]).warnings().is_empty());
+    }
+
+    /// D fitted over a few persistence times (the MSD still ballistic) is
+    /// flagged; the default protocol, an active gas without rotation, or a
+    /// tissue without propulsion are not.
+    #[test]
+    fn a_fit_within_the_ballistic_regime_is_flagged() {
+        let short = |sets: &[&str]| {
+            let w =
+                Scene::with_overrides("", &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+                    .unwrap()
+                    .warnings();
+            w.iter().any(|l| l.contains("persistence times"))
+        };
+        assert!(short(&[
+            "run.steps=5",
+            "run.fit_from_step=1",
+            "run.msd_every=1"
+        ]));
+        assert!(short(&[
+            "run.steps=400",
+            "run.fit_from_step=100",
+            "run.msd_every=10"
+        ]));
+        // Long enough, but from a start inside the first persistence time.
+        assert!(short(&[
+            "run.steps=4000",
+            "run.fit_from_step=50",
+            "run.msd_every=10"
+        ]));
+        assert!(short(&["motility.rotational_diffusion=0.001"]));
+        assert!(!short(&[]));
+        assert!(!short(&[
+            "run.steps=4000",
+            "run.fit_from_step=1000",
+            "run.msd_every=10"
+        ]));
+        let still = [
+            "motility.v0=0",
+            "run.steps=400",
+            "run.fit_from_step=100",
+            "run.msd_every=10",
+        ];
+        assert!(!short(&still));
     }
 
     /// Defaults that depend on other keys follow what the user set, so that no error
