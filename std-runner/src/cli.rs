@@ -601,6 +601,13 @@ fn run(cli: Cli) -> Result<()> {
                 for w in sc.warnings() {
                     say(&format!("confluent: warning: {w}"));
                 }
+                let need = sc.memory_estimate();
+                if let Some(w) = available_memory().and_then(|a| memory_warning(need, a)) {
+                    say(&format!(
+                        "confluent: warning: tissue.cells = {}: {w}",
+                        sc.tissue.cells
+                    ));
+                }
             }
             if let Some(w) = threads.and_then(|t| too_many_threads(t.into())) {
                 say(&w);
@@ -724,6 +731,26 @@ fn bench(
     Ok(())
 }
 
+/// The memory this machine has available now, in bytes (Linux's
+/// `MemAvailable`), if it says.
+fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+/// A warning if a run needing about `need` bytes will not fit in `available`.
+fn memory_warning(need: f64, available: f64) -> Option<String> {
+    (need > available).then(|| {
+        format!(
+            "the run needs about {:.1} GB of memory and this machine has {:.1} GB available: it will likely fail for want of memory",
+            need / 1e9,
+            available / 1e9
+        )
+    })
+}
+
 fn forces(file: &Path, ka: f64, kp: f64, a0: f64) -> Result<()> {
     let names = crate::forces::Names::File {
         name: &file.display().to_string(),
@@ -802,4 +829,30 @@ fn dry_run_report(sweep: &Sweep, jobs: usize, (k, m): (usize, usize)) -> Result<
     out.write_all(o.as_bytes())
         .and_then(|()| out.flush())
         .context("writing standard output")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run that will not fit is warned of before it starts, with both sizes;
+    /// one that fits is not.
+    #[test]
+    fn a_run_too_large_for_the_memory_is_warned_of() {
+        let at = |cells: usize| {
+            let sets = [format!("tissue.cells={cells}")];
+            crate::config::Scene::with_overrides("", &sets)
+                .unwrap()
+                .memory_estimate()
+        };
+        // The measured peak at 10^6 cells was 751 MB.
+        assert!((at(1_000_000) - 7.5e8).abs() < 1e7, "{}", at(1_000_000));
+        let w = memory_warning(at(1 << 26), 24e9).expect("50 GB in 24 does not fit");
+        assert!(
+            w.contains("50.3 GB") && w.contains("24.0 GB available"),
+            "{w}"
+        );
+        assert!(memory_warning(at(1 << 20), 24e9).is_none());
+        assert!(available_memory().is_none_or(|a| a > 0.0));
+    }
 }

@@ -768,6 +768,20 @@ impl Scene {
         Ok(())
     }
 
+    /// About the memory a run of this scene peaks at, in bytes: 0.75 KB per cell
+    /// (docs/benchmarks.md, "Memory per cell, by scene": 751 MB at N = 10^6)
+    /// and an averaged substrate's field, 8 bytes a tile.
+    pub fn memory_estimate(&self) -> f64 {
+        let substrate = if self.disorder.kind == DisorderKind::Substrate && self.disorder.averaged()
+        {
+            let n = self.tiles_per_side() as f64;
+            8.0 * n * n
+        } else {
+            0.0
+        };
+        750.0 * self.tissue.cells as f64 + substrate
+    }
+
     /// Settings that are valid but cost more than a user may expect: one line each,
     /// to print before the run starts.
     pub fn warnings(&self) -> Vec<String> {
