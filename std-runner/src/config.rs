@@ -956,7 +956,14 @@ impl Scene {
         let scene: Scene =
             serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
                 let inner: &toml::de::Error = e.inner();
-                anyhow!("scene key `{}`: {}", e.path(), inner.message())
+                // In words, not Rust's types: what a key takes.
+                let said = inner
+                    .message()
+                    .replace("expected usize", "expected a whole number, 0 or more")
+                    .replace("expected u64", "expected a whole number, 0 or more")
+                    .replace("expected u32", "expected a whole number, 0 or more")
+                    .replace("expected a boolean", "expected true or false");
+                anyhow!("scene key `{}`: {said}", e.path())
             })?;
         scene.validate_with(&prov)?;
         Ok(scene)
@@ -982,7 +989,12 @@ fn parse_value(raw: &str, default: &toml::Value) -> Result<toml::Value> {
         (toml::Value::Float(_), Some(toml::Value::Integer(i)), _) => toml::Value::Float(i as f64),
         (toml::Value::Float(_), Some(v @ toml::Value::Float(_)), _) => v,
         (toml::Value::Float(_), _, Some(x)) => toml::Value::Float(x),
+        (toml::Value::Integer(_), Some(toml::Value::Integer(i)), _) if i < 0 => {
+            bail!("expected a whole number from 0 to 2^63 - 1, got {raw}")
+        }
         (toml::Value::Integer(_), Some(v @ toml::Value::Integer(_)), _) => v,
+        (toml::Value::Boolean(_), Some(v @ toml::Value::Boolean(_)), _) => v,
+        (toml::Value::Boolean(_), _, _) => bail!("expected true or false, got {raw}"),
         (toml::Value::Integer(_), _, Some(x)) => integral(x)
             .map(toml::Value::Integer)
             .ok_or_else(|| anyhow!("expected a whole number from 0 to 2^63 - 1, got {raw}"))?,
@@ -1148,6 +1160,45 @@ mod tests {
     fn err(text: &str, sets: &[&str]) -> String {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         format!("{:#}", Scene::with_overrides(text, &sets).unwrap_err())
+    }
+
+    /// A value of the wrong kind is refused in words a user reads (a whole
+    /// number, true or false), not Rust's type names, from --set and from a file.
+    #[test]
+    fn values_of_the_wrong_kind_are_refused_in_words() {
+        for (text, sets, says) in [
+            (
+                "",
+                &["tissue.cells=-5"][..],
+                "--set `tissue.cells=-5`: expected a whole number",
+            ),
+            ("", &["run.steps=-1"], "expected a whole number from 0"),
+            (
+                "",
+                &["disorder.normalize=yes"],
+                "expected true or false, got yes",
+            ),
+            (
+                "",
+                &["disorder.normalize=1"],
+                "expected true or false, got 1",
+            ),
+            (
+                "[tissue]\ncells = -5\n",
+                &[],
+                "`tissue.cells`: invalid value: integer `-5`, expected a whole number, 0 or more",
+            ),
+            ("[disorder]\nnormalize = 1\n", &[], "expected true or false"),
+        ] {
+            let e = err(text, sets);
+            assert!(e.contains(says), "{text:?} {sets:?}: {e}");
+            assert!(
+                !e.contains("usize") && !e.contains("u64") && !e.contains("boolean"),
+                "{e}"
+            );
+        }
+        let on = |v: &str| Scene::with_overrides("", &[format!("disorder.normalize={v}")]);
+        assert!(on("true").unwrap().disorder.normalize && !on("false").unwrap().disorder.normalize);
     }
 
     /// Computed tiles take no memory, so only an averaged substrate warns of its size.
