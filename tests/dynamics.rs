@@ -578,7 +578,7 @@ fn time_step_too_large_for_the_shape_index_is_reported() {
     let short = high_shape_index(5.5, 0.001, 200, 2000).unwrap();
     let w = short.warnings();
     assert!(
-        w.len() == 1 && w[0].contains("run.dt"),
+        w.len() == 1 && w[0].contains("run.dt") && w[0].contains("relax longer"),
         "{w:?} {:?}",
         short.counters
     );

@@ -393,8 +393,25 @@ fn a_folder_in_use_is_refused() {
         Folder::Empty,
         "the lock alone is not a run"
     );
+    // Over an unfinished run too: the live process is named first, not the
+    // state the folder is in so far (which --resume or --force would not fix).
+    let sc = scene(&[]);
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(150, &mut |_| {}).unwrap();
+    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(&d, &part, 1.0).unwrap();
+    for (resume, force) in [(false, false), (true, false), (false, true)] {
+        let e = format!(
+            "{:#}",
+            run(sc.clone(), &opts(&d, resume, force)).err().unwrap()
+        );
+        assert!(
+            e.contains("another confluent process"),
+            "{resume} {force}: {e}"
+        );
+    }
     held.unlock().unwrap();
-    run(scene(&[]), &opts(&d, false, false)).unwrap();
+    run(sc, &opts(&d, true, false)).unwrap();
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -353,6 +353,14 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
 /// checkpoint.
 pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     let out = &opts.out;
+    // A folder another process is working in is named as such first, whatever
+    // it holds so far.
+    if let Some(pid) = live_lock(out) {
+        bail!(
+            "another confluent process (pid {pid}) is running in {}: wait for it, or choose another --out",
+            out.display()
+        );
+    }
     // Decided before anything is written (a foreign or finished folder is never
     // touched), and again under the lock.
     if !opts.resume {
@@ -372,10 +380,11 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         let cp = read_checkpoint(out)?;
         check_scene_file(out, &cp.state.scene)?;
         let report = preparing(opts.progress);
-        (
-            Simulation::from_state_reporting(cp.state, &report)?,
-            cp.wall_seconds,
-        )
+        // A checkpoint that parses but does not hold together is named as one.
+        let restored = Simulation::from_state_reporting(cp.state, &report).map_err(|e| {
+            unreadable_checkpoint(out, &format!("{e:#}"), "--force restarts the run")
+        })?;
+        (restored, cp.wall_seconds)
     } else {
         lock = lock_folder(out)?;
         // Decided under the lock: another process may have just finished here.
@@ -476,6 +485,19 @@ fn write_frames(sim: &mut Simulation, trajectory: Option<&mut Trajectory>) -> Re
         }
     }
     Ok(())
+}
+
+/// The process id in `out`'s lock if a live process holds it. Creates nothing.
+fn live_lock(out: &Path) -> Option<String> {
+    let mut f = std::fs::File::open(out.join(LOCK)).ok()?;
+    match f.try_lock_shared() {
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut pid = String::new();
+            let _ = std::io::Read::read_to_string(&mut f, &mut pid);
+            Some(pid.trim().to_string())
+        }
+        _ => None,
+    }
 }
 
 /// Takes the folder's lock for the life of the returned file, so that two
@@ -776,7 +798,12 @@ impl Progress {
             let decile = at.min(total) * 10 / total.max(1);
             if decile > self.last_decile {
                 self.last_decile = decile;
-                let line = format!("confluent: {}%, {}\n", decile * 10, self.phase(at));
+                // Of the whole run, relaxation included: the phase says where.
+                let line = format!(
+                    "confluent: {}% of the run: {}\n",
+                    decile * 10,
+                    self.phase(at)
+                );
                 let _ = std::io::stderr().write_all(line.as_bytes());
             }
         }

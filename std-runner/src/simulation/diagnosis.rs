@@ -11,6 +11,11 @@ const SHORT_RELAXATION: u64 = 100;
 /// Centres closer than this (in units of sqrt(A0)) are named as a blow-up's cause.
 const CLOSE_CENTRES: f64 = 0.05;
 
+/// Time units of relaxation below which a run's inversions may be its random
+/// start's, not its time step's: at p0 = 5.5 and run.dt = 0.001, 4 time units
+/// left them rare, 0.2 did not (`tests/dynamics.rs`).
+const SETTLED_TIME: f64 = 5.0;
+
 /// More production steps than one in this many inverting triangles draws a warning.
 const INVERSION_WARNING_RATIO: u64 = 5;
 
@@ -39,11 +44,22 @@ impl Simulation {
             ));
         }
         if inverted >= 10 && INVERSION_WARNING_RATIO * inverted > production {
+            let relaxed = relax as f64 * self.scene.run.dt;
+            // A tissue still relaxing from its random start inverts triangles
+            // at any run.dt.
+            let longer = if relaxed < SETTLED_TIME {
+                format!(
+                    ", or relax longer: production started after only {relaxed} time units \
+                     of relaxation (run.relax_steps x run.dt)"
+                )
+            } else {
+                String::new()
+            };
             w.push(format!(
                 "moves inverted Delaunay triangles in {inverted} of {production} production \
                  steps (cells crossed a neighbour's edge within one step), so run.dt = {} \
                  is too large for these forces and q, D and the energy are distorted; \
-                 reduce run.dt (at shape index 5.5, 0.001 keeps inversions rare)",
+                 reduce run.dt (at shape index 5.5, 0.001 keeps inversions rare){longer}",
                 self.scene.run.dt
             ));
         }
