@@ -151,6 +151,24 @@ impl Sweep {
             if axes.iter().any(|a| a.key == "run.index") {
                 bail!("[sweep] gives both `samples` and a \"run.index\" axis: give one of them");
             }
+            // The samples number run.index from 0: one the scene sets would be
+            // silently replaced.
+            let in_file = table
+                .get("run")
+                .and_then(|r| r.get("index"))
+                .map(|v| format!("the sweep file's run.index = {v}"));
+            let in_sets = sets
+                .iter()
+                .filter_map(|s| s.split_once('='))
+                .find(|(k, _)| k.trim() == "run.index")
+                .map(|(_, v)| format!("--set run.index={}", v.trim()));
+            if let Some(given) = in_sets.or(in_file) {
+                bail!(
+                    "{given}: [sweep] samples = {n} numbers the samples' run.index 0 to {}, which would replace it; \
+                     remove run.index, or give the indices as an axis (\"run.index\" = [...]) in place of samples",
+                    n - 1
+                );
+            }
             let values: Vec<String> = (0..n).map(|i| i.to_string()).collect();
             axes.push(Axis {
                 key: "run.index".into(),

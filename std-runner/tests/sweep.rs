@@ -360,6 +360,11 @@ fn bad_sweep_files_are_refused_before_any_run() {
             "unknown key `tisue`",
         ),
         ("[tissue]\ncells = 64\n", "no [sweep] table"),
+        // The samples number run.index: one the scene sets would be replaced.
+        (
+            "[run]\nindex = 5\n[sweep]\nsamples = 2\n",
+            "run.index = 5: [sweep] samples = 2 numbers the samples' run.index 0 to 1",
+        ),
     ];
     for (i, (text, want)) in cases.iter().enumerate() {
         let f = write(&d, &format!("bad{i}.toml"), text);
