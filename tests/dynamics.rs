@@ -358,7 +358,7 @@ fn resumed_run_writes_the_same_outputs() {
     };
     let ran = |o: Outcome| match o {
         Outcome::Ran(s) => s,
-        Outcome::AlreadyFinished(_) => panic!("the run was not done yet"),
+        _ => panic!("the run did not go to its end"),
     };
     let whole = ran(run_scene(sc.clone(), &opts("whole", false)).unwrap());
     // A run killed after 700 steps: its last checkpoint.

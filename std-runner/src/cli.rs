@@ -281,10 +281,23 @@ pub fn main() -> std::process::ExitCode {
     };
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            say(&format!("confluent: error: {e:#}"));
-            std::process::ExitCode::FAILURE
-        }
+        // Not an error: the work is kept, and the status is the signal's.
+        Err(e) => match crate::interrupt::of(&e) {
+            Some(by) => {
+                // The outermost context says what stopped, and where its work is.
+                let what = e.to_string();
+                if what.contains(&by.to_string()) {
+                    say(&format!("confluent: {what}"));
+                } else {
+                    say(&format!("confluent: {what}: {by}"));
+                }
+                std::process::ExitCode::from(by.exit_code())
+            }
+            None => {
+                say(&format!("confluent: error: {e:#}"));
+                std::process::ExitCode::FAILURE
+            }
+        },
     }
 }
 
@@ -427,6 +440,7 @@ fn run(cli: Cli) -> Result<()> {
                 shard,
                 progress: !quiet,
             };
+            crate::interrupt::install()?;
             let report = crate::sweep::execute(&expanded, &opts)?;
             let mut line = format!(
                 "{} runs: {} run, {} resumed, {} already finished, {} failed -> {}",
@@ -437,6 +451,27 @@ fn run(cli: Cli) -> Result<()> {
                 report.failed.len(),
                 out.display()
             );
+            if let Some(by) = report.interrupted {
+                let _ = writeln!(std::io::stdout(), "{line}");
+                for (f, e) in &report.failed {
+                    say(&format!("confluent: failed: {}: {e}", f.display()));
+                }
+                for (f, at) in &report.stopped {
+                    say(&format!("confluent: stopped at step {at}: {}", f.display()));
+                }
+                let left = report.runs
+                    - report.started
+                    - report.resumed
+                    - report.skipped
+                    - report.failed.len();
+                return Err(anyhow::Error::new(by).context(format!(
+                    "the sweep in {} was {by}: {} runs stopped at a checkpoint, {} of {} runs are left; the same command resumes the sweep",
+                    out.display(),
+                    report.stopped.len(),
+                    left,
+                    report.runs
+                )));
+            }
             if shard.1 == 1 {
                 let merged = crate::sweep::merge(std::slice::from_ref(&out))?;
                 write_atomic(&out.join("table.csv"), merged.csv.as_bytes())?;
@@ -514,6 +549,7 @@ fn run(cli: Cli) -> Result<()> {
                 progress: !quiet,
             };
             crate::reproduce::check(&opts)?;
+            crate::interrupt::install()?;
             let Some(done) = crate::reproduce::reproduce(&fig, &opts, &say)? else {
                 return Ok(());
             };
@@ -619,6 +655,7 @@ fn run(cli: Cli) -> Result<()> {
                 progress: !quiet,
                 threads: threads.map(usize::from),
             };
+            crate::interrupt::install()?;
             let line = match crate::run::run(scene.unwrap_or_default(), &opts)? {
                 Outcome::Ran(s) => {
                     for w in &s.warnings {
@@ -639,6 +676,12 @@ fn run(cli: Cli) -> Result<()> {
                     out.display(),
                     s.get("D").map_or("?".into(), |d| d.to_string())
                 ),
+                Outcome::Interrupted { at, by } => {
+                    return Err(anyhow::Error::new(by).context(format!(
+                        "the run in {0} was {by} at step {at}: its checkpoint holds that step, and `confluent run --out {0} --resume` continues it",
+                        out.display()
+                    )));
+                }
             };
             // The run is written; a closed stdout loses nothing.
             let _ = writeln!(std::io::stdout(), "{line}");

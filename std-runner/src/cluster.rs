@@ -92,7 +92,8 @@ pub fn duration(seconds: f64) -> String {
 
 /// A SLURM time limit, `D-HH:MM:SS`, with headroom: twice the estimate plus ten
 /// minutes (cluster cores are often slower than the calibrating one, and a shard
-/// killed at its limit resumes on resubmission anyway).
+/// stopped at its limit, by SIGTERM, checkpoints its runs and resumes on
+/// resubmission anyway).
 fn time_limit(seconds: f64) -> String {
     let s = (2.0 * seconds + 600.0).ceil() as u64;
     format!(
@@ -189,7 +190,8 @@ pub fn write_slurm(
         "#!/bin/bash\n\
          # confluent sweep {id}: {runs} runs in {shards} shards. Task k runs shard k;\n\
          # finished runs are skipped and unfinished ones resumed, so resubmitting the\n\
-         # array (or some of its tasks, --array=3,7) finishes what is left.\n\
+         # array (or some of its tasks, --array=3,7) finishes what is left. A task\n\
+         # stopped at its time limit (SIGTERM) checkpoints its run's current step.\n\
          #SBATCH --job-name=confluent-sweep\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --ntasks=1\n\

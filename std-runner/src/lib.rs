@@ -8,6 +8,7 @@ pub mod config;
 pub mod figures;
 pub mod forces;
 pub mod gsd;
+pub mod interrupt;
 pub mod io;
 pub mod movie;
 pub mod output;

@@ -1,6 +1,7 @@
 //! `confluent run`: relax, produce, record.
 
 use crate::config::Scene;
+use crate::interrupt::Interrupted;
 use crate::output::{is_temporary_of, npy_f64, npy_i32, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
 use crate::trajectory::Trajectory;
@@ -314,6 +315,14 @@ pub enum Outcome {
     /// `--resume` found the run already finished and changed nothing; its summary
     /// as written.
     AlreadyFinished(serde_json::Value),
+    /// A signal stopped the run ([`crate::interrupt`]); its checkpoint at step
+    /// `at` is written, and `--resume` continues it.
+    Interrupted {
+        /// The step the checkpoint holds.
+        at: u64,
+        /// The signal.
+        by: Interrupted,
+    },
 }
 
 /// Whether a fresh run may write to `out` (an error says why not), and whether a
@@ -350,7 +359,8 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
 /// A fresh run refuses a folder that holds anything but a failed or unfinished run
 /// of ours (and those only with `force`); `resume` continues from the checkpoint and
 /// leaves a finished run untouched. A failure writes `failed.json` and keeps the last
-/// checkpoint.
+/// checkpoint; a signal ([`crate::interrupt`]) writes a checkpoint of the step it
+/// stopped at.
 pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     let out = &opts.out;
     // A folder another process is working in is named as such first, whatever
@@ -427,6 +437,22 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         let ran = sim.run_until(target, &mut hook);
         // The frames taken before a failure are kept too.
         let written = write_frames(&mut sim, trajectory.as_mut());
+        let interruption = ran.as_ref().err().and_then(crate::interrupt::of);
+        if let (Some(by), Ok(())) = (interruption, &written) {
+            progress.finish();
+            if let Some(t) = &trajectory {
+                t.sync()?;
+            }
+            // Written whatever run.checkpoint_every says: the steps are taken.
+            checkpoint(out, &sim, wall + start.elapsed().as_secs_f64()).with_context(|| {
+                format!(
+                    "the run in {} was {by} at step {}, and its checkpoint could not be written",
+                    out.display(),
+                    sim.step
+                )
+            })?;
+            return Ok(Outcome::Interrupted { at: sim.step, by });
+        }
         if let Err(e) = ran.and(written) {
             progress.finish();
             let recorded = match record_failure(out, sim.step, &e) {

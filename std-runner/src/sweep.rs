@@ -14,6 +14,7 @@
 //! the samples of one point remain independent of each other.
 
 use crate::config::Scene;
+use crate::interrupt::Interrupted;
 use crate::output::{is_temporary_of, write_new};
 use crate::run::{Folder, Outcome, RunOptions, Saved, inspect};
 use anyhow::{Context, Result, anyhow, bail};
@@ -460,13 +461,20 @@ pub struct SweepReport {
     pub resumed: usize,
     /// Failed (now or before), with their folders and errors.
     pub failed: Vec<(PathBuf, String)>,
+    /// The signal that stopped the sweep ([`crate::interrupt`]), if one did: the
+    /// runs it stopped have their checkpoints, and no more were started.
+    pub interrupted: Option<Interrupted>,
+    /// The runs the signal stopped, with the steps their checkpoints hold.
+    pub stopped: Vec<(PathBuf, u64)>,
 }
 
 /// Runs shard `opts.shard` of the sweep into `opts.out`, `opts.jobs` runs at a time,
 /// each single-threaded. Finished runs are skipped, unfinished ones resumed, failed
 /// ones reported (a failure repeats bit for bit: it needs a changed scene). A killed
 /// sweep, run again, finishes with nothing lost and nothing done twice. Errors only
-/// when the sweep folder itself cannot be used; failed runs are in the report.
+/// when the sweep folder itself cannot be used; failed runs are in the report. A
+/// signal ([`crate::interrupt`]) stops the runs under way at a checkpoint and
+/// starts no more: the report says so.
 pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     let out = &opts.out;
     prepare_folder(out, sweep)?;
@@ -481,6 +489,9 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     let log = Log::open(out)?;
     let work = || {
         loop {
+            if crate::interrupt::requested().is_some() {
+                break;
+            }
             let i = next.fetch_add(1, Ordering::Relaxed);
             let Some(&r) = mine.get(i) else { break };
             let spec = &sweep.runs[r];
@@ -508,6 +519,10 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
                         spec.folder.display()
                     ))
                 }
+                Ok(Step::Interrupted { at }) => {
+                    rep.stopped.push((spec.folder.clone(), *at));
+                    None
+                }
                 Err(e) => {
                     rep.failed.push((spec.folder.clone(), format!("{e:#}")));
                     Some(format!("FAILED {}: {e:#}", spec.folder.display()))
@@ -525,6 +540,8 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     progress.finish();
     let mut report = report.into_inner().expect("no thread panicked holding it");
     report.failed.sort();
+    report.stopped.sort();
+    report.interrupted = crate::interrupt::requested();
     Ok(report)
 }
 
@@ -716,7 +733,14 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
 /// `table.key = value` pairs of a TOML table, dotted, in file order.
 enum Step {
     Skipped,
-    Done { resumed: bool, seconds: f64 },
+    Done {
+        resumed: bool,
+        seconds: f64,
+    },
+    /// Stopped by a signal, its checkpoint written.
+    Interrupted {
+        at: u64,
+    },
 }
 
 /// `sweep.log`: a line per run started, resumed, finished or failed, from every
@@ -796,6 +820,10 @@ fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
                 resumed: resume,
                 seconds: start.elapsed().as_secs_f64(),
             })
+        }
+        Outcome::Interrupted { at, .. } => {
+            log("interrupt");
+            Ok(Step::Interrupted { at })
         }
     }
 }

@@ -9,7 +9,9 @@
 #   confluent sweep FILE --out D2 --jobs 2; compare D1/table.csv and D2/table.csv;
 #   remove one finished run and the summary of another, resubmit two tasks with
 #   `sbatch --array=1,3`, check they ran only those two, merge and compare again;
-#   resubmit the whole array and the merge job, check nothing ran, compare again.
+#   resubmit the whole array and the merge job, check nothing ran, compare again;
+#   stop a task with SIGTERM, check its run kept a checkpoint and no failed.json,
+#   resubmit it and compare with a run never stopped.
 # Stops every daemon it started, by PID, on exit; prints the SLURM logs on failure.
 # Needs root (it installs slurmctld slurmd slurm-client munge with apt-get if they
 # are missing) and python3. KEEP=1 keeps the temporary folder.
@@ -218,7 +220,7 @@ wait_jobs() {
 # Compares two tables value for value except the timing columns, and checks that
 # the runs are all there and finished.
 compare() {
-  python3 - "$1" "$2" "$d1/sweep.json" <<'EOF'
+  python3 - "$1" "$2" "${3:-$d1/sweep.json}" <<'EOF'
 import csv, json, sys
 timing = {"wall_seconds", "cell_steps_per_second"}
 a, b = (list(csv.DictReader(open(p, newline=""))) for p in sys.argv[1:3])
@@ -298,6 +300,53 @@ say "comparing the table of the resubmitted array's merge job with the unsharded
 compare "$d1/table.csv" "$d2/table.csv"
 n=$(grep -c "JobState=COMPLETED" "$tmp/jobcomp.txt")
 ((n == 12)) || die "expected 12 completed jobs in all, found $n"
+
+# 5. A task stopped by SIGTERM (what SLURM sends at a time limit, here from
+# scancel) checkpoints its run and writes no failed.json; resubmitted, it resumes
+# the run to the table of a run never stopped. Last: its job is not COMPLETED.
+cat >"$tmp/long.toml" <<'EOF'
+[tissue]
+cells = 256
+
+[run]
+relax_steps = 500
+steps = 200000
+checkpoint_every = 2000
+
+[sweep]
+"tissue.shape_index" = [3.8]
+EOF
+d3=$tmp/stopped
+run=$d3/shape_index=3.8
+"$confluent" sweep "$tmp/long.toml" --out "$d3" --slurm --shards 1 --time-per-shard 10 >/dev/null
+out=$(sbatch --parsable --partition=debug "$d3/sweep.sbatch")
+stopped=${out%%;*}
+for _ in $(seq 1 1200); do
+  [[ -f $run/checkpoint.json ]] && break
+  sleep 0.1
+done
+[[ -f $run/checkpoint.json ]] || die "job $stopped wrote no checkpoint in 120 s"
+scancel --signal=TERM --full "$stopped"
+for _ in $(seq 1 600); do
+  [[ -z $(squeue -h -j "$stopped" -o %i 2>/dev/null) ]] && break
+  sleep 0.1
+done
+[[ -z $(squeue -h -j "$stopped" -o %i 2>/dev/null) ]] || die "job $stopped still queued 60 s after SIGTERM"
+grep -q "interrupted by SIGTERM" "$d3/slurm-${stopped}_0.out" ||
+  die "job $stopped did not report the signal: $(cat "$d3/slurm-${stopped}_0.out")"
+[[ ! -e $run/failed.json ]] || die "a stopped run wrote failed.json: $(cat "$run/failed.json")"
+[[ ! -e $run/summary.json ]] || die "job $stopped finished its run before the signal"
+grep -q "^interrupt shape_index=3.8" "$d3/sweep.log" || die "sweep.log: $(cat "$d3/sweep.log")"
+at=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["state"]["step"])' "$run/checkpoint.json")
+say "job $stopped stopped by SIGTERM with its run checkpointed at step $at"
+out=$(sbatch --parsable --wait "$d3/sweep.sbatch") || die "the resubmitted stopped task failed"
+resumed=${out%%;*}
+grep -q "1 runs: 0 run, 1 resumed, 0 already finished, 0 failed" "$d3/slurm-${resumed}_0.out" ||
+  die "the resubmitted task did not resume its run: $(cat "$d3/slurm-${resumed}_0.out")"
+"$confluent" sweep "$tmp/long.toml" --out "$tmp/long-local" --jobs 1 --quiet >/dev/null
+"$confluent" merge "$d3" --out "$d3/table.csv" >/dev/null
+say "comparing the resumed run's table with that of a run never stopped"
+compare "$d3/table.csv" "$tmp/long-local/table.csv" "$d3/sweep.json"
 
 ok=1
 say "passed in $((SECONDS - start_time)) s ($((SECONDS - up_time)) s from the start of the cluster)"

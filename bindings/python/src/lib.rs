@@ -574,6 +574,12 @@ fn run<'py>(
             serde_json::to_string(&*s)
         }
         Outcome::AlreadyFinished(v) => serde_json::to_string(&v),
+        // Only after `confluent::interrupt::install`, which this module never calls.
+        Outcome::Interrupted { at, by } => {
+            return Err(runtime_error(anyhow::anyhow!(
+                "the run was {by} at step {at}: resume=True continues it"
+            )));
+        }
     }
     .map_err(|e| runtime_error(e.into()))?;
     from_json(py, &text)

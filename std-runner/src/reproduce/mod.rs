@@ -317,6 +317,13 @@ pub(crate) fn run_sweep(
     for (f, e) in &report.failed {
         failed.push(format!("{name}/{}: {e}", f.display()));
     }
+    if let Some(by) = report.interrupted {
+        return Err(anyhow::Error::new(by).context(format!(
+            "{figure}: the sweep {name} in {} was {by}, {} of its runs at a checkpoint; the same command resumes it",
+            dir.display(),
+            report.stopped.len()
+        )));
+    }
     Ok(dir)
 }
 

@@ -237,7 +237,9 @@ impl Simulation {
     /// Steps until `target` steps are done (capped at the end of the run, where it
     /// takes the final sample). `hook` may add forces (or change shape indices)
     /// between the force evaluation and the move of every step: the embedding point
-    /// for a host simulator.
+    /// for a host simulator. Once a signal asked the process to stop
+    /// ([`crate::interrupt`]), it returns [`crate::interrupt::Interrupted`] before
+    /// the next step, the state whole.
     pub fn run_until(&mut self, target: u64, hook: Hook<'_>) -> Result<()> {
         self.with_stepper(RunUntil { target, hook })
     }
@@ -409,6 +411,10 @@ impl Simulation {
         let coarse = 0.5 * unit;
         let target = target.min(total + 1);
         while self.step < target {
+            // At a step boundary, where a checkpoint holds the whole state.
+            if let Some(i) = crate::interrupt::requested() {
+                return Err(i.into());
+            }
             let s = self.step;
             if s == relax {
                 self.motion.reset_displacement();

@@ -1,0 +1,81 @@
+//! Stopping a run at a step boundary on SIGINT, SIGTERM or SIGHUP, so that a
+//! run killed by Ctrl-C or by a SLURM time limit keeps every step it took.
+//!
+//! The commands that write checkpoints (`run`, `sweep`, `reproduce`) call
+//! [`install`]; from then on the first of these signals only sets a flag, and
+//! [`crate::simulation::Simulation::run_until`] returns [`Interrupted`] before
+//! its next step. A run then writes a checkpoint of that step and stops (no
+//! `failed.json`: nothing went wrong); a sweep lets its other runs do the same and
+//! starts no more. A second signal exits at once, with the status the signal's
+//! default action would have given a shell (`128 + signal`); every file is
+//! written atomically, so that loses at most the checkpoint being written.
+//! Without [`install`] (a library user, the Python module) nothing changes.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// The first signal received, or 0.
+static SIGNAL: AtomicUsize = AtomicUsize::new(0);
+/// Set by the first signal: a second one exits.
+static ARMED: AtomicBool = AtomicBool::new(false);
+
+const SIGNALS: [i32; 3] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    signal_hook::consts::SIGHUP,
+];
+
+/// Routes SIGINT, SIGTERM and SIGHUP to the flag (see the module notes).
+pub fn install() -> anyhow::Result<()> {
+    for sig in SIGNALS {
+        // The exit is registered first, so that it sees the flag as the earlier
+        // signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, &ARMED)?;
+        signal_hook::flag::register(sig, &ARMED)?;
+        signal_hook::flag::register_usize(sig, &SIGNAL, sig as usize)?;
+    }
+    Ok(())
+}
+
+/// The signal that asked the process to stop, if one has.
+pub fn requested() -> Option<Interrupted> {
+    match SIGNAL.load(Ordering::Relaxed) {
+        0 => None,
+        s => Some(Interrupted { signal: s as i32 }),
+    }
+}
+
+/// A run stopped by a signal, at a step boundary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Interrupted {
+    /// The signal's number.
+    pub signal: i32,
+}
+
+impl Interrupted {
+    /// The signal's name: `SIGTERM`.
+    pub fn name(&self) -> String {
+        match signal_hook::low_level::signal_name(self.signal) {
+            Some(n) => n.to_string(),
+            None => format!("signal {}", self.signal),
+        }
+    }
+
+    /// The exit status a shell gives a process this signal killed.
+    pub fn exit_code(&self) -> u8 {
+        u8::try_from(128 + self.signal).unwrap_or(u8::MAX)
+    }
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted by {}", self.name())
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// The interruption `e` is, or has as its cause.
+pub fn of(e: &anyhow::Error) -> Option<Interrupted> {
+    e.chain()
+        .find_map(|c| c.downcast_ref::<Interrupted>().copied())
+}

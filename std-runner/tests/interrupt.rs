@@ -1,0 +1,173 @@
+//! A run or a sweep stopped by SIGTERM or SIGINT (a SLURM time limit, Ctrl-C)
+//! keeps every step it took: a checkpoint of the step it stopped at, no
+//! `failed.json`, the signal's exit status, and a resume to the bits of a run
+//! never stopped.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_confluent"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("confluent-interrupt-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn shown(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout: {}\nstderr: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// Waits until `path` exists (the child is past its start-up), then sends `signal`.
+fn signal_once_written(mut child: Child, path: &Path, signal: &str) -> Output {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !path.exists() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the process ended before writing {}",
+            path.display()
+        );
+        assert!(
+            Instant::now() < deadline,
+            "no {} after 120 s",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let sent = Command::new("kill")
+        .args([&format!("-{signal}"), &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success(), "kill -{signal} failed");
+    child.wait_with_output().unwrap()
+}
+
+fn checkpoint_step(dir: &Path) -> u64 {
+    let text = std::fs::read_to_string(dir.join("checkpoint.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["state"]["step"]
+        .as_u64()
+        .expect("a step in the checkpoint")
+}
+
+const OUTPUTS: [&str; 5] = [
+    "positions.npy",
+    "theta.npy",
+    "area.npy",
+    "perimeter.npy",
+    "msd.csv",
+];
+
+#[test]
+fn a_signalled_run_checkpoints_its_step_and_resumes_to_the_same_bits() {
+    let root = tmp("run");
+    // Long enough (some seconds) that the signal lands mid-run; checkpoints
+    // every 2000 steps, the first of which says the run is stepping.
+    let sets = [
+        "tissue.cells=256",
+        "run.relax_steps=500",
+        "run.steps=40000",
+        "run.checkpoint_every=2000",
+    ];
+    let args = |out: &Path| {
+        let mut c = bin();
+        c.args(["run", "-q", "--out"]).arg(out);
+        for s in sets {
+            c.args(["--set", s]);
+        }
+        c
+    };
+    let (stopped, whole) = (root.join("stopped"), root.join("whole"));
+    let child = args(&stopped)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let o = signal_once_written(child, &stopped.join("checkpoint.json"), "TERM");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(143), "{}", shown(&o));
+    assert!(err.contains("interrupted by SIGTERM at step"), "{err}");
+    assert!(err.contains("--resume"), "{err}");
+    assert!(!err.contains("error"), "{err}");
+    assert!(!stopped.join("failed.json").exists());
+    assert!(!stopped.join("summary.json").exists());
+    let at = checkpoint_step(&stopped);
+    assert!(at > 0 && at < 40_500, "checkpoint at step {at}");
+    assert!(err.contains(&format!("at step {at}:")), "{err}");
+
+    let resumed = bin()
+        .args(["run", "-q", "--resume", "--out"])
+        .arg(&stopped)
+        .output()
+        .unwrap();
+    assert!(resumed.status.success(), "{}", shown(&resumed));
+    let o = args(&whole).output().unwrap();
+    assert!(o.status.success(), "{}", shown(&o));
+    for f in OUTPUTS {
+        let (a, b) = (
+            std::fs::read(stopped.join(f)).unwrap(),
+            std::fs::read(whole.join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs after a stop at step {at} and a resume");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_signalled_sweep_stops_its_runs_at_checkpoints_and_starts_no_more() {
+    let root = tmp("sweep");
+    let file = root.join("sweep.toml");
+    std::fs::write(
+        &file,
+        "[tissue]\ncells = 256\n[run]\nrelax_steps = 500\nsteps = 20000\ncheckpoint_every = 2000\n\
+         [sweep]\n\"tissue.shape_index\" = [3.7, 3.8, 3.9]\n",
+    )
+    .unwrap();
+    let out = root.join("out");
+    let sweep = || {
+        let mut c = bin();
+        c.arg("sweep")
+            .arg(&file)
+            .args(["--jobs", "1", "-q", "--out"]);
+        c.arg(&out);
+        c
+    };
+    let child = sweep()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let first = out.join("shape_index=3.7").join("checkpoint.json");
+    let o = signal_once_written(child, &first, "INT");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{}", shown(&o));
+    assert!(err.contains("interrupted by SIGINT"), "{err}");
+    assert!(err.contains("the same command resumes"), "{err}");
+    let log = std::fs::read_to_string(out.join("sweep.log")).unwrap();
+    assert!(log.contains("interrupt "), "{log}");
+    assert!(!log.contains("fail "), "{log}");
+    // One run at a time: the stopped one is the only one started.
+    assert_eq!(log.matches("start ").count(), 1, "{log}");
+    assert!(!out.join("shape_index=3.8").exists(), "{log}");
+    let run = first.parent().unwrap();
+    assert!(!run.join("failed.json").exists());
+    assert!(checkpoint_step(run) > 0);
+
+    let o = sweep().output().unwrap();
+    assert!(o.status.success(), "{}", shown(&o));
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        said.contains("3 runs: 2 run, 1 resumed, 0 already finished, 0 failed"),
+        "{said}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
