@@ -68,21 +68,12 @@ fn stages(c: &mut Criterion) {
             })
         });
         g.bench_function(BenchmarkId::new("forces", n), |b| {
-            b.iter(|| {
-                forces::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells.view_mut(), &t.sigma)
-                    .unwrap()
-            })
+            b.iter(|| forces::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells.view_mut()).unwrap())
         });
         g.bench_function(BenchmarkId::new("forces_reference", n), |b| {
             b.iter(|| {
-                forces::reference::forces(
-                    &t.mesh,
-                    &t.bx,
-                    &t.moduli,
-                    &mut t.cells.view_mut(),
-                    &t.sigma,
-                )
-                .unwrap()
+                forces::reference::forces(&t.mesh, &t.bx, &t.moduli, &mut t.cells.view_mut())
+                    .unwrap()
             })
         });
         g.bench_function(BenchmarkId::new("move+update", n), |b| {

@@ -1,4 +1,5 @@
-//! The SPV forces are the exact negative gradient of the energy, and the geometry
+//! The SPV forces are the exact negative gradient of the energy (against finite
+//! differences and against a second derivation), and the geometry
 //! obeys its identities.
 
 use confluent::Tissue;
@@ -102,6 +103,153 @@ fn force_is_minus_gradient() {
     eprintln!("worst |F + grad E| / (1 + |F|) = {worst:e}");
 }
 
+/// The forces by a second derivation: the energy as a function of the Voronoi
+/// vertices alone. Moving vertex `h_t` changes cell `m`'s area by half the
+/// rotated chord between `h_t`'s two neighbours on its polygon, `½ (s_m ê_m -
+/// s_{m+2} ê_{m+2})` with `s_m = σ_m + σ'_m` the Voronoi edge's length (the twin's
+/// `σ'` through the adjacency), and its perimeter by `u_m + u_{m+2}`; then the
+/// chain rule through the circumcentre. Plain scalar code, each `σ` from its
+/// circumcentre: none of the kernels' expressions.
+fn forces_through_voronoi_vertices(t: &Tissue) -> (Vec<f64>, Vec<f64>) {
+    let (tri, adj) = (t.mesh.triangles(), t.mesh.adjacency());
+    let c = &t.cells;
+    let m = t.moduli;
+    let alpha: Vec<f64> = c
+        .area
+        .iter()
+        .map(|&a| 2.0 * m.area * (a - m.preferred_area))
+        .collect();
+    let beta: Vec<f64> = (0..c.x.len())
+        .map(|i| 2.0 * m.perimeter * (c.perimeter[i] - c.p0[i] * m.preferred_area.sqrt()))
+        .collect();
+    // Per triangle: its edges from vertex 0 (minimum images), the circumcentre
+    // relative to vertex 0, and each edge's σ.
+    struct Tri {
+        a: (f64, f64),
+        b: (f64, f64),
+        h: (f64, f64),
+        sigma: [f64; 3],
+    }
+    let shapes: Vec<Tri> = tri
+        .iter()
+        .map(|v| {
+            let r = |k: usize| (c.x[v[k] as usize], c.y[v[k] as usize]);
+            let (r0, r1, r2) = (r(0), r(1), r(2));
+            let a = t.bx.min_image(r1.0 - r0.0, r1.1 - r0.1);
+            let b = t.bx.min_image(r2.0 - r0.0, r2.1 - r0.1);
+            let (aa, bb) = (a.0 * a.0 + a.1 * a.1, b.0 * b.0 + b.1 * b.1);
+            let d = 2.0 * (a.0 * b.1 - a.1 * b.0);
+            let h = ((b.1 * aa - a.1 * bb) / d, (a.0 * bb - b.0 * aa) / d);
+            let corners = [(0.0, 0.0), a, b];
+            let sigma = core::array::from_fn(|k| {
+                let (p, q) = (corners[k], corners[(k + 1) % 3]);
+                let (ex, ey) = (q.0 - p.0, q.1 - p.1);
+                let l = ex.hypot(ey);
+                let mid = (0.5 * (p.0 + q.0), 0.5 * (p.1 + q.1));
+                ((h.0 - mid.0) * -ey + (h.1 - mid.1) * ex) / l
+            });
+            Tri { a, b, h, sigma }
+        })
+        .collect();
+    let (mut fx, mut fy) = (vec![0.0; c.x.len()], vec![0.0; c.x.len()]);
+    for (k, (v, s)) in tri.iter().zip(&shapes).enumerate() {
+        let (a, b) = (s.a, s.b);
+        let edges = [a, (b.0 - a.0, b.1 - a.1), (-b.0, -b.1)];
+        let mut g = (0.0, 0.0);
+        for e in 0..3 {
+            let n = (e + 1) % 3;
+            let twin = adj[k][e] as usize;
+            let length = s.sigma[e] + shapes[twin / 3].sigma[twin % 3];
+            let l = edges[e].0.hypot(edges[e].1);
+            let (ux, uy) = (edges[e].0 / l, edges[e].1 / l);
+            let (ca, cp) = (
+                0.5 * length * (alpha[v[e] as usize] - alpha[v[n] as usize]),
+                beta[v[e] as usize] + beta[v[n] as usize],
+            );
+            g.0 += ca * ux - cp * uy;
+            g.1 += ca * uy + cp * ux;
+        }
+        // ∂h/∂a and ∂h/∂b from h = N / D.
+        let (aa, bb) = (a.0 * a.0 + a.1 * a.1, b.0 * b.0 + b.1 * b.1);
+        let d = 2.0 * (a.0 * b.1 - a.1 * b.0);
+        let h = s.h;
+        let dn_da = [
+            [2.0 * b.1 * a.0, 2.0 * b.1 * a.1 - bb],
+            [bb - 2.0 * b.0 * a.0, -2.0 * b.0 * a.1],
+        ];
+        let dd_da = [2.0 * b.1, -2.0 * b.0];
+        let dn_db = [
+            [-2.0 * a.1 * b.0, aa - 2.0 * a.1 * b.1],
+            [2.0 * a.0 * b.0 - aa, 2.0 * a.0 * b.1],
+        ];
+        let dd_db = [-2.0 * a.1, 2.0 * a.0];
+        let pull = |dn: [[f64; 2]; 2], dd: [f64; 2]| -> (f64, f64) {
+            let col = |q: usize| {
+                let dh = ((dn[0][q] - h.0 * dd[q]) / d, (dn[1][q] - h.1 * dd[q]) / d);
+                g.0 * dh.0 + g.1 * dh.1
+            };
+            (col(0), col(1))
+        };
+        let (g1, g2) = (pull(dn_da, dd_da), pull(dn_db, dd_db));
+        let f = [
+            (g1.0 + g2.0 - g.0, g1.1 + g2.1 - g.1),
+            (-g1.0, -g1.1),
+            (-g2.0, -g2.1),
+        ];
+        for (vertex, fk) in v.iter().zip(f) {
+            fx[*vertex as usize] += fk.0;
+            fy[*vertex as usize] += fk.1;
+        }
+    }
+    (fx, fy)
+}
+
+/// The kernel's per-triangle gradient against the Voronoi vertices' chain rule,
+/// an independent derivation: equal to rounding on random points (large
+/// forces) and on a tissue near mechanical equilibrium (small differences of
+/// large terms).
+#[test]
+fn forces_agree_with_the_voronoi_vertex_derivation() {
+    for seed in 200..212 {
+        let n = [64, 256, 1000][seed as usize % 3];
+        let mut t = random_tissue(n, seed);
+        t.evaluate().unwrap();
+        let rms = |fx: &[f64], fy: &[f64]| {
+            (fx.iter().zip(fy).map(|(x, y)| x * x + y * y).sum::<f64>() / n as f64).sqrt()
+        };
+        let check = |t: &Tissue, what: &str| {
+            let (ox, oy) = forces_through_voronoi_vertices(t);
+            let scale = rms(&ox, &oy);
+            let worst = (0..n)
+                .map(|i| {
+                    (t.cells.fx[i] - ox[i])
+                        .abs()
+                        .max((t.cells.fy[i] - oy[i]).abs())
+                })
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-12 * scale.max(1e-3),
+                "seed {seed}, {what}: |F - F_oracle| up to {worst:e}, rms force {scale:e}"
+            );
+        };
+        check(&t, "random points");
+        // Down the gradient towards a local minimum (300 small steps): forces two
+        // to three orders of magnitude below the random points'.
+        for _ in 0..300 {
+            for i in 0..n {
+                let (x, y) = t.bx.wrap(
+                    t.cells.x[i] + 0.02 * t.cells.fx[i],
+                    t.cells.y[i] + 0.02 * t.cells.fy[i],
+                );
+                t.cells.x[i] = x;
+                t.cells.y[i] = y;
+            }
+            t.evaluate().unwrap();
+        }
+        check(&t, "relaxed");
+    }
+}
+
 #[test]
 fn areas_tile_the_box_and_forces_balance() {
     for seed in 100..140 {
@@ -198,8 +346,7 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
         let (mut sigma_ref, mut slack_ref) = (t.sigma.clone(), t.slack.clone());
         let view = &mut reference.view_mut();
         geometry::reference::measure_f32(mesh, bx, view, &mut sigma_ref, &mut slack_ref).unwrap();
-        forces::reference::forces_f32(mesh, bx, moduli, &mut reference.view_mut(), &sigma_ref)
-            .unwrap();
+        forces::reference::forces_f32(mesh, bx, moduli, &mut reference.view_mut()).unwrap();
         let mut fast = t.cells.clone();
         let (mut sigma, mut slack) = (t.sigma.clone(), t.slack.clone());
         let (view, none) = (&mut fast.view_mut(), &mut Split::none());
@@ -216,7 +363,6 @@ fn f32_kernels_match_their_reference_and_f64_to_rounding() {
             bx,
             moduli,
             view,
-            &sigma,
             &mut shapes,
         )
         .unwrap();
@@ -416,7 +562,7 @@ fn the_cells_pairs_change_no_bit() {
         t.evaluate().unwrap();
         let (mesh, bx, moduli) = (&t.mesh, &t.bx, &t.moduli);
         let mut reference = t.cells.clone();
-        forces::forces(mesh, bx, moduli, &mut reference.view_mut(), &t.sigma).unwrap();
+        forces::forces(mesh, bx, moduli, &mut reference.view_mut()).unwrap();
         let rows = shape_rows(t.sigma.len());
         // After the blocks: the cells' α and β, then their positions (or forces).
         let excess_from = rows - 2 * t.sigma.len().div_ceil(4);
@@ -454,19 +600,8 @@ fn the_cells_pairs_change_no_bit() {
                 )
                 .unwrap();
             }
-            let (par, sigma) = (Reversed(parts), &sigma);
-            forces::forces_on(
-                &par,
-                &mut split,
-                f64,
-                mesh,
-                bx,
-                moduli,
-                view,
-                sigma,
-                &mut shapes,
-            )
-            .unwrap();
+            let par = Reversed(parts);
+            forces::forces_on(&par, &mut split, f64, mesh, bx, moduli, view, &mut shapes).unwrap();
             let fell_back = split.fallbacks() > 0;
             let case = format!("seed {seed}, N = {n}, {parts} parts, measured {measured}");
             assert_eq!(cells, reference, "{case}, short {short}");

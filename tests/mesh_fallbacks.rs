@@ -107,18 +107,7 @@ fn updated(p: &Points, moves: &[(f64, f64)], stack: usize) -> (Tissue, RepairRep
         "stack {stack}: no cache"
     );
     let (c, none) = (&mut t.cells.view_mut(), &mut Split::none());
-    forces::forces_on(
-        serial,
-        none,
-        f64,
-        &t.mesh,
-        &t.bx,
-        &t.moduli,
-        c,
-        &t.sigma,
-        &mut shapes,
-    )
-    .unwrap();
+    forces::forces_on(serial, none, f64, &t.mesh, &t.bx, &t.moduli, c, &mut shapes).unwrap();
     (t, report)
 }
 
@@ -139,7 +128,7 @@ fn reference(p: &Points, moves: &[(f64, f64)]) -> (Tissue, RepairReport) {
     assert_eq!(report.passes, 1, "the reference's stack overflowed");
     t.measure().unwrap();
     let cells = &mut t.cells.view_mut();
-    forces::forces(&t.mesh, &t.bx, &t.moduli, cells, &t.sigma).unwrap();
+    forces::forces(&t.mesh, &t.bx, &t.moduli, cells).unwrap();
     t.validate().unwrap();
     assert_eq!(mesh_triangles(&t), mesh_triangles(&rebuilt(&t).unwrap()));
     (t, report)

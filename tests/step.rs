@@ -153,7 +153,7 @@ fn the_step_is_its_stages() {
         let c = &mut h.cells.view_mut();
         let (sigma, slack) = (&mut h.sigma, &mut h.slack);
         update::update(&mut h.mesh, &p.bx, c, sigma, slack, &mut h.stack).unwrap();
-        forces::forces(&h.mesh, &p.bx, &Moduli::default(), c, &h.sigma).unwrap();
+        forces::forces(&h.mesh, &p.bx, &Moduli::default(), c).unwrap();
         c.fx[0] += 0.7;
         let m = &mut h.motion.view_mut();
         integrate(&p.bx, c, m, &ACTIVE, 0.01, 1.0, &mut r2).unwrap();

@@ -157,7 +157,6 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                 &bx,
                 &moduli,
                 &mut serial.view_mut(),
-                &sigma,
                 &mut [],
             )
             .unwrap();
@@ -192,7 +191,6 @@ fn split_kernels_equal_the_serial_ones_in_any_order() {
                         &bx,
                         &moduli,
                         &mut cells.view_mut(),
-                        &sig,
                         &mut shapes,
                     )
                     .unwrap();
@@ -289,7 +287,7 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
         };
         flips += r.unwrap().flips;
         let mut serial = cells.clone();
-        forces::forces(&mesh, &bx, &moduli, &mut serial.view_mut(), &sigma).unwrap();
+        forces::forces(&mesh, &bx, &moduli, &mut serial.view_mut()).unwrap();
         forces::forces_on(
             &par,
             &mut split,
@@ -298,7 +296,6 @@ fn a_serial_update_leaves_the_split_scratch_honest() {
             &bx,
             &moduli,
             &mut cells.view_mut(),
-            &sigma,
             &mut shapes,
         )
         .unwrap();
@@ -406,7 +403,6 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &bx,
                 &moduli,
                 c,
-                &sigma,
                 &mut [],
             )
             .unwrap();
@@ -420,7 +416,6 @@ fn split_updates_equal_the_serial_one_whatever_their_lists_hold() {
                 &bx,
                 &moduli,
                 c,
-                &sig,
                 &mut shapes,
             )
             .unwrap();

@@ -2,29 +2,40 @@
 //!
 //! `E = Σ_i K_A (A_i - A_0)² + K_P (P_i - P0_i)²`, where the preferred perimeter is
 //! `P0_i = p0_i sqrt(A_0)` for the dimensionless shape index `p0_i` held in
-//! [`Cells::p0`]. With `α_i = 2 K_A (A_i - A_0)` and `β_i = 2 K_P (P_i - P0_i)`, the force is `F_j = -Σ_t (∂E/∂h_t) · (∂h_t/∂r_j)` over
-//! the triangles `t` at cell `j`, `h_t` their circumcentres (the Voronoi vertices).
+//! [`Cells::p0`]. With `α_i = 2 K_A (A_i - A_0)` and `β_i = 2 K_P (P_i - P0_i)`,
+//! the force `F_j = -∂E/∂r_j` is a sum over the triangles `t` at cell `j`, each
+//! through its circumcentre `h_t` (a Voronoi vertex) and its own corners.
 //!
-//! For triangle `t` with edges `m = 0, 1, 2` (unit vectors `ê_m` along them, inward
-//! normals `u_m`, Voronoi lengths `s_m = σ_m + σ'_m`), the cells sharing edge `m` are
-//! vertices `m` and `m + 1`, and
+//! Each triangle's terms are its own. The segments from a circumcentre `h_t` to
+//! the midpoints of its triangle's edges cut every Voronoi polygon into one
+//! piece per triangle at its cell: two right triangles, over half an edge each
+//! (length `ℓ_m / 2`, height `σ_m`, the signed distance from the midpoint to
+//! `h_t`). So over the edges `m` of the triangles at cell `k` that end at `k`,
+//! `P_k = Σ σ_m` and `A_k = Σ σ_m ℓ_m / 4`, and the energy's gradient is a sum
+//! over triangles of what each contributes to its three cells. For triangle `t`
+//! with edges `m = 0, 1, 2` from vertex `m` to `m + 1` (unit vectors `ê_m`,
+//! inward normals `u_m`, so `∂σ_m/∂h_t = u_m`), through its circumcentre
 //!
-//! `∂E/∂h_t = Σ_m [ ½ s_m (α_m - α_{m+1}) ê_m + (β_m + β_{m+1}) u_m ]`,
+//! `∂E/∂h_t = Σ_m [ β_m + β_{m+1} + ¼ (α_m + α_{m+1}) ℓ_m ] u_m`,
 //!
-//! since moving `h_t` along `u_m` lengthens the Voronoi edge dual to edge `m` at unit
-//! rate, and the area gradient of a Voronoi polygon at a vertex is half the rotated
-//! chord between its neighbours, `½ (s_m ê_m - s_{m+2} ê_{m+2})` for cell `m`. The
-//! perimeter gradient never divides by a Voronoi edge length, so co-circular cells
-//! (zero-length Voronoi edges) give finite forces: the one-sided derivative along
-//! the current topology. The circumcentre Jacobian is the closed form of
+//! and, the corners moving at fixed `h_t`, through the edge lengths: edge `m`
+//! adds `¼ (α_m + α_{m+1}) σ_m ê_m` to `∂E/∂r_{m+1}` and takes it from
+//! `∂E/∂r_m`. The midpoints move too, which moves each `σ_m` by `-½ u_m` per
+//! corner; but the two triangles beside an edge have the same cells, the same
+//! `ℓ_m` and opposite normals, so those terms cancel between them and are left
+//! out. A triangle's forces therefore need only its corners and their `α` and
+//! `β`: no neighbour's `σ`, no adjacency. Nothing divides by a Voronoi edge's
+//! length, so co-circular cells (zero-length Voronoi edges) give finite forces:
+//! the one-sided derivative along the current topology. The circumcentre
+//! Jacobian is the closed form of
 //! `h = r0 + (b_y|a|² - a_y|b|², a_x|b|² - b_x|a|²) / D`.
 
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
     AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
-    check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch,
-    prefetch_corners, prefetches, read_pairs, write_pairs,
+    check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch_corners,
+    prefetches, read_pairs, write_pairs,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -86,15 +97,13 @@ pub fn energy(cells: &CellsRef<'_>, moduli: &Moduli) -> f64 {
 ///
 /// # Safety
 ///
-/// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length,
-/// and every half-edge of `adj[t0..t0 + R::N]` below `3 sigma.len()`
+/// Every vertex of `tri[t0..t0 + R::N]` is below the cell columns' common length
 /// (`force_range` checks them); `excess` and `acc` are empty or hold every
 /// cell.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn force_block<R: Lanes>(
     tri: &[[u32; 3]],
-    adj: &[[u32; 3]],
     bx: &PeriodicBox,
     moduli: &Moduli,
     x: &[f64],
@@ -102,18 +111,16 @@ unsafe fn force_block<R: Lanes>(
     p0: &[f64],
     area: &[f64],
     perimeter: &[f64],
-    sigma: &[[f64; 3]],
     rows: &[ShapeRow],
     excess: &[ShapeRow],
     t0: usize,
     unit: f64,
     (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
 ) {
-    // The block's own records, bounds-checked once: its lanes then index them
-    // unchecked.
-    let (tri, adj) = (&tri[t0..t0 + R::N], &adj[t0..t0 + R::N]);
-    // SAFETY (the shape, `cell` and `twin`): the caller's promise. A half-edge
-    // `h = 3 t + m` is `sigma[t][m]`, the flat index `h`.
+    // The block's own triangles, bounds-checked once: its lanes then index the
+    // cells unchecked.
+    let tri = &tri[t0..t0 + R::N];
+    // SAFETY (the shape and `cell`): the caller's promise.
     let sh = if rows.is_empty() {
         unsafe { load_shape_unchecked::<R>(tri, bx, x, y) }
     } else {
@@ -139,8 +146,6 @@ unsafe fn force_block<R: Lanes>(
     };
     let v = |l: usize, k: usize| tri[l][k] as usize;
     let cell = |col: &[f64], l: usize, k: usize| unsafe { *col.get_unchecked(v(l, k)) };
-    let flat = sigma.as_flattened();
-    let twin = |l: usize, m: usize| unsafe { *flat.get_unchecked(adj[l][m] as usize) };
     let two_ka = R::splat(2.0 * moduli.area);
     let two_kp = R::splat(2.0 * moduli.perimeter);
     let a0 = moduli.preferred_area;
@@ -160,21 +165,22 @@ unsafe fn force_block<R: Lanes>(
         let p: [(R, R); 3] = core::array::from_fn(|k| unsafe { R::pairs(|l| at.add(v(l, k))) });
         (p.map(|q| q.0), p.map(|q| q.1))
     };
-    let s: [R; 3] = core::array::from_fn(|m| sh.sigma[m] + R::gather(|l| twin(l, m)));
     let (a, b) = (sh.a, sh.b);
     let edge = [a, b.sub(a), V2::new(-b.x, -b.y)];
-    let half = R::splat(0.5);
+    let quarter = R::splat(0.25);
     let mut g = V2::new(R::splat(0.0), R::splat(0.0));
+    let mut w = [V2::new(R::splat(0.0), R::splat(0.0)); 3];
     for m in 0..3 {
         let n = (m + 1) % 3;
         let e = edge[m].scale(sh.len[m].recip());
-        let ce = half * s[m] * (alpha[m] - alpha[n]);
+        let qa = quarter * (alpha[m] + alpha[n]);
         let cu = beta[m] + beta[n];
-        // u_m = (-e_y, e_x)
+        // u_m = (-e_y, e_x), and ℓ_m u_m the edge turned a quarter.
         g = V2::new(
-            ce.mul_add(e.x, (-cu).mul_add(e.y, g.x)),
-            ce.mul_add(e.y, cu.mul_add(e.x, g.y)),
+            (-qa).mul_add(edge[m].y, (-cu).mul_add(e.y, g.x)),
+            qa.mul_add(edge[m].x, cu.mul_add(e.x, g.y)),
         );
+        w[m] = e.scale(qa * sh.sigma[m]);
     }
     let (aa, bb, inv) = (sh.aa, sh.bb, sh.inv_d);
     let two = R::splat(2.0);
@@ -195,9 +201,12 @@ unsafe fn force_block<R: Lanes>(
     );
     // h = r0 + c(a, b): ∂h/∂r0 = I - ∂c/∂a - ∂c/∂b.
     let f = [
-        V2::new(g1.x + g2.x - g.x, g1.y + g2.y - g.y),
-        V2::new(-g1.x, -g1.y),
-        V2::new(-g2.x, -g2.y),
+        V2::new(
+            g1.x + g2.x - g.x + (w[0].x - w[2].x),
+            g1.y + g2.y - g.y + (w[0].y - w[2].y),
+        ),
+        V2::new(w[1].x - w[0].x - g1.x, w[1].y - w[0].y - g1.y),
+        V2::new(w[2].x - w[1].x - g2.x, w[2].y - w[1].y - g2.y),
     ];
     if !acc.is_empty() {
         // Cell `c`'s pair is the `c`-th 16 bytes of the rows.
@@ -219,8 +228,8 @@ unsafe fn force_block<R: Lanes>(
 /// Triangles `range`: vector blocks of `R::N` from its start, then the scalar
 /// tail; each corner's force goes to `add(cell, fx, fy)` in ascending
 /// triangle order. An error, before a chunk is computed, if one of its vertices
-/// is not below `cells.x.len()` or one of its half-edges not below
-/// `3 sigma.len()`; `add` may rely on its cell being below `cells.x.len()`.
+/// is not below `cells.x.len()`; `add` may rely on its cell being below
+/// `cells.x.len()`.
 /// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
 /// forces either way, as with `rows`, the shape cache's blocks from the mesh's
 /// first (or empty: every shape measured afresh), and `excess` every cell's
@@ -232,11 +241,9 @@ unsafe fn force_block<R: Lanes>(
 #[inline(always)]
 fn force_range<R: Lanes>(
     tri: &[[u32; 3]],
-    adj: &[[u32; 3]],
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &CellsRef<'_>,
-    sigma: &[[f64; 3]],
     (rows, excess): (&[ShapeRow], &[ShapeRow]),
     range: Range<usize>,
     far: bool,
@@ -259,28 +266,21 @@ fn force_range<R: Lanes>(
     // Once per call, not per block: libm's square root is a legacy-SSE `sqrtsd`,
     // which between AVX instructions stalled the kernel (perf: 60% of its time).
     let unit = moduli.perimeter_unit();
-    let half_edges = 3 * sigma.len();
     // A cached block is the one of the same triangles.
     debug_assert!(rows.is_empty() || range.start.is_multiple_of(R::N));
     for start in (range.start..range.end).step_by(CHUNK) {
         let end = (start + CHUNK).min(range.end);
-        let (t, a) = (&tri[start..end], &adj[start..end]);
-        if !indices_below(t, n, a, half_edges) {
-            return Err(index_error(t, n, a, half_edges, start));
+        let t = &tri[start..end];
+        if !indices_below(t, n, &[], 0) {
+            return Err(index_error(t, n, &[], 0, start));
         }
         let full = start + (end - start) / R::N * R::N;
-        // SAFETY (both loops): the blocks' vertices and half-edges were checked
-        // just above, and every column cut to x's length.
+        // SAFETY (both loops): the blocks' vertices were checked just above,
+        // and every column cut to x's length.
         for t0 in (start..full).step_by(R::N) {
             if far {
-                prefetch_block(
-                    tri,
-                    adj,
-                    [x, y, p0, area, perimeter].map(<[f64]>::as_ptr),
-                    sigma,
-                    t0 + AHEAD,
-                    R::N,
-                );
+                let cols = [x, y, p0, area, perimeter].map(<[f64]>::as_ptr);
+                prefetch_corners(tri, t0 + AHEAD, R::N, cols);
             }
             let block = match rows {
                 [] => rows,
@@ -289,7 +289,6 @@ fn force_range<R: Lanes>(
             unsafe {
                 force_block::<R>(
                     tri,
-                    adj,
                     bx,
                     moduli,
                     x,
@@ -297,7 +296,6 @@ fn force_range<R: Lanes>(
                     p0,
                     area,
                     perimeter,
-                    sigma,
                     block,
                     excess,
                     t0,
@@ -312,7 +310,6 @@ fn force_range<R: Lanes>(
             unsafe {
                 force_block::<R::Scalar>(
                     tri,
-                    adj,
                     bx,
                     moduli,
                     x,
@@ -320,7 +317,6 @@ fn force_range<R: Lanes>(
                     p0,
                     area,
                     perimeter,
-                    sigma,
                     none,
                     excess,
                     t,
@@ -331,28 +327,6 @@ fn force_range<R: Lanes>(
         }
     }
     Ok(())
-}
-
-/// Asks the caches for what the force kernel will gather for triangles
-/// `t..t + n`, if they exist: each twin's σ (for the Voronoi lengths; alone,
-/// these gave most of the gain) and the cell columns at corners 1 and 2
-/// ([`prefetch_corners`]).
-#[inline(always)]
-fn prefetch_block(
-    tri: &[[u32; 3]],
-    adj: &[[u32; 3]],
-    cols: [*const f64; 5],
-    sigma: &[[f64; 3]],
-    t: usize,
-    n: usize,
-) {
-    let flat = sigma.as_flattened();
-    for &h in adj.get(t..t + n).into_iter().flatten().flatten() {
-        // Half-edge `h` is `sigma[h / 3][h % 3]`, flat index `h`; these ahead of
-        // the checked chunk are unchecked, which a prefetch allows.
-        prefetch(flat.as_ptr(), h as usize);
-    }
-    prefetch_corners(tri, t, n, cols);
 }
 
 /// Refuses moduli the f32 kernel cannot keep accurate (a no-op for f64 lanes).
@@ -381,11 +355,10 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 3]],
     shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
-    check(mesh, cells, sigma, None)?;
-    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    check(mesh, cells, None, None)?;
+    let tri = mesh.triangles();
     let (view, fx, fy) = split_forces(cells);
     let n = view.x.len();
     let (head, [excess, acc]) = pair_rooms(shapes, tri.len(), n);
@@ -411,18 +384,7 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     };
     let (far, pairs) = (prefetches(tri.len()), (rows, &*excess));
     let r = 0..tri.len();
-    let done = force_range::<R>(
-        tri,
-        adj,
-        bx,
-        moduli,
-        &view,
-        sigma,
-        pairs,
-        r,
-        far,
-        (add, acc),
-    );
+    let done = force_range::<R>(tri, bx, moduli, &view, pairs, r, far, (add, acc));
     // Even after an error: the forces so far, as the columns would hold them.
     read_pairs(acc, [fx, fy]);
     done
@@ -485,8 +447,8 @@ fn split_forces<'a>(cells: &'a mut CellsMut<'_>) -> (CellsRef<'a>, &'a mut [f64]
 /// way. The kernel also writes the scratch columns after the blocks, where it
 /// has room for them (the module notes of [`crate::geometry`]). A cache from an
 /// older measure whose stamp still matches (the positions moved, the topology
-/// did not, and the measure since was given no cache) gives wrong forces, as an
-/// old `sigma` does.
+/// did not, and the measure since was given no cache) gives wrong forces, as
+/// areas and perimeters of other positions do.
 #[allow(clippy::too_many_arguments)]
 pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     par: &P,
@@ -496,16 +458,14 @@ pub fn forces_on<P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 3]],
     shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
-    let records = (sigma, shapes);
     match precision {
         Precision::F64 => {
-            forces_split::<f64x4, P, T, C>(par, split, mesh, bx, moduli, cells, records)
+            forces_split::<f64x4, P, T, C>(par, split, mesh, bx, moduli, cells, shapes)
         }
         Precision::F32 => {
-            forces_split::<f32x8, P, T, C>(par, split, mesh, bx, moduli, cells, records)
+            forces_split::<f32x8, P, T, C>(par, split, mesh, bx, moduli, cells, shapes)
         }
     }
 }
@@ -517,13 +477,13 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    (sigma, shapes): (&[[f64; 3]], &mut [ShapeRow]),
+    shapes: &mut [ShapeRow],
 ) -> Result<(), MeshError> {
     if par.parts() <= 1 {
-        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, shapes);
     }
-    check(mesh, cells, sigma, None)?;
-    let (tri, adj) = (mesh.triangles(), mesh.adjacency());
+    check(mesh, cells, None, None)?;
+    let tri = mesh.triangles();
     let (head, [excess, _]) = pair_rooms(shapes, tri.len(), mesh.cells());
     let excess = excess_lanes::<R>(excess);
     let rows = cached::<R, T, C>(head, mesh, mesh.edits());
@@ -549,11 +509,9 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
             // reports it.
             let checked = force_range::<R>(
                 tri,
-                adj,
                 bx,
                 moduli,
                 &view,
-                sigma,
                 (rows, excess),
                 range,
                 far,
@@ -565,14 +523,14 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     if !parallel::finish(&jobs, fx, fy) {
         drop(jobs);
         split.fell_back();
-        return forces_with::<R, T, C>(mesh, bx, moduli, cells, sigma, shapes);
+        return forces_with::<R, T, C>(mesh, bx, moduli, cells, shapes);
     }
     Ok(())
 }
 
 /// Writes `fx`, `fy` = `-dE/dr` for every cell.
 ///
-/// Needs `area`, `perimeter` and `sigma` from [`crate::geometry::measure`] at the same
+/// Needs `area` and `perimeter` from [`crate::geometry::measure`] at the same
 /// positions. SIMD over four triangles; bit-identical to [`reference::forces`]. The
 /// energy itself is [`energy`], a separate pass, since a dynamics step has no use
 /// for it.
@@ -581,9 +539,8 @@ pub fn forces<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     bx: &PeriodicBox,
     moduli: &Moduli,
     cells: &mut CellsMut<'_>,
-    sigma: &[[f64; 3]],
 ) -> Result<(), MeshError> {
-    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
+    forces_with::<f64x4, T, C>(mesh, bx, moduli, cells, &mut [])
 }
 
 /// Scalar reference versions of the force kernels.
@@ -596,9 +553,8 @@ pub mod reference {
         bx: &PeriodicBox,
         moduli: &Moduli,
         cells: &mut CellsMut<'_>,
-        sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f64, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
+        forces_with::<f64, T, C>(mesh, bx, moduli, cells, &mut [])
     }
 
     /// One triangle at a time in f32: the definition of [`Precision::F32`]'s
@@ -608,9 +564,8 @@ pub mod reference {
         bx: &PeriodicBox,
         moduli: &Moduli,
         cells: &mut CellsMut<'_>,
-        sigma: &[[f64; 3]],
     ) -> Result<(), MeshError> {
-        forces_with::<f32, T, C>(mesh, bx, moduli, cells, sigma, &mut [])
+        forces_with::<f32, T, C>(mesh, bx, moduli, cells, &mut [])
     }
 }
 
@@ -622,20 +577,16 @@ mod tests {
 
     /// The prefetching force kernel gives the same corner forces in the same
     /// order, for both lane widths, over whole meshes and over parts whose
-    /// prefetches run past their end (into triangles of vertices and twins out
-    /// of range) or the mesh's.
+    /// prefetches run past their end (into triangles of vertices out of range)
+    /// or the mesh's.
     #[test]
     fn prefetching_gives_the_same_forces() {
         const C: usize = 40;
         const T: usize = 301;
-        let Scattered { x, y, tri, adj } = scattered::<C, T>(5);
+        let Scattered { x, y, tri } = scattered::<C, T>(5);
         let p0: [f64; C] = core::array::from_fn(|i| 3.5 + 0.01 * i as f64);
         let area: [f64; C] = core::array::from_fn(|i| 0.8 + 0.01 * i as f64);
         let perimeter: [f64; C] = core::array::from_fn(|i| 3.6 + 0.02 * i as f64);
-        let sigma: [[f64; 3]; T] = core::array::from_fn(|t| {
-            let s = t as f64 / T as f64;
-            [s - 0.3, 0.2 - s, 0.5 * s]
-        });
         let cells = Cells {
             x: &x[..],
             y: &y[..],
@@ -650,9 +601,9 @@ mod tests {
         for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {
             // Outside the range, indices the kernel must not read: only its
             // prefetches see them.
-            let (mut tri, mut adj) = (tri, adj);
+            let mut tri = tri;
             for t in (0..T).filter(|t| !range.contains(t)) {
-                (tri[t], adj[t]) = ([u32::MAX; 3], [u32::MAX; 3]);
+                tri[t] = [u32::MAX; 3];
             }
             let run = |lanes: usize, far: bool| {
                 let mut forces = [(0u32, 0u64, 0u64); 3 * T];
@@ -665,11 +616,9 @@ mod tests {
                 let done = match lanes {
                     4 => force_range::<f64x4>(
                         &tri,
-                        &adj,
                         &bx,
                         m,
                         &cells,
-                        &sigma,
                         (&[], &[]),
                         r,
                         far,
@@ -677,11 +626,9 @@ mod tests {
                     ),
                     _ => force_range::<f32x8>(
                         &tri,
-                        &adj,
                         &bx,
                         m,
                         &cells,
-                        &sigma,
                         (&[], &[]),
                         r,
                         far,

@@ -810,7 +810,7 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     visit: &mut impl Visit,
 ) -> Result<(), MeshError> {
     cache_clear(shapes);
-    check(mesh, cells, sigma, Some(slack))?;
+    check(mesh, cells, Some(sigma), Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let tri = mesh.triangles();
     let Cells {
@@ -1028,7 +1028,7 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         return measure_serial_listing::<R, T, C>(mesh, bx, cells, records, list);
     }
     cache_clear(shapes);
-    check(mesh, cells, sigma, Some(slack))?;
+    check(mesh, cells, Some(sigma), Some(slack))?;
     check_lanes::<R>(bx, mesh.cells())?;
     let (first, deferred) = split.scratch(mesh)?;
     let tri = mesh.triangles();
@@ -1138,7 +1138,7 @@ pub(crate) fn check_lanes<R: Real>(bx: &PeriodicBox, cells: usize) -> Result<(),
 pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     mesh: &Mesh<T, C>,
     cells: &CellsMut<'_>,
-    sigma: &[[f64; 3]],
+    sigma: Option<&[[f64; 3]]>,
     slack: Option<&[f64]>,
 ) -> Result<(), MeshError> {
     mesh.check_built()?;
@@ -1151,7 +1151,7 @@ pub(crate) fn check<T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         });
     }
     for (buffer, found) in [
-        ("sigma", Some(sigma.len())),
+        ("sigma", sigma.map(<[_]>::len)),
         ("slack", slack.map(<[f64]>::len)),
     ] {
         match found {
@@ -1230,12 +1230,11 @@ pub(crate) mod tests {
     }
 
     /// Cells scattered over an 8 x 8 box, and triangles of three distinct random
-    /// corners with random twins: inputs for a kernel compared with itself.
+    /// corners: inputs for a kernel compared with itself.
     pub(crate) struct Scattered<const C: usize, const T: usize> {
         pub x: [f64; C],
         pub y: [f64; C],
         pub tri: [[u32; 3]; T],
-        pub adj: [[u32; 3]; T],
     }
 
     pub(crate) fn scattered<const C: usize, const T: usize>(seed: u64) -> Scattered<C, T> {
@@ -1249,8 +1248,7 @@ pub(crate) mod tests {
             let c = (b + 1 + pick(C - 2)) % C as u32;
             [a, b, if c == a { (c + 1) % C as u32 } else { c }]
         });
-        let adj = core::array::from_fn(|_| [pick(3 * T), pick(3 * T), pick(3 * T)]);
-        Scattered { x, y, tri, adj }
+        Scattered { x, y, tri }
     }
 
     /// The prefetching geometry kernel gives the same records and the same
@@ -1263,7 +1261,7 @@ pub(crate) mod tests {
     fn prefetching_gives_the_same_geometry() {
         const C: usize = 40;
         const T: usize = 301;
-        let Scattered { x, y, tri, .. } = scattered::<C, T>(9);
+        let Scattered { x, y, tri } = scattered::<C, T>(9);
         let bx = PeriodicBox::new(8.0, 8.0).unwrap();
         let (p, a) = ([0.0; C], [0.0; C]);
         for range in [0..T, 0..AHEAD + 3, T - AHEAD - 9..T, 5..T - 2] {

@@ -425,10 +425,8 @@ impl<S: ShapeIndex, A: Activity> Stepper<S, A> {
         let mut report = update_mesh_on(par, mesh, bx, cells, ws, self.filter, precision)?;
         let (split, moduli) = (&mut ws.split, &self.moduli);
         let before = split.fallbacks();
-        let (sigma, shapes) = (&*ws.sigma, &mut *ws.shapes);
-        forces::forces_on(
-            par, split, precision, mesh, bx, moduli, cells, sigma, shapes,
-        )?;
+        let shapes = &mut *ws.shapes;
+        forces::forces_on(par, split, precision, mesh, bx, moduli, cells, shapes)?;
         report.serial_fallbacks += ws.split.fallbacks() - before;
         Ok(report)
     }

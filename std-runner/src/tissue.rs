@@ -258,17 +258,15 @@ impl Tissue {
     pub fn forces_with(&mut self, precision: Precision) -> Result<(), MeshError> {
         let cells = &mut self.cells.view_mut();
         let (mesh, bx, moduli) = (&self.mesh, &self.bx, &self.moduli);
-        let (sigma, shapes) = (&self.sigma, &mut self.shapes);
+        let shapes = &mut self.shapes;
         match &self.pool {
             Some(p) => {
                 let split = &mut Split::new(&mut self.first, &mut self.deferred);
-                forces::forces_on(p, split, precision, mesh, bx, moduli, cells, sigma, shapes)
+                forces::forces_on(p, split, precision, mesh, bx, moduli, cells, shapes)
             }
             None => {
                 let (split, serial) = (&mut Split::none(), &Serial);
-                forces::forces_on(
-                    serial, split, precision, mesh, bx, moduli, cells, sigma, shapes,
-                )
+                forces::forces_on(serial, split, precision, mesh, bx, moduli, cells, shapes)
             }
         }
     }
@@ -360,7 +358,7 @@ impl Tissue {
             *stamp = ShapeRow::default();
         }
         geometry::reference::measure(&self.mesh, &self.bx, cells, sigma, slack)?;
-        forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells, &self.sigma)?;
+        forces::reference::forces(&self.mesh, &self.bx, &self.moduli, cells)?;
         Ok(forces::energy(&self.cells.view(), &self.moduli))
     }
 
