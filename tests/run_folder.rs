@@ -50,6 +50,16 @@ fn summary(d: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
 }
 
+/// Writes into `d` what a run of `sc` killed after `steps` steps leaves: its
+/// scene file and a checkpoint of that step, `wall` seconds in.
+fn unfinished(d: &Path, sc: &Scene, steps: u64, wall: f64) {
+    let mut part = Simulation::new(sc.clone()).unwrap();
+    part.run_until(steps, &mut |_| {}).unwrap();
+    std::fs::create_dir_all(d).unwrap();
+    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
+    checkpoint(d, &part, wall).unwrap();
+}
+
 #[test]
 fn resuming_a_finished_run_changes_nothing() {
     let d = dir("finished");
@@ -124,11 +134,7 @@ fn a_run_killed_at_the_end_resumes_to_the_same_outputs() {
 fn speed_after_a_resume_counts_every_step() {
     let d = dir("speed");
     let sc = scene(&["run.checkpoint_every=200"]);
-    let mut part = Simulation::new(sc.clone()).unwrap();
-    part.run_until(300, &mut |_| {}).unwrap();
-    std::fs::create_dir_all(&d).unwrap();
-    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
-    checkpoint(&d, &part, 7.5).unwrap();
+    unfinished(&d, &sc, 300, 7.5);
     let Outcome::Ran(s) = run(sc, &opts(&d, true, false)).unwrap() else {
         panic!()
     };
@@ -240,11 +246,7 @@ fn a_failed_run_is_marked_and_can_be_replaced() {
 fn an_unfinished_run_needs_resume_or_force() {
     let d = dir("unfinished");
     let sc = scene(&[]);
-    let mut part = Simulation::new(sc.clone()).unwrap();
-    part.run_until(150, &mut |_| {}).unwrap();
-    std::fs::create_dir_all(&d).unwrap();
-    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
-    checkpoint(&d, &part, 1.0).unwrap();
+    unfinished(&d, &sc, 150, 1.0);
     let e = format!(
         "{:#}",
         run(sc.clone(), &opts(&d, false, false)).err().unwrap()
@@ -297,20 +299,16 @@ fn an_unfinished_run_needs_resume_or_force() {
 fn a_run_whose_scene_file_was_edited_is_not_resumed() {
     let d = dir("edited");
     let sc = scene(&[]);
-    let mut part = Simulation::new(sc.clone()).unwrap();
-    part.run_until(150, &mut |_| {}).unwrap();
-    std::fs::create_dir_all(&d).unwrap();
+    unfinished(&d, &sc, 150, 1.0);
     let file = d.join("scene.toml");
-    std::fs::write(&file, sc.to_toml()).unwrap();
-    checkpoint(&d, &part, 1.0).unwrap();
     let original = std::fs::read_to_string(&file).unwrap();
     let edited = original.replace("shape_index = 3.85", "shape_index = 3.95");
     assert_ne!(edited, original, "the scene names its shape index");
     for (text, says) in [
-        (edited, "`tissue.shape_index` = 3.95, the run's is 3.85"),
+        (edited, "`tissue.shape_index` = 3.95, was 3.85"),
         (
             format!("{original}\nextra = 1\n"),
-            "`output.extra` = 1 is no key",
+            "`output.extra` = 1 is new",
         ),
         ("[tissue\n".to_string(), "no longer a valid scene file"),
     ] {
@@ -396,10 +394,7 @@ fn a_folder_in_use_is_refused() {
     // Over an unfinished run too: the live process is named first, not the
     // state the folder is in so far (which --resume or --force would not fix).
     let sc = scene(&[]);
-    let mut part = Simulation::new(sc.clone()).unwrap();
-    part.run_until(150, &mut |_| {}).unwrap();
-    std::fs::write(d.join("scene.toml"), sc.to_toml()).unwrap();
-    checkpoint(&d, &part, 1.0).unwrap();
+    unfinished(&d, &sc, 150, 1.0);
     for (resume, force) in [(false, false), (true, false), (false, true)] {
         let e = format!(
             "{:#}",

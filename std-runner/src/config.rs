@@ -772,14 +772,18 @@ impl Scene {
     /// (docs/benchmarks.md, "Memory per cell, by scene": 751 MB at N = 10^6)
     /// and an averaged substrate's field, 8 bytes a tile.
     pub fn memory_estimate(&self) -> f64 {
-        let substrate = if self.disorder.kind == DisorderKind::Substrate && self.disorder.averaged()
-        {
+        750.0 * self.tissue.cells as f64 + self.substrate_bytes()
+    }
+
+    /// The bytes of the averaged substrate's field, 8 a tile; 0 for any other
+    /// scene (unaveraged tiles are computed, not stored).
+    fn substrate_bytes(&self) -> f64 {
+        if self.disorder.kind == DisorderKind::Substrate && self.disorder.averaged() {
             let n = self.tiles_per_side() as f64;
             8.0 * n * n
         } else {
             0.0
-        };
-        750.0 * self.tissue.cells as f64 + substrate
+        }
     }
 
     /// Settings that are valid but cost more than a user may expect: one line each,
@@ -844,9 +848,8 @@ impl Scene {
         if self.disorder.kind == DisorderKind::Substrate {
             let n = self.tiles_per_side() as f64;
             let rows = 2.0 * (self.disorder.xi / (2.0 * self.disorder.tile)).floor() + 1.0;
-            // Only an averaged field is stored (8 bytes a tile); tiles are computed.
-            let bytes = 8.0 * n * n;
-            if self.disorder.averaged() && bytes > 1e9 {
+            let bytes = self.substrate_bytes();
+            if bytes > 1e9 {
                 w.push(format!(
                     "the substrate ({n} x {n} tiles) needs about {:.1} GB of memory",
                     bytes / 1e9
@@ -1120,32 +1123,68 @@ pub(crate) fn toml_pairs(prefix: &str, t: &toml::Table, out: &mut Vec<(String, S
     }
 }
 
-/// What changed from scene table `was` to `is`, key by key, as a user reads it:
-/// "`k` = new, was old", "`k` = v is new", "`k` is gone (was v)".
-pub(crate) fn key_changes(was: &toml::Table, is: &toml::Table) -> Vec<String> {
+/// One key's difference between two scene tables, as a user reads it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) enum KeyChange {
+    /// `key = value` now, `was` before.
+    Changed {
+        key: String,
+        value: String,
+        was: String,
+    },
+    /// `key = value`, a key only the newer table has.
+    Added { key: String, value: String },
+    /// A key only the older table has.
+    Removed { key: String, was: String },
+}
+
+impl std::fmt::Display for KeyChange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Changed { key, value, was } => write!(f, "`{key}` = {value}, was {was}"),
+            Self::Added { key, value } => write!(f, "`{key}` = {value} is new"),
+            Self::Removed { key, was } => write!(f, "`{key}` is gone (was {was})"),
+        }
+    }
+}
+
+/// What changed from scene table `was` to `is`, key by key, in `is`'s order,
+/// then the keys `is` lacks.
+pub(crate) fn key_changes(was: &toml::Table, is: &toml::Table) -> Vec<KeyChange> {
     let (mut old, mut new) = (Vec::new(), Vec::new());
     toml_pairs("", was, &mut old);
     toml_pairs("", is, &mut new);
     let mut changes = Vec::new();
-    for (k, v) in &new {
-        match old.iter().find(|(w, _)| w == k) {
-            None => changes.push(format!("`{k}` = {v} is new")),
-            Some((_, w)) if w != v => changes.push(format!("`{k}` = {v}, was {w}")),
+    for (key, value) in &new {
+        match old.iter().find(|(w, _)| w == key) {
+            None => changes.push(KeyChange::Added {
+                key: key.clone(),
+                value: value.clone(),
+            }),
+            Some((_, was)) if was != value => changes.push(KeyChange::Changed {
+                key: key.clone(),
+                value: value.clone(),
+                was: was.clone(),
+            }),
             _ => {}
         }
     }
-    for (k, w) in &old {
-        if !new.iter().any(|(i, _)| i == k) {
-            changes.push(format!("`{k}` is gone (was {w})"));
+    for (key, was) in &old {
+        if !new.iter().any(|(i, _)| i == key) {
+            changes.push(KeyChange::Removed {
+                key: key.clone(),
+                was: was.clone(),
+            });
         }
     }
     changes
 }
 
 /// The first three of `changes`, joined, and how many more there are.
-pub(crate) fn first_changes(changes: &[String]) -> String {
+pub(crate) fn first_changes(changes: &[KeyChange]) -> String {
     let more = changes.len().saturating_sub(3);
-    let shown = changes[..changes.len().min(3)].join("; ");
+    let shown: Vec<String> = changes.iter().take(3).map(ToString::to_string).collect();
+    let shown = shown.join("; ");
     if more > 0 {
         format!("{shown} (and {more} more)")
     } else {

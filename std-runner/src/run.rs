@@ -1,6 +1,6 @@
 //! `confluent run`: relax, produce, record.
 
-use crate::config::Scene;
+use crate::config::{KeyChange, Scene, first_changes, key_changes};
 use crate::interrupt::Interrupted;
 use crate::output::{is_temporary_of, npy_f64, npy_i32, write_atomic};
 use crate::simulation::{Simulation, State, fit_diffusion};
@@ -621,16 +621,11 @@ fn check_scene_file(out: &Path, scene: &Scene) -> Result<()> {
         )
     })?;
     let run: toml::Table = scene.to_toml().parse().expect("a scene's TOML parses");
-    let (mut was, mut is) = (Vec::new(), Vec::new());
-    crate::config::toml_pairs("", &run, &mut was);
-    crate::config::toml_pairs("", &file, &mut is);
-    let changes: Vec<String> = is
-        .iter()
-        .filter_map(|(k, v)| match was.iter().find(|(w, _)| w == k) {
-            Some((_, w)) if w == v => None,
-            Some((_, w)) => Some(format!("`{k}` = {v}, the run's is {w}")),
-            None => Some(format!("`{k}` = {v} is no key of the run's scene")),
-        })
+    // A key the file lacks is one an older confluent did not write; the
+    // checkpoint's scene holds its default, as the file read now would.
+    let changes: Vec<KeyChange> = key_changes(&run, &file)
+        .into_iter()
+        .filter(|c| !matches!(c, KeyChange::Removed { .. }))
         .collect();
     if changes.is_empty() {
         return Ok(());
@@ -638,7 +633,7 @@ fn check_scene_file(out: &Path, scene: &Scene) -> Result<()> {
     bail!(
         "{} was edited after the run started ({}): --resume continues the scene of the run's checkpoint; restore the file, or run the edited scene in a new folder (confluent run {} --out NEW)",
         path.display(),
-        crate::config::first_changes(&changes),
+        first_changes(&changes),
         path.display()
     )
 }

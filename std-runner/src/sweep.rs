@@ -717,7 +717,9 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
     if changes.is_empty() {
         return "the sweep file or its --set options differ from those it was started with".into();
     }
-    let added = changes.iter().any(|c| c.ends_with(" is new"));
+    let added = changes
+        .iter()
+        .any(|c| matches!(c, crate::config::KeyChange::Added { .. }));
     format!(
         "the scene of {} differs: {}{}",
         run.folder.display(),
@@ -730,7 +732,7 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
     )
 }
 
-/// `table.key = value` pairs of a TOML table, dotted, in file order.
+/// What [`run_one`] did with a run.
 enum Step {
     Skipped,
     Done {
