@@ -93,7 +93,15 @@ fn smallest_lattices_are_accepted() {
     ] {
         let mut t = try_tissue(&p).unwrap_or_else(|e| panic!("N = {}: {e}", p.len()));
         t.validate().unwrap();
-        assert_eq!(t.repair().unwrap().flips, 0);
+        let exact = t.repair().unwrap();
+        assert_eq!(exact.flips, 0);
+        // The exact repair tests every triangle and every edge exactly, and says so
+        // (it used to report none).
+        let (triangles, cells) = (t.mesh.triangles().len(), p.len());
+        assert!(
+            exact.exact_tests as usize >= triangles + 3 * cells,
+            "{exact:?} for {triangles} triangles"
+        );
         assert_eq!(t.update().unwrap().flips, 0);
         t.validate().unwrap();
         for amp in [1e-6, 1e-3, 0.05] {

@@ -133,6 +133,8 @@ pub(crate) struct Lawson<'a> {
     edits: &'a mut u32,
     stack: &'a mut [u32],
     flips: u32,
+    /// In-circle tests made.
+    tests: u32,
     limit: u32,
     overflow: bool,
 }
@@ -163,6 +165,7 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
             edits: &mut self.edits,
             stack,
             flips: 0,
+            tests: 0,
             limit: 8 * self.cells as u32 + 64,
             overflow: false,
         }
@@ -201,6 +204,11 @@ impl Lawson<'_> {
     /// Edges flipped so far.
     pub fn flips(&self) -> u32 {
         self.flips
+    }
+
+    /// In-circle tests made so far.
+    pub fn tests(&self) -> u32 {
+        self.tests
     }
 
     /// Whether the stack was too short to hold every edge a flip made suspect: then
@@ -291,6 +299,7 @@ impl Lawson<'_> {
         let d = self.tri[u][(j + 2) % 3];
         let q = [v[m], v[(m + 1) % 3], v[(m + 2) % 3], d];
         let p = quad_frame(self.bx, self.x, self.y, q);
+        self.tests += 1;
         if !in_circle(p, q) {
             return Ok(None);
         }

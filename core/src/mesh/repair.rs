@@ -11,8 +11,9 @@ pub struct RepairReport {
     pub flips: u32,
     /// Sweeps over all edges (more than one only when the flip stack overflowed).
     pub passes: u32,
-    /// Edges and triangles the floating-point filter could not certify, which went to
-    /// the exact predicates ([`crate::update::update`] only).
+    /// Edges and triangles the exact predicates tested: in
+    /// [`crate::update::update`], those the floating-point filter could not
+    /// certify; in [`Mesh::repair`], every one.
     pub exact_tests: u32,
 }
 
@@ -41,13 +42,13 @@ impl<T: Buffer<[u32; 3]>, C: Buffer<u32>> Mesh<T, C> {
     ) -> Result<RepairReport, MeshError> {
         self.check_built()?;
         self.check_positions(bx, x, y)?;
-        self.check_triangles(bx, x, y, |_| true)?;
+        let triangles = self.check_triangles(bx, x, y, |_| true)?;
         let mut lawson = self.lawson(bx, x, y, stack);
         let passes = lawson.sweep()?;
         Ok(RepairReport {
             flips: lawson.flips(),
             passes,
-            exact_tests: 0,
+            exact_tests: triangles.saturating_add(lawson.tests()),
         })
     }
 }
