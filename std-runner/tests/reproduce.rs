@@ -122,6 +122,20 @@ fn every_figure_reproduces_at_smoke_scale() {
             assert!(caption.contains("(the paper:"), "{name}: {caption}");
             assert!(folder.join("analysis/points.csv").is_file());
         }
+        // A caption gives the notes on what its figure draws, each once: the
+        // figure of D against xi draws no onset line and divides by no D*.
+        let notes: Vec<&str> = caption
+            .lines()
+            .skip_while(|l| !l.starts_with("What the analysis could not give"))
+            .filter(|l| l.starts_with("- "))
+            .collect();
+        for (i, n) in notes.iter().enumerate() {
+            assert!(!notes[..i].contains(n), "{name}: {n} twice");
+        }
+        if ["xi", "disorder-types"].contains(name) {
+            assert!(!caption.contains("onset line"), "{name}: {caption}");
+            assert!(!caption.contains("D/D*"), "{name}: {caption}");
+        }
     }
     // Again: every run is found finished, and the analysis is the same bytes.
     let before = std::fs::read(d.join("collapse/smoke/analysis/analysis.json")).unwrap();

@@ -111,10 +111,48 @@ pub struct Report {
     pub betas: Vec<Beta>,
     /// The onsets per family (same order), with the f_r* used and where it came from.
     pub onsets: Vec<Option<(onset::Onset, f64, String)>>,
-    /// Notes on what could not be derived and why.
-    pub notes: Vec<String>,
+    /// Notes on what could not be derived and why, each once.
+    pub notes: Vec<Note>,
     /// The analysis as JSON (`analysis.json`).
     pub json: serde_json::Value,
+}
+
+/// What a note of the analysis is about: a figure gives the notes of what it
+/// draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Topic {
+    /// D*, the homogeneous D at p0 = 3.8 that D/D* divides by.
+    DStar,
+    /// The collapses of D/sigma on f_r.
+    Collapse,
+    /// The chi peaks, f_r* and the exponents beta.
+    Percolation,
+    /// The onset lines.
+    Onset,
+}
+
+/// What the analysis could not derive, and why.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Note {
+    /// What it concerns.
+    pub about: Topic,
+    /// The note, in words.
+    pub text: String,
+}
+
+impl Note {
+    fn new(about: Topic, text: impl Into<String>) -> Self {
+        Self {
+            about,
+            text: text.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Note {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.text)
+    }
 }
 
 /// Analyses merged tables.
@@ -152,9 +190,7 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
         }
     }
     if d_star.is_empty() {
-        notes.push(
-            "no homogeneous point at p0 = 3.8 in the tables: D/D* is left empty (add a sweep of `disorder.kind = \"none\"`, `tissue.shape_index = 3.8`)".into(),
-        );
+        notes.push(Note::new(Topic::DStar, "no homogeneous point at p0 = 3.8 in the tables: D/D* is left empty (add a sweep of `disorder.kind = \"none\"`, `tissue.shape_index = 3.8`)"));
     }
 
     // Collapses.
@@ -170,9 +206,12 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
         if f.kind == "none" || sigmas.len() < 2 {
             collapses.push(None);
             if f.kind != "none" {
-                notes.push(format!(
-                    "{}: one sigma only, so no collapse (it needs two sigma curves or more)",
-                    f.name()
+                notes.push(Note::new(
+                    Topic::Collapse,
+                    format!(
+                        "{}: one sigma only, so no collapse (it needs two sigma curves or more)",
+                        f.name()
+                    ),
                 ));
             }
             continue;
@@ -182,15 +221,15 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             cp.iter().map(|(c, s, d)| (*c, *s, d.as_slice())).collect();
         let c = collapse::search(&input, opts.p0_range);
         match &c {
-            None => notes.push(format!(
+            None => notes.push(Note::new(Topic::Collapse, format!(
                 "{}: the collapse measure is nowhere defined (too few points with D > 0 overlap in f_r)",
                 f.name()
-            )),
-            Some(c) if c.at_edge => notes.push(format!(
+            ))),
+            Some(c) if c.at_edge => notes.push(Note::new(Topic::Collapse, format!(
                 "{}: the best collapse is at the edge of the p0* range ({}): widen --p0-range",
                 f.name(),
                 c.p0_star
-            )),
+            ))),
             _ => {}
         }
         collapses.push(c);
@@ -209,12 +248,13 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             let before = pts.len();
             pts.retain(|p| p.x * f.cells as f64 >= percolation::MIN_RIGID_CELLS);
             if pts.len() < before {
-                notes.push(format!(
-                    "{}: {} points with fewer than {} rigid cells on average left out of the chi peak ({def}): phi of a handful of rigid cells is 0 or 1 by chance, and its spread is no sign of percolation",
+                notes.push(Note::new(Topic::Percolation, format!(
+                    "{}: {} {} with fewer than {} rigid cells on average left out of the chi peak ({def}): phi of a handful of rigid cells is 0 or 1 by chance, and its spread is no sign of percolation",
                     f.name(),
                     before - pts.len(),
+                    if before - pts.len() == 1 { "point" } else { "points" },
                     percolation::MIN_RIGID_CELLS
-                ));
+                )));
             }
             match percolation::chi_peak(&pts) {
                 Ok(e) => peaks.push(Peak {
@@ -224,14 +264,14 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
                     fr_star: e.value,
                     fr_star_se: e.se,
                 }),
-                Err(percolation::NoPeak::TooFewPoints) => notes.push(format!(
+                Err(percolation::NoPeak::TooFewPoints) => notes.push(Note::new(Topic::Percolation, format!(
                     "{}: fewer than three observed points, so no chi peak ({def})",
                     f.name()
-                )),
-                Err(percolation::NoPeak::AtEdge(x)) => notes.push(format!(
+                ))),
+                Err(percolation::NoPeak::AtEdge(x)) => notes.push(Note::new(Topic::Percolation, format!(
                     "{}: chi is highest at the edge of the sampled f_r (f_r = {x:.4}), so no chi peak and no f_r* ({def}): sample f_r across the threshold",
                     f.name()
-                )),
+                ))),
             }
         }
     }
@@ -295,12 +335,12 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
                     fr_star: thr.value,
                     points: used,
                 }),
-                None => notes.push(format!(
+                None => notes.push(Note::new(Topic::Percolation, format!(
                     "{}: fewer than three points above f_r* = {:.4} with phi below {} (phi saturated), so no beta ({def})",
                     g.name(),
                     thr.value,
                     percolation::PHI_SATURATED
-                )),
+                ))),
             }
         }
     }
@@ -323,9 +363,18 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             (None, Some(p), _) => (p.fr_star, format!("the chi peak of {}", p.family)),
             (None, None, Some(p)) => (p.fr_star, format!("the chi peak of {}", p.family)),
             (None, None, None) => {
-                notes.push(format!(
-                    "{}: no percolation threshold (turn on observe.rigidity, or give --fr-star), so no onset line",
-                    f.name()
+                // Observed without a peak: the percolation notes say why.
+                let why = if members(f).iter().any(observed) {
+                    "no chi peak of its own or at its N, and no --fr-star"
+                } else {
+                    "turn on observe.rigidity, or give --fr-star"
+                };
+                notes.push(Note::new(
+                    Topic::Onset,
+                    format!(
+                        "{}: no percolation threshold ({why}), so no onset line",
+                        f.name()
+                    ),
                 ));
                 onsets.push(None);
                 continue;
@@ -333,14 +382,21 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
         };
         let o = onset::onset(&members(f), c.p0_star, fr);
         if o.is_none() {
-            notes.push(format!(
+            notes.push(Note::new(Topic::Onset, format!(
                 "{}: fewer than two sigma curves cross the collapse's D at f_r* = {fr:.4}, so no onset line",
                 f.name()
-            ));
+            )));
         }
         onsets.push(o.map(|o| (o, fr, source)));
     }
 
+    // Two families can read alike (both readings of an unaveraged substrate).
+    let mut seen = Vec::new();
+    notes.retain(|n: &Note| {
+        let new = !seen.contains(&n.text);
+        seen.push(n.text.clone());
+        new
+    });
     let json = json!({
         "tables": tables.iter().map(|t| t.display().to_string()).collect::<Vec<_>>(),
         "points": points.len(),
@@ -380,7 +436,7 @@ pub fn analyze(tables: &[&Path], opts: &Options) -> Result<Report> {
             "c1": o.c1.value, "c1_se": o.c1.se, "log_d_over_sigma_at_fr_star": o.log_d_over_sigma,
             "crossings": o.crossings.len(),
         }))).collect::<Vec<_>>(),
-        "notes": notes,
+        "notes": notes.iter().map(|n| n.text.clone()).collect::<Vec<_>>(),
     });
     Ok(Report {
         points,

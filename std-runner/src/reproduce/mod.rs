@@ -10,7 +10,7 @@
 
 pub mod accuracy;
 
-use crate::analyze::{self, Options};
+use crate::analyze::{self, Options, Topic};
 use crate::cluster;
 use crate::figures::Inputs;
 use crate::sweep::{self, Sweep, SweepOptions};
@@ -55,6 +55,8 @@ pub struct Figure {
     pub title: &'static str,
     /// Its sweeps (none for the substrate's statistics, which need no runs).
     pub sweeps: Vec<SweepFile>,
+    /// What of the analysis it draws: its caption gives the notes on these only.
+    pub draws: &'static [Topic],
 }
 
 /// The figures, in the study's order.
@@ -69,16 +71,24 @@ pub fn figures() -> Vec<Figure> {
                 sweep_file!("fig1_onset_xi2"),
                 sweep_file!("reference_dstar"),
             ],
+            draws: &[
+                Topic::DStar,
+                Topic::Collapse,
+                Topic::Percolation,
+                Topic::Onset,
+            ],
         },
         Figure {
             name: "collapse",
             title: "D/sigma against f_r, inset D against p0bar per sigma; snapshots of rigid cells",
             sweeps: vec![sweep_file!("fig2_collapse")],
+            draws: &[Topic::Collapse],
         },
         Figure {
             name: "percolation",
             title: "phi against f_r - f_r* and f_r, chi against f_r, the peak's shift with N",
             sweeps: vec![sweep_file!("fig3_percolation")],
+            draws: &[Topic::Percolation],
         },
         Figure {
             name: "disorder-types",
@@ -89,36 +99,43 @@ pub fn figures() -> Vec<Figure> {
                 sweep_file!("fig4_types_S"),
                 sweep_file!("fig4_types_S_xi2"),
             ],
+            draws: &[],
         },
         Figure {
             name: "xi",
             title: "D against xi at p0bar = 3.85 for three sigma, both substrate readings",
             sweeps: vec![sweep_file!("fig4_xi")],
+            draws: &[],
         },
         Figure {
             name: "collapse-xi",
             title: "D/sigma against f_r for four xi, both substrate readings",
             sweeps: vec![sweep_file!("fig4_collapse_xi")],
+            draws: &[Topic::Collapse],
         },
         Figure {
             name: "substrate-pictures",
             title: "the averaged substrate and the tissue on it, xi = 0.125, 0.5 and 2",
             sweeps: vec![sweep_file!("fig5_tension")],
+            draws: &[],
         },
         Figure {
             name: "tension",
             title: "tension distributions for xi < 1 and xi > 1",
             sweeps: vec![sweep_file!("fig5_tension")],
+            draws: &[],
         },
         Figure {
             name: accuracy::STUDY,
             title: "what accuracy costs in time: dt, the integrator, the mesh filter and f32 kernels against a reference",
             sweeps: vec![],
+            draws: &[],
         },
         Figure {
             name: "substrate-stats",
             title: "the averaged substrate's sd against xi next to sigma/sqrt(n), and its correlation length",
             sweeps: vec![],
+            draws: &[],
         },
     ]
 }
@@ -406,7 +423,12 @@ pub fn reproduce(
         out: figures_dir,
     };
     let images = crate::figures::draw(fig.name, &ctx)?;
-    let notes = report.map(|r| r.notes).unwrap_or_default();
+    let notes: Vec<String> = report
+        .iter()
+        .flat_map(|r| &r.notes)
+        .filter(|n| fig.draws.contains(&n.about))
+        .map(|n| n.text.clone())
+        .collect();
     if !notes.is_empty() {
         caption.push("\nWhat the analysis could not give:".into());
         caption.extend(notes.iter().map(|n| format!("- {n}")));
