@@ -9,9 +9,15 @@
 //! starts no more. A second signal exits at once, with the status the signal's
 //! default action would have given a shell (`128 + signal`); every file is
 //! written atomically, so that loses at most the checkpoint being written.
-//! Without [`install`] (a library user, the Python module) nothing changes.
+//! Without [`install`] (a library user) nothing changes. A host with signal
+//! handling of its own (the Python module, whose Ctrl-C only sets Python's
+//! flag while a run holds no GIL) gives [`set_poll`] its check instead, and
+//! [`clear`]s the request once it has reported it.
 
+use std::cell::Cell;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// The first signal received, or 0.
 static SIGNAL: AtomicUsize = AtomicUsize::new(0);
@@ -36,12 +42,49 @@ pub fn install() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A host's check for a request to stop (see the module notes).
+static POLL: OnceLock<fn() -> bool> = OnceLock::new();
+
+/// How often a step loop asks [`POLL`]: a host's check may take the GIL.
+const POLL_EVERY: Duration = Duration::from_millis(50);
+
+thread_local! {
+    static POLLED: Cell<Option<Instant>> = const { Cell::new(None) };
+}
+
+/// Has [`requested`] ask `poll` too, at most every 50 ms per thread; `true`
+/// from it stops the runs as SIGINT would. The first poll set stays.
+pub fn set_poll(poll: fn() -> bool) {
+    let _ = POLL.set(poll);
+}
+
+/// Forgets a request to stop, once a host has reported it: the next run goes on.
+pub fn clear() {
+    SIGNAL.store(0, Ordering::Relaxed);
+}
+
 /// The signal that asked the process to stop, if one has.
 pub fn requested() -> Option<Interrupted> {
-    match SIGNAL.load(Ordering::Relaxed) {
+    let signalled = || match SIGNAL.load(Ordering::Relaxed) {
         0 => None,
         s => Some(Interrupted { signal: s as i32 }),
+    };
+    if let Some(i) = signalled() {
+        return Some(i);
     }
+    let poll = POLL.get()?;
+    let due = POLLED.with(|last| {
+        let now = Instant::now();
+        let due = last.get().is_none_or(|t| now - t >= POLL_EVERY);
+        if due {
+            last.set(Some(now));
+        }
+        due
+    });
+    if due && poll() {
+        SIGNAL.store(signal_hook::consts::SIGINT as usize, Ordering::Relaxed);
+    }
+    signalled()
 }
 
 /// A run stopped by a signal, at a step boundary.

@@ -8,7 +8,9 @@ use confluent::config::Scene;
 use confluent::run::{Outcome, RunOptions};
 use numpy::ndarray::ArrayView1;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyUserWarning, PyValueError};
+use pyo3::exceptions::{
+    PyKeyboardInterrupt, PyRuntimeError, PyTypeError, PyUserWarning, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyString};
 use std::ffi::CString;
@@ -292,11 +294,25 @@ impl Simulation {
     #[pyo3(signature = (n=1))]
     fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
         let force = self.pending.take();
+        let before = self.sim.step;
         let sim = &mut self.sim;
         let start = Instant::now();
         let result = py.detach(|| sim.step_by(n, force.as_ref().map(|(x, y)| (&x[..], &y[..]))));
         self.wall += start.elapsed().as_secs_f64();
-        result.map_err(runtime_error)
+        match result {
+            // Stopped at a step boundary: the steps taken are kept, and a host
+            // force no step used waits for the next.
+            Err(e) if confluent::interrupt::of(&e).is_some() => {
+                if self.sim.step == before {
+                    self.pending = force;
+                }
+                let at = self.sim.step;
+                Err(interrupted(format!(
+                    "Simulation.step stopped after step {at}; the state is whole"
+                )))
+            }
+            other => other.map_err(runtime_error),
+        }
     }
 
     /// Adds the host force (fx, fy: arrays of one value per cell, or numbers for
@@ -530,7 +546,9 @@ impl Simulation {
 /// run from its checkpoint (give no scene then), force=True replaces a failed or
 /// unfinished one, a finished run is never overwritten. progress=True prints
 /// progress to stderr. Runs without the GIL. Raises ValueError for a bad scene,
-/// RuntimeError when the run cannot start or fails (failed.json records why).
+/// RuntimeError when the run cannot start or fails (failed.json records why),
+/// KeyboardInterrupt on Ctrl-C once a checkpoint of the step it stopped at is
+/// written (resume=True continues it).
 #[pyfunction]
 #[pyo3(signature = (scene=None, out="confluent-run".into(), *, resume=false, force=false, progress=false, **overrides))]
 fn run<'py>(
@@ -574,10 +592,10 @@ fn run<'py>(
             serde_json::to_string(&*s)
         }
         Outcome::AlreadyFinished(v) => serde_json::to_string(&v),
-        // Only after `confluent::interrupt::install`, which this module never calls.
-        Outcome::Interrupted { at, by } => {
-            return Err(runtime_error(anyhow::anyhow!(
-                "the run was {by} at step {at}: resume=True continues it"
+        Outcome::Interrupted { at, .. } => {
+            return Err(interrupted(format!(
+                "the run in {} stopped at step {at}, its checkpoint written: run(out=..., resume=True) continues it",
+                opts.out.display()
             )));
         }
     }
@@ -585,8 +603,37 @@ fn run<'py>(
     from_json(py, &text)
 }
 
+thread_local! {
+    /// What Python's signal handler raised during a run (its KeyboardInterrupt).
+    static RAISED: std::cell::RefCell<Option<PyErr>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Python's Ctrl-C, asked by a running step loop (`confluent::interrupt`): runs
+/// Python's signal handlers, and keeps what they raise for [`interrupted`].
+fn python_interrupted() -> bool {
+    match Python::attach(|py| py.check_signals()) {
+        Ok(()) => false,
+        Err(e) => {
+            RAISED.with(|r| *r.borrow_mut() = Some(e));
+            true
+        }
+    }
+}
+
+/// The error for a run stopped by Ctrl-C: a KeyboardInterrupt saying what was
+/// kept (or what else Python's handler raised); the request is cleared, so the
+/// next run goes on.
+fn interrupted(what: String) -> PyErr {
+    confluent::interrupt::clear();
+    match RAISED.with(|r| r.borrow_mut().take()) {
+        Some(e) if !Python::attach(|py| e.is_instance_of::<PyKeyboardInterrupt>(py)) => e,
+        _ => PyKeyboardInterrupt::new_err(what),
+    }
+}
+
 #[pymodule]
 fn _confluent(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    confluent::interrupt::set_poll(python_interrupted);
     m.add_function(wrap_pyfunction!(forces, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_class::<Simulation>()?;

@@ -7,8 +7,11 @@ of this repository; `cargo build --release -p confluent` makes it).
 import json
 import os
 import pathlib
+import signal
 import subprocess
+import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -208,6 +211,51 @@ def test_run_equals_the_cli(tmp_path):
         confluent.run(SCENE, out=tmp_path / "py")
     with pytest.raises(ValueError, match="give no scene"):
         confluent.run(SCENE, out=tmp_path / "py", resume=True)
+
+
+# Long enough (some seconds) for a Ctrl-C to land mid-run.
+LONG = """
+[tissue]
+cells = 256
+[run]
+relax_steps = 500
+steps = 300000
+checkpoint_every = 2000
+"""
+
+STOPPED = """
+import sys, confluent
+try:
+    confluent.run(sys.argv[1], out=sys.argv[2])
+    print("finished")
+except KeyboardInterrupt as e:
+    print("KeyboardInterrupt:", e)
+"""
+
+
+def test_ctrl_c_stops_a_run_at_a_checkpoint_and_resume_finishes_it(tmp_path):
+    """A run holds no GIL, so Python's Ctrl-C used to wait for its end: now it
+    stops the run after its current step, writes a checkpoint of that step and
+    raises KeyboardInterrupt; resume=True gives the bits of the CLI's run."""
+    scene, cli_out = run_cli(tmp_path, LONG)
+    out = tmp_path / "py"
+    p = subprocess.Popen([sys.executable, "-c", STOPPED, LONG, str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint.json").exists():
+        assert p.poll() is None, p.communicate()
+        assert time.monotonic() < deadline, "no checkpoint after 120 s"
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 0, stderr
+    assert stdout.startswith("KeyboardInterrupt: the run in") and "resume=True" in stdout, stdout
+    assert not (out / "failed.json").exists() and not (out / "summary.json").exists()
+    at = json.loads((out / "checkpoint.json").read_text())["state"]["step"]
+    assert f"stopped at step {at}," in stdout, stdout
+    confluent.run(out=out, resume=True)
+    for name in ["positions", "theta", "area", "perimeter"]:
+        a, b = np.load(cli_out / f"{name}.npy"), np.load(out / f"{name}.npy")
+        assert np.array_equal(bits(a), bits(b)), f"{name} after a stop at step {at}"
 
 
 SMALL = {"tissue.cells": 64, "run.relax_steps": 0, "run.steps": 100}

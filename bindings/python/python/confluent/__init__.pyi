@@ -42,7 +42,7 @@ class Simulation:
 
     def __init__(self, scene: Scene = None, **overrides: Override) -> None: ...
     def step(self, n: int = 1) -> None:
-        """Takes n steps without the GIL (RuntimeError if a step fails or the run is finished)."""
+        """Takes n steps without the GIL (RuntimeError if a step fails or the run is finished; KeyboardInterrupt on Ctrl-C, the steps taken kept)."""
     def add_force(self, fx: Union[ArrayLike, float], fy: Union[ArrayLike, float]) -> None:
         """Adds a host force to the computed forces of the next step only."""
     def set_p0(self, p0: Union[ArrayLike, float]) -> None:
@@ -102,4 +102,4 @@ def run(
     progress: bool = False,
     **overrides: Override,
 ) -> dict[str, Any]:
-    """Does what `confluent run` does; returns the summary dict."""
+    """Does what `confluent run` does; returns the summary dict (KeyboardInterrupt on Ctrl-C, its checkpoint written: resume=True continues)."""
