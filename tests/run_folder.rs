@@ -162,7 +162,14 @@ fn a_folder_that_is_not_a_run_is_never_written() {
                 "{:#}",
                 run(sc.clone(), &opts(&d, resume, force)).err().unwrap()
             );
-            assert!(e.contains("no confluent run"), "{files:?}: {e}");
+            let why = if files == ["msd.csv"] {
+                "it has msd.csv but no scene.toml"
+            } else {
+                "it has files no run writes"
+            };
+            let refused = ["is not a confluent run's folder", "cannot be resumed"];
+            assert!(refused.iter().any(|r| e.contains(r)), "{files:?}: {e}");
+            assert!(e.contains(why), "{files:?}: {e}");
         }
         assert_eq!(snapshot(&d), before);
         std::fs::remove_dir_all(&d).unwrap();
@@ -496,4 +503,74 @@ fn a_trajectory_changes_no_other_output() {
     }
     std::fs::remove_dir_all(&plain).unwrap();
     std::fs::remove_dir_all(&with).unwrap();
+}
+
+/// A checkpoint edited after it was written is refused, naming the checkpoint
+/// and leaving the folder as it was: a changed digit by its CRC-32 (zlib's, of
+/// the state's text, as Python's `zlib.crc32` checks it), a cut sample list
+/// whose CRC-32 was made to match by the count its step takes. Without a
+/// CRC-32 (an older confluent's checkpoint) it resumes.
+#[test]
+fn an_edited_checkpoint_is_refused() {
+    let d = dir("edited-checkpoint");
+    let sc = scene(&[]);
+    unfinished(&d, &sc, 300, 1.0);
+    let file = d.join("checkpoint.json");
+    let good = std::fs::read_to_string(&file).unwrap();
+    let head = "{\"state\":";
+    let state = &good[head.len()..good.rfind(",\"wall_seconds\"").unwrap()];
+    let v: serde_json::Value = serde_json::from_str(&good).unwrap();
+    let crc = |s: &str| crc32fast::hash(s.as_bytes());
+    assert_eq!(v["crc32"].as_u64(), Some(u64::from(crc(state))));
+    let written = |state: &str, crc: Option<u32>| match crc {
+        Some(c) => format!("{head}{state},\"wall_seconds\":1.0,\"crc32\":{c}}}"),
+        None => format!("{head}{state},\"wall_seconds\":1.0}}"),
+    };
+    // One digit of the first position changed, and the CRC-32 left.
+    let at = state.find("\"x\":[").unwrap() + 5;
+    let k = at
+        + state[at..]
+            .find(|c: char| c.is_ascii_digit() && c != '0')
+            .unwrap();
+    let mut digit = state.to_string();
+    digit.replace_range(k..k + 1, "0");
+    // Every sample but the first dropped, and the CRC-32 made to match.
+    let mut cut: serde_json::Value = serde_json::from_str(state).unwrap();
+    cut["samples"].as_array_mut().unwrap().truncate(1);
+    let cut = serde_json::to_string(&cut).unwrap();
+    for (text, says) in [
+        (
+            written(&digit, Some(crc(state))),
+            "does not match its CRC-32",
+        ),
+        (
+            written(&cut, Some(crc(&cut))),
+            "holds 1 samples where its step 300",
+        ),
+    ] {
+        std::fs::write(&file, &text).unwrap();
+        let before: Vec<_> = snapshot(&d)
+            .into_iter()
+            .filter(|f| f.0 != ".lock")
+            .collect();
+        let e = format!(
+            "{:#}",
+            run(sc.clone(), &opts(&d, true, false)).err().unwrap()
+        );
+        assert!(e.contains(says), "{e}");
+        assert!(
+            e.contains("checkpoint") && e.contains("--force restarts"),
+            "{e}"
+        );
+        let after: Vec<_> = snapshot(&d)
+            .into_iter()
+            .filter(|f| f.0 != ".lock")
+            .collect();
+        assert_eq!(after, before, "a refused resume wrote something");
+    }
+    std::fs::write(&file, written(state, None)).unwrap();
+    let Outcome::Ran(_) = run(sc.clone(), &opts(&d, true, false)).unwrap() else {
+        panic!("a checkpoint without a CRC-32 resumes")
+    };
+    let _ = std::fs::remove_dir_all(&d);
 }

@@ -443,7 +443,7 @@ fn run(cli: Cli) -> Result<()> {
             crate::interrupt::install()?;
             let report = crate::sweep::execute(&expanded, &opts)?;
             let mut line = format!(
-                "{} runs: {} run, {} resumed, {} already finished, {} failed -> {}",
+                "{} runs: {} ran, {} resumed, {} already finished, {} failed -> {}",
                 report.runs,
                 report.started,
                 report.resumed,
@@ -452,7 +452,7 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
             if let Some(by) = report.interrupted {
-                let _ = writeln!(std::io::stdout(), "{line}");
+                let _ = writeln!(std::io::stdout(), "{line} (interrupted by {})", by.name());
                 for (f, e) in &report.failed {
                     say(&format!("confluent: failed: {}: {e}", f.display()));
                 }
@@ -465,10 +465,12 @@ fn run(cli: Cli) -> Result<()> {
                     - report.skipped
                     - report.failed.len();
                 return Err(anyhow::Error::new(by).context(format!(
-                    "the sweep in {} was {by}: {} runs stopped at a checkpoint, {} of {} runs are left; the same command resumes the sweep",
+                    "the sweep in {} was {by}: {} stopped at a checkpoint, {left} of {} runs are left; the same command resumes the sweep",
                     out.display(),
-                    report.stopped.len(),
-                    left,
+                    match report.stopped.len() {
+                        1 => "1 run".to_string(),
+                        k => format!("{k} runs"),
+                    },
                     report.runs
                 )));
             }
@@ -483,7 +485,7 @@ fn run(cli: Cli) -> Result<()> {
                     say(&format!("confluent: failed: {}: {e}", f.display()));
                 }
                 bail!(
-                    "{} of {} runs failed (each folder's failed.json says why)",
+                    "{} of {} runs failed (each named above, with why)",
                     report.failed.len(),
                     report.runs
                 );
@@ -676,9 +678,9 @@ fn run(cli: Cli) -> Result<()> {
                     out.display(),
                     s.get("D").map_or("?".into(), |d| d.to_string())
                 ),
-                Outcome::Interrupted { at, by } => {
+                Outcome::Interrupted { at, phase, by } => {
                     return Err(anyhow::Error::new(by).context(format!(
-                        "the run in {0} was {by} at step {at}: its checkpoint holds that step, and `confluent run --out {0} --resume` continues it",
+                        "the run in {0} was {by} at step {at} ({phase}): its checkpoint holds that step, and `confluent run --out {0} --resume` continues it",
                         out.display()
                     )));
                 }

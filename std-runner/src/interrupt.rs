@@ -30,12 +30,29 @@ const SIGNALS: [i32; 3] = [
     signal_hook::consts::SIGHUP,
 ];
 
+/// What a second signal prints before it exits: from the handler, so one
+/// `write(2)` of a fixed text.
+const SECOND: &[u8] =
+    b"\nconfluent: a second signal stopped it at once, without a checkpoint of this step: \
+--resume continues from the last checkpoint written, if there is one\n";
+
 /// Routes SIGINT, SIGTERM and SIGHUP to the flag (see the module notes).
 pub fn install() -> anyhow::Result<()> {
     for sig in SIGNALS {
+        let status = 128 + sig;
         // The exit is registered first, so that it sees the flag as the earlier
         // signal left it.
-        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, &ARMED)?;
+        // SAFETY: the action only loads an atomic, writes with `write(2)` and
+        // leaves with `_exit(2)`: all async-signal-safe.
+        unsafe {
+            signal_hook::low_level::register(sig, move || {
+                if ARMED.load(Ordering::SeqCst) {
+                    #[cfg(unix)]
+                    libc::write(2, SECOND.as_ptr().cast(), SECOND.len());
+                    signal_hook::low_level::exit(status);
+                }
+            })?;
+        }
         signal_hook::flag::register(sig, &ARMED)?;
         signal_hook::flag::register_usize(sig, &SIGNAL, sig as usize)?;
     }

@@ -110,10 +110,23 @@ pub struct RunOptions {
     pub threads: Option<usize>,
 }
 
-#[derive(Serialize, serde::Deserialize)]
+/// A checkpoint read back.
 struct Checkpoint {
     state: State,
     wall_seconds: f64,
+}
+
+/// `checkpoint.json` as written: the state, the wall seconds so far and the
+/// CRC-32 (zlib's) of the state's text exactly as it stands in the file, so
+/// that an edit or damage that still parses is refused, not resumed into
+/// another run. (Older checkpoints have none, and are read unchecked.)
+#[derive(serde::Deserialize)]
+struct Written<'a> {
+    #[serde(borrow)]
+    state: &'a serde_json::value::RawValue,
+    wall_seconds: f64,
+    #[serde(default)]
+    crc32: Option<u32>,
 }
 
 const CHECKPOINT: &str = "checkpoint.json";
@@ -266,6 +279,15 @@ pub fn inspect(out: &Path) -> Result<Folder> {
     Ok(Folder::Unfinished(saved(out)))
 }
 
+/// Why a folder of these `names` ([`Folder::Foreign`]) is not a run's folder.
+fn not_ours(names: &[String]) -> String {
+    if names.iter().all(|n| RUN_FILES.contains(&n.as_str())) {
+        format!("it has {} but no scene.toml", names.join(", "))
+    } else {
+        format!("it has files no run writes: {}", names.join(", "))
+    }
+}
+
 /// Removes the files of a failed or unfinished run (only files a run writes, and
 /// the figures of them).
 fn clear_run(out: &Path) -> Result<()> {
@@ -275,6 +297,7 @@ fn clear_run(out: &Path) -> Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(e) => return Err(e).with_context(|| format!("removing {}", plots.display())),
     }
+    remove_temporaries(out)?;
     // scene.toml last: a folder cleared halfway still reads as a run of ours.
     for f in RUN_FILES.iter().skip(1).chain(&RUN_FILES[..1]) {
         let p = out.join(f);
@@ -282,6 +305,22 @@ fn clear_run(out: &Path) -> Result<()> {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => return Err(e).with_context(|| format!("removing {}", p.display())),
+        }
+    }
+    Ok(())
+}
+
+/// Removes what atomic writes that were cut short (by a second signal, a kill)
+/// left in `out`: only ever called under the folder's lock, so none is being
+/// written.
+fn remove_temporaries(out: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
+    for e in entries {
+        let e = e.with_context(|| format!("reading {}", out.display()))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if RUN_FILES.iter().any(|f| is_temporary_of(&name, f)) {
+            let p = e.path();
+            std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
         }
     }
     Ok(())
@@ -305,7 +344,12 @@ fn read_checkpoint(out: &Path) -> Result<Checkpoint> {
     let path = out.join(CHECKPOINT);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    let (state, wall_seconds) =
+        parse_checkpoint(&text).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Checkpoint {
+        state,
+        wall_seconds,
+    })
 }
 
 /// What became of a call to [`run`].
@@ -320,9 +364,23 @@ pub enum Outcome {
     Interrupted {
         /// The step the checkpoint holds.
         at: u64,
+        /// Where that is in the scene's terms, as the progress counts steps
+        /// ("production step 26747 of 100000").
+        phase: String,
         /// The signal.
         by: Interrupted,
     },
+}
+
+/// Step `at` of a run of `scene` as its progress counts it: relaxation steps,
+/// then production steps, each from 0.
+fn phase(scene: &Scene, at: u64) -> String {
+    let (relax, steps) = (scene.run.relax_steps, scene.run.steps);
+    if at < relax {
+        format!("relaxation step {at} of {relax}")
+    } else {
+        format!("production step {} of {steps}", (at - relax).min(steps))
+    }
 }
 
 /// Whether a fresh run may write to `out` (an error says why not), and whether a
@@ -335,8 +393,8 @@ fn fresh_needs_clearing(out: &Path, force: bool) -> Result<bool> {
             bail!("{d} holds a finished run, which is never overwritten: choose another --out")
         }
         Folder::Foreign(names) => bail!(
-            "{d} is not empty and holds no confluent run (it has {}): choose a new or empty --out",
-            names.join(", ")
+            "{d} is not empty and is not a confluent run's folder ({}): choose a new or empty --out",
+            not_ours(&names)
         ),
         Folder::Failed { .. } | Folder::Unfinished(_) if force => Ok(true),
         Folder::Failed { error, .. } => {
@@ -387,7 +445,10 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         if let Some(done) = resumable(out)? {
             return Ok(done);
         }
-        let cp = read_checkpoint(out)?;
+        remove_temporaries(out)?;
+        let cp = read_checkpoint(out).map_err(|e| {
+            unreadable_checkpoint(out, &format!("{e:#}"), "--force restarts the run")
+        })?;
         check_scene_file(out, &cp.state.scene)?;
         let report = preparing(opts.progress);
         // A checkpoint that parses but does not hold together is named as one.
@@ -451,7 +512,12 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
                     sim.step
                 )
             })?;
-            return Ok(Outcome::Interrupted { at: sim.step, by });
+            let phase = phase(&sim.scene, sim.step);
+            return Ok(Outcome::Interrupted {
+                at: sim.step,
+                phase,
+                by,
+            });
         }
         if let Err(e) = ran.and(written) {
             progress.finish();
@@ -483,11 +549,13 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
     progress.finish();
     wall += start.elapsed().as_secs_f64();
     let summary = summarize(&sim, wall);
-    write_outputs(out, &sim)?;
+    // The final checkpoint before the outputs: a run stopped while it writes
+    // them (a second signal) resumes from it and only writes them again.
     if let Some(t) = trajectory.take() {
         t.sync()?;
     }
     checkpoint(out, &sim, wall)?;
+    write_outputs(out, &sim)?;
     // The summary is written last: its presence marks the run finished.
     write_atomic(
         &out.join(SUMMARY),
@@ -584,12 +652,16 @@ fn resumable(out: &Path) -> Result<Option<Outcome>> {
                 .with_context(|| format!("parsing {}", path.display()))?;
             return Ok(Some(Outcome::AlreadyFinished(value)));
         }
+        Folder::Empty if !out.exists() => {
+            bail!(
+                "{} does not exist: there is no run to resume",
+                out.display()
+            )
+        }
         Folder::Empty => bail!("{} holds no run to resume", out.display()),
-        Folder::Foreign(names) => bail!(
-            "{} holds no confluent run to resume (it has {})",
-            out.display(),
-            names.join(", ")
-        ),
+        Folder::Foreign(names) => {
+            bail!("{} cannot be resumed: {}", out.display(), not_ours(&names))
+        }
         Folder::Failed { error, .. } => bail!(
             "the run in {} failed ({error}); resuming would repeat the failure bit for bit: --force replaces it (for example with a smaller run.dt)",
             out.display()
@@ -631,7 +703,7 @@ fn check_scene_file(out: &Path, scene: &Scene) -> Result<()> {
         return Ok(());
     }
     bail!(
-        "{} was edited after the run started ({}): --resume continues the scene of the run's checkpoint; restore the file, or run the edited scene in a new folder (confluent run {} --out NEW)",
+        "{} does not match the run's checkpoint ({}; the file's value, then the checkpoint's): the file was edited after the run started, or the checkpoint is another run's. --resume continues the checkpoint's scene: restore the file, or run the edited scene in a new folder (confluent run {} --out NEW)",
         path.display(),
         first_changes(&changes),
         path.display()
@@ -662,17 +734,28 @@ pub fn checkpoint(out: &Path, sim: &Simulation, wall_seconds: f64) -> Result<()>
 /// The text of `checkpoint.json` for `sim` after `wall_seconds` of work (what a
 /// binding's checkpoint returns, so that a run and a host read each other's).
 pub fn checkpoint_json(sim: &Simulation, wall_seconds: f64) -> Result<String> {
-    let cp = Checkpoint {
-        state: sim.state(),
-        wall_seconds,
-    };
-    Ok(serde_json::to_string(&cp)?)
+    let state = serde_json::to_string(&sim.state())?;
+    let crc = crc32fast::hash(state.as_bytes());
+    let wall = serde_json::to_string(&wall_seconds)?;
+    // The state first: `saved` reads its step from the file's head.
+    Ok(format!(
+        "{{\"state\":{state},\"wall_seconds\":{wall},\"crc32\":{crc}}}"
+    ))
 }
 
 /// The state and the wall seconds so far in the text of a `checkpoint.json`.
 pub fn parse_checkpoint(text: &str) -> Result<(State, f64)> {
-    let cp: Checkpoint = serde_json::from_str(text)?;
-    Ok((cp.state, cp.wall_seconds))
+    let cp: Written<'_> = serde_json::from_str(text).context("parsing it")?;
+    let state = cp.state.get();
+    if let Some(crc) = cp.crc32
+        && crc32fast::hash(state.as_bytes()) != crc
+    {
+        bail!(
+            "its state does not match its CRC-32 ({crc}): the file was edited or damaged after it was written"
+        );
+    }
+    let state = serde_json::from_str(state).context("parsing its state")?;
+    Ok((state, cp.wall_seconds))
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {

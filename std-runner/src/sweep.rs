@@ -497,6 +497,11 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
             let spec = &sweep.runs[r];
             let folder = out.join(&spec.folder);
             let result = run_one(spec, &folder, &|what| log.write(what, &spec.folder));
+            // Every failure, the folder's own (a checkpoint that cannot be read,
+            // another scene's) as well as the run's.
+            if result.is_err() {
+                log.write("fail", &spec.folder);
+            }
             let mut rep = report.lock().expect("no thread panics holding it");
             let line = match &result {
                 Ok(Step::Skipped) => {
@@ -509,15 +514,20 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
                     } else {
                         rep.started += 1;
                     }
-                    Some(format!(
-                        "{} {} ({seconds:.1} s)",
-                        if *resumed {
-                            "resumed and finished"
-                        } else {
-                            "finished"
-                        },
-                        spec.folder.display()
-                    ))
+                    // A run's own speed; a resumed run's work is partly an
+                    // earlier process's.
+                    let rate = spec.cost() as f64 / seconds.max(1e-9);
+                    Some(if *resumed {
+                        format!(
+                            "resumed and finished {} ({seconds:.1} s)",
+                            spec.folder.display()
+                        )
+                    } else {
+                        format!(
+                            "finished {} ({seconds:.1} s, {rate:.2e} cell-steps/s)",
+                            spec.folder.display()
+                        )
+                    })
                 }
                 Ok(Step::Interrupted { at }) => {
                     rep.stopped.push((spec.folder.clone(), *at));
@@ -813,7 +823,7 @@ fn run_one(spec: &RunSpec, folder: &Path, log: &dyn Fn(&str)) -> Result<Step> {
     };
     let start = Instant::now();
     log(if resume { "resume" } else { "start" });
-    let outcome = crate::run::run(spec.scene.clone(), &opts).inspect_err(|_| log("fail"))?;
+    let outcome = crate::run::run(spec.scene.clone(), &opts)?;
     match outcome {
         Outcome::AlreadyFinished(_) => Ok(Step::Skipped),
         Outcome::Ran(_) => {
@@ -838,7 +848,6 @@ struct SweepProgress {
     total: u64,
     done: Mutex<(u64, usize)>,
     runs: usize,
-    start: Instant,
 }
 
 impl SweepProgress {
@@ -874,7 +883,6 @@ impl SweepProgress {
             total,
             done: Mutex::new((pre_cost, 0)),
             runs: mine.len(),
-            start: Instant::now(),
         }
     }
 
@@ -891,11 +899,7 @@ impl SweepProgress {
         } else if self.on
             && let Some(l) = line
         {
-            let rate = d.0 as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
-            let text = format!(
-                "confluent: [{} of {} runs] {l}  ({rate:.2e} cell-steps/s)\n",
-                d.1, self.runs
-            );
+            let text = format!("confluent: [{} of {} runs] {l}\n", d.1, self.runs);
             let _ = std::io::stderr().write_all(text.as_bytes());
         }
     }
@@ -1010,7 +1014,12 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
                     status = "failed".into();
                     error = e;
                 }
-                Folder::Unfinished(_) if status != "failed" => status = "unfinished".into(),
+                Folder::Unfinished(saved) if status != "failed" => {
+                    status = "unfinished".into();
+                    if let Saved::Unreadable(why) = saved {
+                        error = format!("its checkpoint cannot be read: {why}");
+                    }
+                }
                 _ => {}
             }
         }

@@ -102,7 +102,10 @@ fn a_signalled_run_checkpoints_its_step_and_resumes_to_the_same_bits() {
     assert!(!stopped.join("summary.json").exists());
     let at = checkpoint_step(&stopped);
     assert!(at > 0 && at < 40_500, "checkpoint at step {at}");
-    assert!(err.contains(&format!("at step {at}:")), "{err}");
+    assert!(
+        err.contains(&format!("at step {at} (production step {}", at - 500)),
+        "{err}"
+    );
 
     let resumed = bin()
         .args(["run", "-q", "--resume", "--out"])
@@ -166,8 +169,74 @@ fn a_signalled_sweep_stops_its_runs_at_checkpoints_and_starts_no_more() {
     assert!(o.status.success(), "{}", shown(&o));
     let said = String::from_utf8_lossy(&o.stdout);
     assert!(
-        said.contains("3 runs: 2 run, 1 resumed, 0 already finished, 0 failed"),
+        said.contains("3 runs: 2 ran, 1 resumed, 0 already finished, 0 failed"),
         "{said}"
     );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A second signal, of another kind so that the two cannot merge, stops the
+/// run at once: it says so and what is kept, with the second signal's status,
+/// and the checkpoint written before it still resumes.
+#[test]
+fn a_second_signal_stops_at_once_and_says_so() {
+    let root = tmp("second");
+    let out = root.join("run");
+    // Big enough that its checkpoint takes some milliseconds to write, with a
+    // first checkpoint early.
+    let sets = [
+        "tissue.cells=4096",
+        "run.relax_steps=100",
+        "run.steps=100000",
+        "run.checkpoint_every=50",
+    ];
+    let mut c = bin();
+    c.args(["run", "-q", "--out"]).arg(&out);
+    for s in sets {
+        c.args(["--set", s]);
+    }
+    let mut child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !out.join("checkpoint.json").exists() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "ended before a checkpoint"
+        );
+        assert!(Instant::now() < deadline, "no checkpoint after 120 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid = child.id();
+    let both = format!("kill -INT {pid}; kill -TERM {pid}");
+    let _ = Command::new("sh").args(["-c", &both]).status().unwrap();
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        [Some(130), Some(143)].contains(&o.status.code()),
+        "{}",
+        shown(&o)
+    );
+    assert!(err.contains("a second signal stopped it at once"), "{err}");
+    assert!(
+        err.contains("--resume continues from the last checkpoint"),
+        "{err}"
+    );
+    let at = checkpoint_step(&out);
+    assert!(at >= 50, "checkpoint at step {at}");
+    // The folder resumes (and is cut short here: the point is that it starts).
+    let mut c = bin();
+    c.args(["run", "-q", "--resume", "--out"]).arg(&out);
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let o = signal_once_written(child, &out.join("checkpoint.json"), "INT");
+    assert_eq!(o.status.code(), Some(130), "{}", shown(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("interrupted by SIGINT"));
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -476,7 +476,7 @@ steps = 1500
     let text = String::from_utf8_lossy(&again.stdout);
     assert!(!again.status.success());
     assert!(
-        text.contains("0 run, 0 resumed, 1 already finished, 1 failed"),
+        text.contains("0 ran, 0 resumed, 1 already finished, 1 failed"),
         "{text}"
     );
     let _ = std::fs::remove_dir_all(&d);
@@ -651,6 +651,16 @@ fn an_unreadable_checkpoint_is_reported_not_replaced() {
         std::fs::read_to_string(run.join("checkpoint.json")).unwrap(),
         damaged
     );
+    // Logged and tabled as the failure it is, and no failed.json promised.
+    let log = std::fs::read_to_string(out.join("sweep.log")).unwrap();
+    assert!(
+        log.lines()
+            .any(|l| l == "fail shape_index=3.8/kind=cell/index=001"),
+        "{log}"
+    );
+    assert!(!err.contains("failed.json"), "{err}");
+    let rows = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert!(rows.contains("its checkpoint cannot be read"), "{rows}");
     std::fs::remove_dir_all(&run).unwrap();
     ok(sweep());
     assert_eq!(table(&out.join("table.csv")), whole);

@@ -277,9 +277,9 @@ rm "$d1/table.csv"
 out=$(sbatch --parsable --wait --array=1,3 "$d1/sweep.sbatch") || die "resubmitted tasks failed"
 resub=${out%%;*}
 wait_jobs "$resub"
-grep -q "2 runs: 1 run, 0 resumed, 1 already finished, 0 failed" "$d1/slurm-${resub}_1.out" ||
+grep -q "2 runs: 1 ran, 0 resumed, 1 already finished, 0 failed" "$d1/slurm-${resub}_1.out" ||
   die "task 1 did not rerun just its lost run: $(cat "$d1/slurm-${resub}_1.out")"
-grep -q "2 runs: 0 run, 1 resumed, 1 already finished, 0 failed" "$d1/slurm-${resub}_3.out" ||
+grep -q "2 runs: 0 ran, 1 resumed, 1 already finished, 0 failed" "$d1/slurm-${resub}_3.out" ||
   die "task 3 did not just resume its cut run: $(cat "$d1/slurm-${resub}_3.out")"
 "$confluent" merge "$d1" --out "$d1/table.csv"
 say "comparing the table after resubmitting tasks 1 and 3 with the unsharded one"
@@ -290,7 +290,7 @@ out=$(sbatch --parsable --wait "$d1/sweep.sbatch") || die "the resubmitted array
 again=${out%%;*}
 wait_jobs "$again"
 for k in 0 1 2 3; do
-  grep -q "2 runs: 0 run, 0 resumed, 2 already finished, 0 failed" "$d1/slurm-${again}_$k.out" ||
+  grep -q "2 runs: 0 ran, 0 resumed, 2 already finished, 0 failed" "$d1/slurm-${again}_$k.out" ||
     die "task $k of the resubmitted array ran something: $(cat "$d1/slurm-${again}_$k.out")"
 done
 rm "$d1/table.csv"
@@ -341,7 +341,7 @@ at=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["state"]["
 say "job $stopped stopped by SIGTERM with its run checkpointed at step $at"
 out=$(sbatch --parsable --wait "$d3/sweep.sbatch") || die "the resubmitted stopped task failed"
 resumed=${out%%;*}
-grep -q "1 runs: 0 run, 1 resumed, 0 already finished, 0 failed" "$d3/slurm-${resumed}_0.out" ||
+grep -q "1 runs: 0 ran, 1 resumed, 0 already finished, 0 failed" "$d3/slurm-${resumed}_0.out" ||
   die "the resubmitted task did not resume its run: $(cat "$d3/slurm-${resumed}_0.out")"
 "$confluent" sweep "$tmp/long.toml" --out "$tmp/long-local" --jobs 1 --quiet >/dev/null
 "$confluent" merge "$d3" --out "$d3/table.csv" >/dev/null

@@ -272,7 +272,7 @@ fn read_run(dir: &Path) -> Result<RunData> {
             &format!("it failed ({error}); nothing to plot"),
         )),
         Folder::Unfinished(Saved::Nothing) => bail!(
-            "the run in {} is unfinished and has no checkpoint yet: nothing to plot (summary.json, msd.csv and checkpoint.json are missing)",
+            "the run in {} is unfinished and has no checkpoint yet: nothing to plot (it has no summary.json and no checkpoint.json)",
             dir.display()
         ),
         Folder::Failed { error, .. } => bail!(

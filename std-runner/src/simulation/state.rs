@@ -132,10 +132,36 @@ impl Simulation {
                 bail!("checkpoint `ids` is not a numbering of the {n} cells (each of 0..{n} once)");
             }
         }
-        let end = scene.run.relax_steps + scene.run.steps + 1;
-        if state.step > end {
+        let (relax, total) = (
+            scene.run.relax_steps,
+            scene.run.relax_steps + scene.run.steps,
+        );
+        // A finished run's checkpoint is one past its final state, `total`.
+        if state.step > total + 1 {
             bail!(
-                "checkpoint step {} is past the end of its run ({end} steps)",
+                "checkpoint step {} is past the end of its run ({relax} relaxation and {} production steps)",
+                state.step,
+                scene.run.steps
+            );
+        }
+        // One sample every run.msd_every production steps from the first, and
+        // one of the final state: a count that does not fit the step is a
+        // checkpoint edited by hand, which would resume into a short msd.csv.
+        let every = scene.run.msd_every;
+        if every > 0 && state.step > relax {
+            let taken =
+                (state.step.min(total) - relax).div_ceil(every) + u64::from(state.step > total);
+            if state.samples.len() as u64 != taken {
+                bail!(
+                    "checkpoint holds {} samples where its step {} has taken {taken}",
+                    state.samples.len(),
+                    state.step
+                );
+            }
+        } else if state.step <= relax && !state.samples.is_empty() {
+            bail!(
+                "checkpoint holds {} samples at step {}, in its relaxation",
+                state.samples.len(),
                 state.step
             );
         }
