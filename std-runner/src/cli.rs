@@ -42,7 +42,9 @@ enum Command {
         /// Output directory (new or empty, or a run of ours to --resume or --force).
         #[arg(long, default_value = "confluent-run")]
         out: PathBuf,
-        /// Continue the run in --out from its checkpoint (a finished run: nothing to do).
+        /// Continue the run in --out from its checkpoint (a finished run: nothing to
+        /// do). With SCENE or --set, start that scene's run if --out holds none:
+        /// the same command starts the run and resumes it.
         #[arg(long)]
         resume: bool,
         /// Replace a failed or unfinished run in --out (never a finished one).
@@ -606,12 +608,29 @@ fn run(cli: Cli) -> Result<()> {
             print_scene,
             threads,
         } => {
-            if resume && (scene.is_some() || !set.is_empty()) {
-                bail!(
-                    "--resume continues the scene stored in the checkpoint: give no SCENE and no --set (to change the scene, start a new run in another --out)"
-                );
-            }
-            let scene = if resume {
+            // --resume with a scene: the same command starts the run or
+            // continues it (a job SLURM requeues), as a sweep's does; a run
+            // already in the folder must be of that scene.
+            let mut resume = resume;
+            let given = if resume && (scene.is_some() || !set.is_empty()) {
+                let text = scene_text(scene.as_deref())?;
+                let given = load_scene(scene.as_deref(), &text, &[("--set", &set)])?;
+                match crate::run::inspect(&out)? {
+                    crate::run::Folder::Empty => resume = false,
+                    // A folder that holds no readable run is explained by run().
+                    _ => {
+                        if let Ok(theirs) = crate::run::checkpoint_scene(&out) {
+                            same_scene(&out, &theirs, &given)?;
+                        }
+                    }
+                }
+                Some(given)
+            } else {
+                None
+            };
+            let scene = if let Some(given) = given {
+                Some(given)
+            } else if resume {
                 // run() explains a folder it cannot resume; only printing needs
                 // the checkpoint's scene here.
                 print_scene
@@ -690,6 +709,26 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Refuses `--resume` with a scene `given` for the run in `out` of another
+/// scene (`theirs`, its checkpoint's), naming the keys that differ.
+fn same_scene(out: &Path, theirs: &Scene, given: &Scene) -> Result<()> {
+    let table = |s: &Scene| -> toml::Table { s.to_toml().parse().expect("a scene's TOML parses") };
+    // A key only the given scene has is one an older confluent did not write.
+    let changes: Vec<crate::config::KeyChange> =
+        crate::config::key_changes(&table(theirs), &table(given))
+            .into_iter()
+            .filter(|c| !matches!(c, crate::config::KeyChange::Added { .. }))
+            .collect();
+    if changes.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{} holds a run of another scene ({}; the given value, then the run's): --resume with a scene continues only that scene's run; give no SCENE and no --set to continue it as it is, or choose another --out",
+        out.display(),
+        crate::config::first_changes(&changes)
+    )
 }
 
 /// A warning when `--threads` asks for more threads than cores: the step's

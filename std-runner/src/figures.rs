@@ -600,7 +600,7 @@ fn substrate_pictures(ctx: &Inputs, sweep: &str) -> Result<Box<dyn Saved>> {
             }) else {
                 continue;
             };
-            let (field, n) = substrate_of(&run.scene, &|_, _, _| {});
+            let (field, n) = substrate_of(&run.scene, &|_, _, _| {})?;
             let field = field.context("a substrate scene")?.to_field();
             let c = final_cells(run)?;
             let polys = voronoi_polygons(&c.bx, &c.x, &c.y)?;
@@ -706,7 +706,7 @@ fn substrate_stats(ctx: &Inputs) -> Result<Box<dyn Saved>> {
         scene
             .validate()
             .with_context(|| format!("the substrate at xi = {xi}"))?;
-        let (field, n) = substrate_of(&scene, &|_, _, _| {});
+        let (field, n) = substrate_of(&scene, &|_, _, _| {})?;
         let field = field.expect("a substrate scene").to_field();
         let (_, s) = field.stats();
         let l = correlation_length(&field.values, field.n) * field.tile;

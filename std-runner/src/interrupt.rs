@@ -80,12 +80,18 @@ pub fn clear() {
     SIGNAL.store(0, Ordering::Relaxed);
 }
 
-/// The signal that asked the process to stop, if one has.
-pub fn requested() -> Option<Interrupted> {
-    let signalled = || match SIGNAL.load(Ordering::Relaxed) {
+/// The signal that asked the process to stop, if one has: [`requested`]
+/// without the host's check, for work on threads of a pool, where a host's
+/// check (one taking Python's GIL) could wait on the thread that waits for them.
+pub fn signalled() -> Option<Interrupted> {
+    match SIGNAL.load(Ordering::Relaxed) {
         0 => None,
         s => Some(Interrupted { signal: s as i32 }),
-    };
+    }
+}
+
+/// The signal that asked the process to stop, if one has.
+pub fn requested() -> Option<Interrupted> {
     if let Some(i) = signalled() {
         return Some(i);
     }

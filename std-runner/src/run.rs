@@ -453,6 +453,12 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         let report = preparing(opts.progress);
         // A checkpoint that parses but does not hold together is named as one.
         let restored = Simulation::from_state_reporting(cp.state, &report).map_err(|e| {
+            if crate::interrupt::of(&e).is_some() {
+                return e.context(format!(
+                    "the run in {} was stopped while it prepared to resume: its checkpoint is kept, and --resume continues it",
+                    out.display()
+                ));
+            }
             unreadable_checkpoint(out, &format!("{e:#}"), "--force restarts the run")
         })?;
         (restored, cp.wall_seconds)
@@ -464,9 +470,22 @@ pub fn run(scene: Scene, opts: &RunOptions) -> Result<Outcome> {
         }
         write_atomic(&out.join(SCENE), scene.to_toml().as_bytes())?;
         let report = preparing(opts.progress);
-        let sim = Simulation::new_reporting(scene, &report).inspect_err(|e| {
-            let _ = record_failure(out, 0, e);
-        })?;
+        let sim = match Simulation::new_reporting(scene, &report) {
+            Ok(sim) => sim,
+            // Stopped while it prepared (averaging a substrate can take minutes):
+            // nothing to keep, and the folder left as the same command wants it.
+            Err(e) if crate::interrupt::of(&e).is_some() => {
+                clear_run(out)?;
+                return Err(e.context(format!(
+                    "the run in {} was stopped while it prepared: nothing was kept, and the same command starts it again",
+                    out.display()
+                )));
+            }
+            Err(e) => {
+                let _ = record_failure(out, 0, &e);
+                return Err(e);
+            }
+        };
         (sim, 0.0)
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

@@ -123,18 +123,19 @@ impl Field {
     /// Values are centred on the mean they are drawn with before summing, so the
     /// prefix sums stay small and exact to ~1e-15. Calls `rows_done(k)` as output
     /// rows complete (`k` of `n`, in no particular order): large averages take
-    /// seconds to minutes.
+    /// seconds to minutes, so a signal ([`crate::interrupt::signalled`]) stops
+    /// them within a row, and is returned.
     pub fn averaged(
         tiles: &GaussianTiles,
         tile: f64,
         xi: f64,
         rows_done: &(dyn Fn(usize) + Sync),
-    ) -> (Field, usize) {
+    ) -> Result<(Field, usize), crate::interrupt::Interrupted> {
         let n = tiles.tiles().0;
         let (centre, _) = tiles.distribution();
         let (values, count) =
-            disk_average_of(n, tile, centre, xi, rows_done, |i, j| tiles.value(i, j));
-        (Field { n, tile, values }, count)
+            disk_average_of(n, tile, centre, xi, rows_done, |i, j| tiles.value(i, j))?;
+        Ok((Field { n, tile, values }, count))
     }
 }
 
@@ -154,8 +155,9 @@ fn disk_average_of<F: Fn(usize, usize) -> f64 + Sync>(
     xi: f64,
     rows_done: &(dyn Fn(usize) + Sync),
     value: F,
-) -> (Vec<f64>, usize) {
+) -> Result<(Vec<f64>, usize), crate::interrupt::Interrupted> {
     let done = std::sync::atomic::AtomicUsize::new(0);
+    let stop = std::sync::OnceLock::new();
     let half = disk_half_widths(xi, tile);
     let count: usize = half.iter().map(|&w| 2 * w + 1).sum::<usize>() * 2 - (2 * half[0] + 1);
     let r = half.len() - 1;
@@ -198,6 +200,12 @@ fn disk_average_of<F: Fn(usize, usize) -> f64 + Sync>(
             // +2, -2, ...) as ring slots and half widths, found once per output row.
             let mut disk: Vec<(usize, usize)> = Vec::with_capacity(window);
             for (dj, row) in rows.chunks_mut(n).enumerate() {
+                if let Some(i) = crate::interrupt::signalled() {
+                    let _ = stop.set(i);
+                }
+                if stop.get().is_some() {
+                    return;
+                }
                 let j = j0 + dj as isize;
                 fill(&mut ring, j + r);
                 let slot = |k: isize| k.rem_euclid(window as isize) as usize * stride;
@@ -217,7 +225,10 @@ fn disk_average_of<F: Fn(usize, usize) -> f64 + Sync>(
                 rows_done(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
             }
         });
-    (out, count)
+    match stop.into_inner() {
+        Some(i) => Err(i),
+        None => Ok((out, count)),
+    }
 }
 
 /// For each row offset `dj = 0, 1, ..., R`, the largest column offset `di` with
@@ -319,7 +330,7 @@ mod tests {
         let t = tiles(24, 0.25, 3.85, 0.2, 3);
         let f = Field::from_tiles(&t, 0.25);
         for xi in [0.25, 0.6, 1.0, 2.2, 4.0] {
-            let (avg, count) = Field::averaged(&t, 0.25, xi, &|_| {});
+            let (avg, count) = Field::averaged(&t, 0.25, xi, &|_| {}).unwrap();
             assert_eq!(count, disk_count(xi, 0.25));
             let brute = brute_average(&f, xi);
             for (a, b) in avg.values.iter().zip(&brute) {
@@ -333,7 +344,7 @@ mod tests {
         let t = tiles(16, 0.5, 3.85, 0.2, 4);
         let f = Field::from_tiles(&t, 0.5);
         for xi in [0.0, 0.2, 0.5] {
-            let (avg, count) = Field::averaged(&t, 0.5, xi, &|_| {});
+            let (avg, count) = Field::averaged(&t, 0.5, xi, &|_| {}).unwrap();
             assert_eq!(count, 1);
             for (a, b) in avg.values.iter().zip(&f.values) {
                 assert!((a - b).abs() < 1e-14);
@@ -347,7 +358,7 @@ mod tests {
         let (m0, s0) = Field::from_tiles(&t, 0.03125).stats();
         assert!((s0 - 0.184).abs() < 0.002);
         for xi in [0.125, 0.25, 0.5] {
-            let (avg, n) = Field::averaged(&t, 0.03125, xi, &|_| {});
+            let (avg, n) = Field::averaged(&t, 0.03125, xi, &|_| {}).unwrap();
             let (m, s) = avg.stats();
             // Averaging keeps the mean exactly (every tile is in n disks).
             assert!((m - m0).abs() < 1e-12, "mean {m} vs {m0}");
@@ -365,7 +376,7 @@ mod tests {
         let t = tiles(70, 0.25, 3.85, 0.2, 6);
         let stored = Field::from_tiles(&t, 0.25);
         for xi in [0.6, 1.0] {
-            let (avg, count) = Field::averaged(&t, 0.25, xi, &|_| {});
+            let (avg, count) = Field::averaged(&t, 0.25, xi, &|_| {}).unwrap();
             assert_eq!(count, disk_count(xi, 0.25));
             for (a, b) in avg.values.iter().zip(brute_average(&stored, xi)) {
                 assert!((a - b).abs() < 1e-13, "xi {xi}: {a} vs {b}");
@@ -374,7 +385,9 @@ mod tests {
                 .num_threads(1)
                 .build()
                 .unwrap();
-            let (serial, _) = one.install(|| Field::averaged(&t, 0.25, xi, &|_| {}));
+            let (serial, _) = one
+                .install(|| Field::averaged(&t, 0.25, xi, &|_| {}))
+                .unwrap();
             assert_eq!(serial, avg);
         }
     }

@@ -498,9 +498,13 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
             let folder = out.join(&spec.folder);
             let result = run_one(spec, &folder, &|what| log.write(what, &spec.folder));
             // Every failure, the folder's own (a checkpoint that cannot be read,
-            // another scene's) as well as the run's.
-            if result.is_err() {
-                log.write("fail", &spec.folder);
+            // another scene's) as well as the run's; a run stopped while it
+            // prepared is no failure, and is left for the same command.
+            let stopped = result.as_ref().err().and_then(crate::interrupt::of);
+            match (&result, stopped) {
+                (Err(_), Some(_)) => log.write("interrupt", &spec.folder),
+                (Err(_), None) => log.write("fail", &spec.folder),
+                _ => {}
             }
             let mut rep = report.lock().expect("no thread panics holding it");
             let line = match &result {
@@ -533,6 +537,7 @@ pub fn execute(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
                     rep.stopped.push((spec.folder.clone(), *at));
                     None
                 }
+                Err(_) if stopped.is_some() => None,
                 Err(e) => {
                     rep.failed.push((spec.folder.clone(), format!("{e:#}")));
                     Some(format!("FAILED {}: {e:#}", spec.folder.display()))

@@ -291,3 +291,51 @@ fn slurm_scripts_from_stdin_quote_the_folder_and_pass_submit_args_on() {
     );
     std::fs::remove_dir_all(&base).unwrap();
 }
+
+/// `--resume` with a scene starts the run in a folder that holds none and
+/// continues it in one that does: one command for a job that may be requeued.
+/// A run of another scene is refused by the keys that differ, and left as it is.
+#[test]
+fn resume_with_a_scene_starts_or_continues_that_scene_only() {
+    let out = dir("start-or-resume");
+    let run = |extra: &[&str]| {
+        bin()
+            .args(["run", "-q", "--resume"])
+            .args(SMALL)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let said = |o: &std::process::Output| {
+        String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout)
+    };
+    // No folder yet: the run starts.
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", said(&o));
+    assert!(said(&o).contains("D = "), "{}", said(&o));
+    let msd = std::fs::read(out.join("msd.csv")).unwrap();
+    // Killed after its final checkpoint: the same command finishes it.
+    std::fs::remove_file(out.join("summary.json")).unwrap();
+    std::fs::remove_file(out.join("msd.csv")).unwrap();
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", said(&o));
+    assert_eq!(std::fs::read(out.join("msd.csv")).unwrap(), msd);
+    // Finished: nothing to do.
+    let o = run(&[]);
+    assert!(
+        o.status.success() && said(&o).contains("is finished"),
+        "{}",
+        said(&o)
+    );
+    // Another scene's run is refused, naming the key, and not touched.
+    let before = std::fs::read(out.join("summary.json")).unwrap();
+    let o = run(&["--set", "tissue.shape_index=3.9"]);
+    assert!(!o.status.success());
+    let e = said(&o);
+    assert!(e.contains("holds a run of another scene"), "{e}");
+    assert!(e.contains("`tissue.shape_index` = 3.9, was 3.85"), "{e}");
+    assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -240,3 +240,42 @@ fn a_second_signal_stops_at_once_and_says_so() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("interrupted by SIGINT"));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A signal while a run prepares (averaging a substrate, seconds to minutes)
+/// stops it within a row of the average: no failed.json, no scene.toml left to
+/// refuse the same command with, and the signal's status.
+#[test]
+fn a_signal_while_a_run_prepares_stops_it_and_keeps_nothing() {
+    let root = tmp("prepare");
+    let out = root.join("run");
+    let mut c = bin();
+    c.args(["run", "-q", "--out"]).arg(&out);
+    // A disk of some 400 tile rows over 2048 x 2048 tiles: seconds to average.
+    for s in [
+        "tissue.cells=4096",
+        "disorder.xi=12",
+        "run.relax_steps=100",
+        "run.steps=2000",
+    ] {
+        c.args(["--set", s]);
+    }
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{}", shown(&o));
+    assert!(err.contains("was stopped while it prepared"), "{err}");
+    for f in ["scene.toml", "failed.json", "checkpoint.json"] {
+        assert!(!out.join(f).exists(), "{f} left behind");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

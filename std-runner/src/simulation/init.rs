@@ -24,7 +24,7 @@ impl Simulation {
         let l = scene.box_side();
         let bx = PeriodicBox::new(l, l)?;
         let mut init = Stream::new(scene.run.seed, scene.run.index, Purpose::Initial);
-        let (substrate, substrate_disk) = substrate_of(&scene, report);
+        let (substrate, substrate_disk) = substrate_of(&scene, report)?;
         let p0 = match scene.disorder.kind {
             DisorderKind::Cell => {
                 let mut rng = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder);

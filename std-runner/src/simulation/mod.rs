@@ -181,9 +181,12 @@ impl StepperTask for RunUntil<'_> {
 /// other scenes). Its tiles are computed from a key drawn from the scene's own
 /// stream, so a resumed run recomputes the substrate instead of saving it (and a
 /// figure recomputes it from the run's scene); only an averaged field is stored.
-pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<SubstrateField>, usize) {
+pub fn substrate_of(
+    scene: &Scene,
+    report: Report<'_>,
+) -> Result<(Option<SubstrateField>, usize), crate::interrupt::Interrupted> {
     if scene.disorder.kind != DisorderKind::Substrate {
-        return (None, 0);
+        return Ok((None, 0));
     }
     let d = &scene.disorder;
     let key = Stream::new(scene.run.seed, scene.run.index, Purpose::Disorder).bits();
@@ -192,22 +195,17 @@ pub fn substrate_of(scene: &Scene, report: Report<'_>) -> (Option<SubstrateField
     let bx = PeriodicBox::new(l, l).expect("a validated scene's box");
     let tiles = GaussianTiles::new(&bx, key, n, n, scene.tissue.shape_index, d.sigma);
     if !d.averaged() {
-        return (
-            Some(SubstrateField::Tiles {
-                tiles,
-                tile: d.tile,
-            }),
-            1,
-        );
+        let tile = d.tile;
+        return Ok((Some(SubstrateField::Tiles { tiles, tile }), 1));
     }
     let (mut field, count) = Field::averaged(&tiles, d.tile, d.xi, &|k| {
         report("averaging the substrate", k, n)
-    });
+    })?;
     // The second reading of the averaged substrate: a correlated field of sd sigma.
     if d.normalize {
         field.rescale(d.sigma);
     }
-    (Some(SubstrateField::Averaged(field)), count)
+    Ok((Some(SubstrateField::Averaged(field)), count))
 }
 
 impl Simulation {

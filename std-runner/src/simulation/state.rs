@@ -180,7 +180,7 @@ impl Simulation {
             c.copy_from_slice(cell_tri);
         }
         tissue.mesh.restore().context("checkpoint mesh")?;
-        let (substrate, substrate_disk) = substrate_of(&scene, report);
+        let (substrate, substrate_disk) = substrate_of(&scene, report)?;
         let mut observers = scene
             .observe
             .rigidity
