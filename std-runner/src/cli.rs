@@ -724,6 +724,7 @@ fn same_scene(out: &Path, theirs: &Scene, given: &Scene) -> Result<()> {
     if changes.is_empty() {
         return Ok(());
     }
+    let (changes, _) = crate::config::without_followers(changes);
     bail!(
         "{} holds a run of another scene ({}; the given value, then the run's): --resume with a scene continues only that scene's run; give no SCENE and no --set to continue it as it is, or choose another --out",
         out.display(),

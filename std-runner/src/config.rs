@@ -1049,6 +1049,7 @@ fn coerce_integers(table: &mut toml::Table, known: &toml::Table) {
 /// - `disorder.tile` is the tiling of the box nearest to tiles of 1/32.
 ///
 /// The resolved scene (`scene.toml`, `--print-scene`) shows the values chosen.
+/// [`DEPENDENT_DEFAULTS`] lists these keys.
 fn resolve_defaults(table: &mut toml::Table, prov: &Provenance) {
     let d = Scene::default();
     let get = |t: &toml::Table, s: &str, k: &str| t.get(s).and_then(|x| x.get(k)).cloned();
@@ -1136,6 +1137,37 @@ pub(crate) enum KeyChange {
     Added { key: String, value: String },
     /// A key only the older table has.
     Removed { key: String, was: String },
+}
+
+/// `changes` between two resolved scenes without those of the keys whose
+/// defaults follow other keys ([`DEPENDENT_DEFAULTS`]) when another key changed
+/// too: the user wrote that key, and the defaults followed it (`disorder.tile`
+/// after `tissue.cells`). Also whether any were left out.
+pub(crate) fn without_followers(mut changes: Vec<KeyChange>) -> (Vec<KeyChange>, bool) {
+    let dependent = |c: &KeyChange| DEPENDENT_DEFAULTS.contains(&c.key());
+    let followed = changes.iter().any(|c| !dependent(c)) && changes.iter().any(dependent);
+    if followed {
+        changes.retain(|c| !dependent(c));
+    }
+    (changes, followed)
+}
+
+/// The keys whose defaults follow other keys ([`resolve_defaults`]).
+const DEPENDENT_DEFAULTS: [&str; 5] = [
+    "disorder.sigma",
+    "run.msd_every",
+    "run.fit_from_step",
+    "observe.every",
+    "disorder.tile",
+];
+
+impl KeyChange {
+    /// The dotted key (`tissue.cells`).
+    pub(crate) fn key(&self) -> &str {
+        match self {
+            Self::Changed { key, .. } | Self::Added { key, .. } | Self::Removed { key, .. } => key,
+        }
+    }
 }
 
 impl std::fmt::Display for KeyChange {

@@ -732,6 +732,7 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
     if changes.is_empty() {
         return "the sweep file or its --set options differ from those it was started with".into();
     }
+    let (changes, followed) = crate::config::without_followers(changes);
     let added = changes
         .iter()
         .any(|c| matches!(c, crate::config::KeyChange::Added { .. }));
@@ -741,6 +742,8 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
         crate::config::first_changes(&changes),
         if added {
             " (a new key: an older confluent started these runs)"
+        } else if followed {
+            " (and the defaults that follow it)"
         } else {
             ""
         }
@@ -1237,6 +1240,18 @@ mod tests {
         assert!(e.contains("`run.dt` = 0.005, was 0.01"), "{e}");
         assert!(e.contains("`run.integrator` = \"euler\" is new"), "{e}");
         assert!(e.contains("an older confluent"), "{e}");
+        // More cells: the tile and the sampling that follow them are not named.
+        std::fs::write(run.join("scene.toml"), s.runs[0].scene.to_toml()).unwrap();
+        let sets = ["tissue.cells=1000".into(), "run.steps=400".into()];
+        let other = Sweep::parse(text, &sets, false).unwrap();
+        let e = prepare_folder(&out, &other).unwrap_err().to_string();
+        assert!(e.contains("`tissue.cells` = 1000, was"), "{e}");
+        assert!(e.contains("`run.steps` = 400, was 100"), "{e}");
+        assert!(
+            !e.contains("disorder.tile") && !e.contains("msd_every"),
+            "{e}"
+        );
+        assert!(e.contains("the defaults that follow it"), "{e}");
         std::fs::remove_dir_all(&out).unwrap();
     }
 
