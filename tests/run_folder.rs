@@ -46,6 +46,11 @@ fn snapshot(d: &Path) -> Vec<(String, Vec<u8>)> {
     v
 }
 
+/// [`snapshot`] but for the folder's lock, which a refused resume takes first.
+fn unlocked(d: &Path) -> Vec<(String, Vec<u8>)> {
+    snapshot(d).into_iter().filter(|f| f.0 != ".lock").collect()
+}
+
 fn summary(d: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
 }
@@ -321,12 +326,7 @@ fn a_run_whose_scene_file_was_edited_is_not_resumed() {
     ] {
         std::fs::write(&file, &text).unwrap();
         // The folder's lock (taken before the checkpoint is read) aside.
-        let files = || -> Vec<_> {
-            snapshot(&d)
-                .into_iter()
-                .filter(|f| f.0 != ".lock")
-                .collect()
-        };
+        let files = || unlocked(&d);
         let before = files();
         let e = format!(
             "{:#}",
@@ -549,10 +549,7 @@ fn an_edited_checkpoint_is_refused() {
         ),
     ] {
         std::fs::write(&file, &text).unwrap();
-        let before: Vec<_> = snapshot(&d)
-            .into_iter()
-            .filter(|f| f.0 != ".lock")
-            .collect();
+        let before = unlocked(&d);
         let e = format!(
             "{:#}",
             run(sc.clone(), &opts(&d, true, false)).err().unwrap()
@@ -562,11 +559,7 @@ fn an_edited_checkpoint_is_refused() {
             e.contains("checkpoint") && e.contains("--force restarts"),
             "{e}"
         );
-        let after: Vec<_> = snapshot(&d)
-            .into_iter()
-            .filter(|f| f.0 != ".lock")
-            .collect();
-        assert_eq!(after, before, "a refused resume wrote something");
+        assert_eq!(unlocked(&d), before, "a refused resume wrote something");
     }
     std::fs::write(&file, written(state, None)).unwrap();
     let Outcome::Ran(_) = run(sc.clone(), &opts(&d, true, false)).unwrap() else {

@@ -242,9 +242,8 @@ pub fn inspect(out: &Path) -> Result<Folder> {
         let e = e.with_context(|| format!("reading {}", out.display()))?;
         let name = e.file_name().to_string_lossy().into_owned();
         // Temporary files of an interrupted atomic write, the lock, the figures.
-        let ours_tmp = name == LOCK
-            || RUN_FILES.iter().any(|f| is_temporary_of(&name, f))
-            || (name == PLOTS && e.path().is_dir());
+        let ours_tmp =
+            name == LOCK || is_our_temporary(&name) || (name == PLOTS && e.path().is_dir());
         if !ours_tmp {
             names.push(name);
         }
@@ -310,6 +309,11 @@ fn clear_run(out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Whether `name` is the temporary file of an atomic write of a run's file.
+fn is_our_temporary(name: &str) -> bool {
+    RUN_FILES.iter().any(|f| is_temporary_of(name, f))
+}
+
 /// Removes what atomic writes that were cut short (by a second signal, a kill)
 /// left in `out`: only ever called under the folder's lock, so none is being
 /// written.
@@ -318,7 +322,7 @@ fn remove_temporaries(out: &Path) -> Result<()> {
     for e in entries {
         let e = e.with_context(|| format!("reading {}", out.display()))?;
         let name = e.file_name().to_string_lossy().into_owned();
-        if RUN_FILES.iter().any(|f| is_temporary_of(&name, f)) {
+        if is_our_temporary(&name) {
             let p = e.path();
             std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
         }

@@ -27,8 +27,16 @@ fn shown(o: &Output) -> String {
     )
 }
 
-/// Waits until `path` exists (the child is past its start-up), then sends `signal`.
-fn signal_once_written(mut child: Child, path: &Path, signal: &str) -> Output {
+/// `c` started with both output pipes kept.
+fn spawned(mut c: Command) -> Child {
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits until `path` exists (the child is past its start-up).
+fn wait_for(child: &mut Child, path: &Path) {
     let deadline = Instant::now() + Duration::from_secs(120);
     while !path.exists() {
         assert!(
@@ -43,11 +51,21 @@ fn signal_once_written(mut child: Child, path: &Path, signal: &str) -> Output {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Sends `signal` to `child`.
+fn send(child: &Child, signal: &str) {
     let sent = Command::new("kill")
         .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .unwrap();
     assert!(sent.success(), "kill -{signal} failed");
+}
+
+/// Waits until `path` exists, then sends `signal`, and waits for the end.
+fn signal_once_written(mut child: Child, path: &Path, signal: &str) -> Output {
+    wait_for(&mut child, path);
+    send(&child, signal);
     child.wait_with_output().unwrap()
 }
 
@@ -87,11 +105,7 @@ fn a_signalled_run_checkpoints_its_step_and_resumes_to_the_same_bits() {
         c
     };
     let (stopped, whole) = (root.join("stopped"), root.join("whole"));
-    let child = args(&stopped)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawned(args(&stopped));
     let o = signal_once_written(child, &stopped.join("checkpoint.json"), "TERM");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(143), "{}", shown(&o));
@@ -144,11 +158,7 @@ fn a_signalled_sweep_stops_its_runs_at_checkpoints_and_starts_no_more() {
         c.arg(&out);
         c
     };
-    let child = sweep()
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawned(sweep());
     let first = out.join("shape_index=3.7").join("checkpoint.json");
     let o = signal_once_written(child, &first, "INT");
     let err = String::from_utf8_lossy(&o.stderr);
@@ -195,20 +205,8 @@ fn a_second_signal_stops_at_once_and_says_so() {
     for s in sets {
         c.args(["--set", s]);
     }
-    let mut child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while !out.join("checkpoint.json").exists() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "ended before a checkpoint"
-        );
-        assert!(Instant::now() < deadline, "no checkpoint after 120 s");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = spawned(c);
+    wait_for(&mut child, &out.join("checkpoint.json"));
     let pid = child.id();
     let both = format!("kill -INT {pid}; kill -TERM {pid}");
     let _ = Command::new("sh").args(["-c", &both]).status().unwrap();
@@ -229,11 +227,7 @@ fn a_second_signal_stops_at_once_and_says_so() {
     // The folder resumes (and is cut short here: the point is that it starts).
     let mut c = bin();
     c.args(["run", "-q", "--resume", "--out"]).arg(&out);
-    let child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawned(c);
     std::thread::sleep(Duration::from_millis(300));
     let o = signal_once_written(child, &out.join("checkpoint.json"), "INT");
     assert_eq!(o.status.code(), Some(130), "{}", shown(&o));
@@ -259,17 +253,9 @@ fn a_signal_while_a_run_prepares_stops_it_and_keeps_nothing() {
     ] {
         c.args(["--set", s]);
     }
-    let child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawned(c);
     std::thread::sleep(Duration::from_millis(300));
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
+    send(&child, "INT");
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(130), "{}", shown(&o));
