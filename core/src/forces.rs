@@ -33,9 +33,9 @@
 use crate::cells::{Cells, CellsMut, CellsRef};
 use crate::error::MeshError;
 use crate::geometry::{
-    AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, ShapeRow, cached, cached_shape, check,
-    check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch_corners,
-    prefetches, read_pairs, write_pairs,
+    AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, STREAM_AHEAD, ShapeRow, cached, cached_shape,
+    check, check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch,
+    prefetch_corners, prefetches, read_pairs, write_pairs,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -281,6 +281,7 @@ fn force_range<R: Lanes>(
             if far {
                 let cols = [x, y, p0, area, perimeter].map(<[f64]>::as_ptr);
                 prefetch_corners(tri, t0 + AHEAD, R::N, cols);
+                prefetch(tri.as_ptr(), t0 + STREAM_AHEAD);
             }
             let block = match rows {
                 [] => rows,

@@ -637,6 +637,14 @@ unsafe fn measure_block<R: Lanes>(
 /// N = 10^6, 64 hid the force kernel's latency as well as 128, and 32 less well.
 pub(crate) const AHEAD: usize = 64;
 
+/// How far ahead of their blocks, in triangles, the kernels prefetch the
+/// streams indexed by triangle (the triangles, and the measure's records), when
+/// they prefetch at all ([`prefetches`]). The hardware's stream prefetcher
+/// stops at each 4 KiB page and starts again behind the kernel; at N = 10^6 the
+/// records cross a page every 170 triangles. 256 and 512 took 4-5% off the step
+/// there alike (docs/benchmarks.md, "Streams prefetched across pages").
+pub(crate) const STREAM_AHEAD: usize = 256;
+
 /// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
 /// 5 x 10^5 cells), between the sizes measured for the force kernel. At
 /// N = 262144 and below its prefetches cost it 0-10%; at 10^6 they took 29% off
@@ -728,6 +736,12 @@ fn measure_range<R: Lanes>(
         for t0 in (start..full).step_by(R::N) {
             if let Some([p, a]) = sums {
                 prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
+                // A block's records are 128 bytes: two lines, at most three.
+                let r = t0 - base + STREAM_AHEAD;
+                prefetch(tri.as_ptr(), t0 + STREAM_AHEAD);
+                prefetch(sigma.as_ptr(), r);
+                prefetch(sigma.as_ptr(), r + 2);
+                prefetch(slack.as_ptr(), r);
             }
             unsafe {
                 measure_block::<R>(
