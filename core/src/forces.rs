@@ -35,7 +35,7 @@ use crate::error::MeshError;
 use crate::geometry::{
     AHEAD, CHUNK, PART_ALIGN, Precision, SHAPE_ROWS, STREAM_AHEAD, ShapeRow, cached, cached_shape,
     check, check_lanes, index_error, indices_below, load_shape_unchecked, pair_rooms, prefetch,
-    prefetch_corners, prefetches, read_pairs, write_pairs,
+    prefetch_corners, prefetches, prefetches_streams, read_pairs, write_pairs,
 };
 use crate::lanes::{Lanes, Real, V2};
 use crate::mesh::{Buffer, Mesh};
@@ -230,7 +230,8 @@ unsafe fn force_block<R: Lanes>(
 /// triangle order. An error, before a chunk is computed, if one of its vertices
 /// is not below `cells.x.len()`; `add` may rely on its cell being below
 /// `cells.x.len()`.
-/// `far`: whether to prefetch the far gathers ([`prefetches`]); the same
+/// `far`: whether to prefetch the far gathers ([`prefetches`]), `streams` the
+/// triangles ([`prefetches_streams`]); the same
 /// forces either way, as with `rows`, the shape cache's blocks from the mesh's
 /// first (or empty: every shape measured afresh), and `excess` every cell's
 /// `α` and `β` (or empty: gathered from the cells' columns). `acc`: every
@@ -246,7 +247,7 @@ fn force_range<R: Lanes>(
     cells: &CellsRef<'_>,
     (rows, excess): (&[ShapeRow], &[ShapeRow]),
     range: Range<usize>,
-    far: bool,
+    (far, streams): (bool, bool),
     (mut add, acc): (impl FnMut(u32, f64, f64), &mut [ShapeRow]),
 ) -> Result<(), MeshError> {
     let CellsRef {
@@ -281,6 +282,8 @@ fn force_range<R: Lanes>(
             if far {
                 let cols = [x, y, p0, area, perimeter].map(<[f64]>::as_ptr);
                 prefetch_corners(tri, t0 + AHEAD, R::N, cols);
+            }
+            if streams {
                 prefetch(tri.as_ptr(), t0 + STREAM_AHEAD);
             }
             let block = match rows {
@@ -383,7 +386,8 @@ fn forces_with<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
         *fx.get_unchecked_mut(c as usize) += x;
         *fy.get_unchecked_mut(c as usize) += y;
     };
-    let (far, pairs) = (prefetches(tri.len()), (rows, &*excess));
+    let far = (prefetches(tri.len()), prefetches_streams(tri.len()));
+    let pairs = (rows, &*excess);
     let r = 0..tri.len();
     let done = force_range::<R>(tri, bx, moduli, &view, pairs, r, far, (add, acc));
     // Even after an error: the forces so far, as the columns would hold them.
@@ -498,7 +502,7 @@ fn forces_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     let excess = &*excess;
     let ranges = parallel::ranges(tri.len(), par.parts(), PART_ALIGN);
     let mut jobs = parallel::parts(&ranges, deferred, |_| ());
-    let far = prefetches(tri.len());
+    let far = (prefetches(tri.len()), prefetches_streams(tri.len()));
     {
         let (cx, cy) = (Column::new(fx), Column::new(fy));
         par.each(&mut jobs, |job| {
@@ -622,7 +626,7 @@ mod tests {
                         &cells,
                         (&[], &[]),
                         r,
-                        far,
+                        (far, far),
                         (add, &mut []),
                     ),
                     _ => force_range::<f32x8>(
@@ -632,7 +636,7 @@ mod tests {
                         &cells,
                         (&[], &[]),
                         r,
-                        far,
+                        (far, far),
                         (add, &mut []),
                     ),
                 };

@@ -638,12 +638,21 @@ unsafe fn measure_block<R: Lanes>(
 pub(crate) const AHEAD: usize = 64;
 
 /// How far ahead of their blocks, in triangles, the kernels prefetch the
-/// streams indexed by triangle (the triangles, and the measure's records), when
-/// they prefetch at all ([`prefetches`]). The hardware's stream prefetcher
-/// stops at each 4 KiB page and starts again behind the kernel; at N = 10^6 the
-/// records cross a page every 170 triangles. 256 and 512 took 4-5% off the step
-/// there alike (docs/benchmarks.md, "Streams prefetched across pages").
+/// streams indexed by triangle (the triangles, and the measure's records):
+/// the hardware's stream prefetcher stops at each 4 KiB page and starts again
+/// behind the kernel, and the records cross a page every 170 triangles. At
+/// N = 10^6, 256 and 512 took 4-5% off the step alike (docs/benchmarks.md,
+/// "Streams prefetched across pages").
 pub(crate) const STREAM_AHEAD: usize = 256;
+
+/// Whether the kernels prefetch their triangle-indexed streams
+/// ([`STREAM_AHEAD`]) over a mesh of `triangles`: from 2^18 (131072 cells, the
+/// first size without the shape cache), where they took 4% off the step, and
+/// 7% at 262144 cells; at 65536 and 16384 cells they gained nothing.
+#[inline]
+pub(crate) fn prefetches_streams(triangles: usize) -> bool {
+    triangles >= 1 << 18
+}
 
 /// Whether the kernels prefetch over a mesh of `triangles`: from 2^20 (about
 /// 5 x 10^5 cells), between the sizes measured for the force kernel. At
@@ -698,8 +707,9 @@ pub(crate) fn prefetch_corners<const K: usize>(
 /// not below `x.len()`. `add` may rely on its cell being below `x.len()`.
 /// `sums`: the perimeter and area columns `add` adds to, if the kernel is to
 /// prefetch ([`prefetches`]) them and the positions at corners 1 and 2
-/// ([`prefetch_corners`]); the same results either way. (Pointers, unlike the
-/// force kernel's flag: `add` holds these columns.)
+/// ([`prefetch_corners`]), and `streams` whether to prefetch the
+/// triangle-indexed streams ([`prefetches_streams`]); the same results either
+/// way. (Pointers, unlike the force kernel's flag: `add` holds these columns.)
 /// `rows`: the range's blocks of the shape cache, from its first, or empty.
 /// `xy`: every cell's position in pairs ([`pair_rooms`]), or empty (then the
 /// blocks read `x` and `y`). `acc`: every cell's perimeter and area in pairs,
@@ -712,7 +722,7 @@ fn measure_range<R: Lanes>(
     bx: &PeriodicBox,
     (x, y, xy): (&[f64], &[f64], &[ShapeRow]),
     range: Range<usize>,
-    sums: Option<[*const f64; 2]>,
+    (sums, streams): (Option<[*const f64; 2]>, bool),
     sigma: &mut [[f64; 3]],
     slack: &mut [f64],
     rows: &mut [ShapeRow],
@@ -736,6 +746,8 @@ fn measure_range<R: Lanes>(
         for t0 in (start..full).step_by(R::N) {
             if let Some([p, a]) = sums {
                 prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
+            }
+            if streams {
                 // A block's records are 128 bytes: two lines, at most three.
                 let r = t0 - base + STREAM_AHEAD;
                 prefetch(tri.as_ptr(), t0 + STREAM_AHEAD);
@@ -853,6 +865,7 @@ fn measure_serial<R: Lanes, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     acc.fill(ShapeRow::default());
     write_pairs(&Serial, xy, [x, y, y], |x, y, _| [x, y]);
     let sums = prefetches(tri.len()).then_some([perimeter.as_ptr(), area.as_ptr()]);
+    let sums = (sums, prefetches_streams(tri.len()));
     // SAFETY (`add`): its cell is below x.len() (`measure_range`), the length of
     // the columns it writes.
     let mut add = |v: u32, dp: f64, da: f64| unsafe {
@@ -1081,10 +1094,10 @@ fn measure_split<R: Lanes, P: Parallel, T: Buffer<[u32; 3]>, C: Buffer<u32>>(
     });
     {
         let (pc, ac) = (Column::new(perimeter), Column::new(area));
-        let far = prefetches(tri.len());
+        let (far, streams) = (prefetches(tri.len()), prefetches_streams(tri.len()));
         par.each(&mut jobs, |job| {
             // Made in the job: the closure must be `Sync`, a pointer is not.
-            let sums = far.then_some([pc.as_ptr(), ac.as_ptr()]);
+            let sums = (far.then_some([pc.as_ptr(), ac.as_ptr()]), streams);
             let range = job.range.clone();
             let (sig, sl, sink, rows) = &mut job.extra;
             let mut s = Scatter::new(range.start, first, &pc, &ac, job.deferred);
@@ -1304,7 +1317,10 @@ pub(crate) mod tests {
                     suspects[listed] = t;
                     listed += 1;
                 };
-                let (r, sums) = (range.clone(), far.then_some([p.as_ptr(), a.as_ptr()]));
+                let (r, sums) = (
+                    range.clone(),
+                    (far.then_some([p.as_ptr(), a.as_ptr()]), far),
+                );
                 let (sig, sl) = (&mut sigma[range.clone()], &mut slack[range.clone()]);
                 let rows: &mut [ShapeRow] = &mut [];
                 let add = (add, if paired { &mut acc[..] } else { &mut [] });
@@ -1384,7 +1400,7 @@ pub(crate) mod tests {
             &bx,
             (&x[..3], &y[..3], &[]),
             0..3,
-            None,
+            (None, false),
             &mut sigma,
             &mut slack,
             &mut [],
@@ -1402,7 +1418,7 @@ pub(crate) mod tests {
             &bx,
             (&x, &y, &[]),
             0..3,
-            None,
+            (None, false),
             sig,
             sl,
             &mut [],
