@@ -748,7 +748,8 @@ fn measure_range<R: Lanes>(
                 prefetch_corners(tri, t0 + AHEAD, R::N, [x.as_ptr(), y.as_ptr(), p, a]);
             }
             if streams {
-                // A block's records are 128 bytes: two lines, at most three.
+                // A block's σ take 96 bytes: two prefetches 48 apart, with the
+                // next blocks', reach every line.
                 let r = t0 - base + STREAM_AHEAD;
                 prefetch(tri.as_ptr(), t0 + STREAM_AHEAD);
                 prefetch(sigma.as_ptr(), r);
