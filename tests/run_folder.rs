@@ -545,7 +545,7 @@ fn an_edited_checkpoint_is_refused() {
         ),
         (
             written(&cut, Some(crc(&cut))),
-            "holds 1 samples where its step 300",
+            "holds a sample count of 1 where its step 300",
         ),
     ] {
         std::fs::write(&file, &text).unwrap();

@@ -153,14 +153,14 @@ impl Simulation {
                 (state.step.min(total) - relax).div_ceil(every) + u64::from(state.step > total);
             if state.samples.len() as u64 != taken {
                 bail!(
-                    "checkpoint holds {} samples where its step {} has taken {taken}",
+                    "checkpoint holds a sample count of {} where its step {} has taken {taken}",
                     state.samples.len(),
                     state.step
                 );
             }
         } else if state.step <= relax && !state.samples.is_empty() {
             bail!(
-                "checkpoint holds {} samples at step {}, in its relaxation",
+                "checkpoint holds a sample count of {} at step {}, in its relaxation (none is taken there)",
                 state.samples.len(),
                 state.step
             );
