@@ -611,12 +611,21 @@ fn run(cli: Cli) -> Result<()> {
             // --resume with a scene: the same command starts the run or
             // continues it (a job SLURM requeues), as a sweep's does; a run
             // already in the folder must be of that scene.
-            let mut resume = resume;
+            let (mut resume, mut force) = (resume, force);
             let given = if resume && (scene.is_some() || !set.is_empty()) {
                 let text = scene_text(scene.as_deref())?;
                 let given = load_scene(scene.as_deref(), &text, &[("--set", &set)])?;
                 match crate::run::inspect(&out)? {
                     crate::run::Folder::Empty => resume = false,
+                    // Killed before its first checkpoint: nothing to continue
+                    // and nothing to lose, so this scene's run starts again.
+                    crate::run::Folder::Unfinished(crate::run::Saved::Nothing) => {
+                        let path = out.join("scene.toml");
+                        let text = read_input(&path)?;
+                        let theirs = load_scene(Some(&path), &text, &[])?;
+                        same_scene(&out, &theirs, &given)?;
+                        (resume, force) = (false, true);
+                    }
                     // A folder that holds no readable run is explained by run().
                     _ => {
                         if let Ok(theirs) = crate::run::checkpoint_scene(&out) {

@@ -337,5 +337,23 @@ fn resume_with_a_scene_starts_or_continues_that_scene_only() {
     assert!(e.contains("holds a run of another scene"), "{e}");
     assert!(e.contains("`tissue.shape_index` = 3.9, was 3.85"), "{e}");
     assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
+    // Killed before its first checkpoint, the folder holds only its scene.toml:
+    // another scene is refused, and the same command starts the run again.
+    for e in std::fs::read_dir(&out).unwrap() {
+        let p = e.unwrap().path();
+        if p.file_name().unwrap() != "scene.toml" {
+            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+        }
+    }
+    let o = run(&["--set", "tissue.shape_index=3.9"]);
+    assert!(!o.status.success());
+    assert!(
+        said(&o).contains("holds a run of another scene"),
+        "{}",
+        said(&o)
+    );
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", said(&o));
+    assert_eq!(std::fs::read(out.join("msd.csv")).unwrap(), msd);
     std::fs::remove_dir_all(&out).unwrap();
 }
