@@ -620,7 +620,7 @@ fn run(cli: Cli) -> Result<()> {
                     // Killed before its first checkpoint: nothing to continue
                     // and nothing to lose, so this scene's run starts again.
                     crate::run::Folder::Unfinished(crate::run::Saved::Nothing) => {
-                        let path = out.join("scene.toml");
+                        let path = out.join(crate::run::SCENE);
                         let text = read_input(&path)?;
                         let theirs = load_scene(Some(&path), &text, &[])?;
                         same_scene(&out, &theirs, &given)?;
@@ -733,11 +733,16 @@ fn same_scene(out: &Path, theirs: &Scene, given: &Scene) -> Result<()> {
     if changes.is_empty() {
         return Ok(());
     }
-    let (changes, _) = crate::config::without_followers(changes);
+    let (changes, followed) = crate::config::without_followers(changes);
     bail!(
-        "{} holds a run of another scene ({}; the given value, then the run's): --resume with a scene continues only that scene's run; give no SCENE and no --set to continue it as it is, or choose another --out",
+        "{} holds a run of another scene ({}; the given value, then the run's{}): --resume with a scene continues only that scene's run; give no SCENE and no --set to continue it as it is, or choose another --out",
         out.display(),
-        crate::config::first_changes(&changes)
+        crate::config::first_changes(&changes),
+        if followed {
+            "; and the defaults that follow it"
+        } else {
+            ""
+        }
     )
 }
 

@@ -509,8 +509,9 @@ fn finished_runs(ctx: &Inputs, sweep: &str) -> Result<Vec<Run>> {
         let rec = rec?;
         if &rec[status] == "finished" {
             let f = dir.join(&rec[folder]);
-            let text = std::fs::read_to_string(f.join("scene.toml"))
-                .with_context(|| format!("reading {}", f.join("scene.toml").display()))?;
+            let path = f.join(crate::run::SCENE);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
             runs.push(Run {
                 scene: Scene::from_toml(&text)?,
                 folder: f,

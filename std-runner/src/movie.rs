@@ -41,7 +41,7 @@ fn open(run: &Path) -> Result<(Scene, Reader, std::path::PathBuf)> {
         "{} has no {FILE}: run the scene with output.trajectory_every (and output.trajectory_fields for the colours)",
         run.display()
     );
-    let scene_path = run.join("scene.toml");
+    let scene_path = run.join(crate::run::SCENE);
     let text = std::fs::read_to_string(&scene_path)
         .with_context(|| format!("reading {}", scene_path.display()))?;
     let scene =

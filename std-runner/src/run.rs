@@ -131,7 +131,8 @@ struct Written<'a> {
 
 const CHECKPOINT: &str = "checkpoint.json";
 const SUMMARY: &str = "summary.json";
-const SCENE: &str = "scene.toml";
+/// The scene a run folder holds, as the run read it (with its defaults filled in).
+pub const SCENE: &str = "scene.toml";
 const FAILED: &str = "failed.json";
 /// Held (an advisory lock) by the process running in a folder; never removed.
 const LOCK: &str = ".lock";

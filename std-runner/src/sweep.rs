@@ -593,7 +593,7 @@ fn expansion_id(runs: &[RunSpec], without: &[String]) -> String {
 /// out reproduces what the older confluent ran; empty otherwise.
 fn added_default_keys(out: &Path, sweep: &Sweep) -> Vec<String> {
     let Some((run, old)) = sweep.runs.iter().find_map(|r| {
-        let text = std::fs::read_to_string(out.join(&r.folder).join("scene.toml")).ok()?;
+        let text = std::fs::read_to_string(out.join(&r.folder).join(crate::run::SCENE)).ok()?;
         Some((r, text.parse::<toml::Table>().ok()?))
     }) else {
         return Vec::new();
@@ -721,7 +721,7 @@ fn difference(out: &Path, rec: &Record, sweep: &Sweep) -> String {
         );
     }
     let started = sweep.runs.iter().find_map(|r| {
-        let text = std::fs::read_to_string(out.join(&r.folder).join("scene.toml")).ok()?;
+        let text = std::fs::read_to_string(out.join(&r.folder).join(crate::run::SCENE)).ok()?;
         Some((r, text.parse::<toml::Table>().ok()?))
     });
     let Some((run, old)) = started else {
@@ -998,7 +998,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
         let mut scene: Option<Scene> = None;
         for d in dirs {
             let folder = d.join(&run.folder);
-            let scene_file = folder.join("scene.toml");
+            let scene_file = folder.join(crate::run::SCENE);
             if scene.is_none() && scene_file.is_file() {
                 let text = std::fs::read_to_string(&scene_file)
                     .with_context(|| format!("reading {}", scene_file.display()))?;

@@ -336,6 +336,27 @@ fn resume_with_a_scene_starts_or_continues_that_scene_only() {
     let e = said(&o);
     assert!(e.contains("holds a run of another scene"), "{e}");
     assert!(e.contains("`tissue.shape_index` = 3.9, was 3.85"), "{e}");
+    assert!(!e.contains("follow"), "{e}");
+    // A key other defaults follow is named alone, and said to carry them.
+    let longer = SMALL.map(|a| {
+        if a == "run.steps=200" {
+            "run.steps=400"
+        } else {
+            a
+        }
+    });
+    let o = bin()
+        .args(["run", "-q", "--resume"])
+        .args(longer)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = said(&o);
+    assert!(e.contains("`run.steps` = 400, was "), "{e}");
+    assert!(!e.contains("run.fit_from_step"), "{e}");
+    assert!(e.contains("and the defaults that follow it"), "{e}");
     assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), before);
     // Killed before its first checkpoint, the folder holds only its scene.toml:
     // another scene is refused, and the same command starts the run again.

@@ -247,7 +247,7 @@ fn read_run(dir: &Path) -> Result<RunData> {
             "{} is not a run folder of confluent run (it holds {}{})",
             dir.display(),
             names.iter().take(8).cloned().collect::<Vec<_>>().join(", "),
-            if names.iter().any(|n| n == "scene.toml") {
+            if names.iter().any(|n| n == crate::run::SCENE) {
                 ""
             } else {
                 "; no scene.toml"
@@ -287,7 +287,7 @@ fn read_text(path: &Path) -> Result<String> {
 }
 
 fn read_finished(dir: &Path) -> Result<RunData> {
-    let scene_path = dir.join("scene.toml");
+    let scene_path = dir.join(crate::run::SCENE);
     let scene = Scene::from_toml(&read_text(&scene_path)?)
         .with_context(|| format!("in {}", scene_path.display()))?;
     let summary_path = dir.join("summary.json");
