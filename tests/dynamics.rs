@@ -493,6 +493,11 @@ fn shipped_scenes_are_valid() {
         let p = e.unwrap().path();
         let text = std::fs::read_to_string(&p).unwrap();
         Scene::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+        // Shortened as the README does: the fit and the sampling follow run.steps.
+        let short = ["run.steps=20000".to_string()];
+        let s = Scene::with_overrides_from(&text, &[("--set", &short)])
+            .unwrap_or_else(|e| panic!("{} shortened: {e:#}", p.display()));
+        assert_eq!(s.run.fit_from_step, 5000, "{}", p.display());
         n += 1;
     }
     assert_eq!(n, 4);

@@ -372,10 +372,15 @@ impl Checker<'_> {
 
     /// The first of `keys` the user wrote (the one to blame for a conflict), else the
     /// first.
+    /// The first of `keys` the user overrode (`--set`, a sweep's value), else the
+    /// first the scene file wrote, else the first: the value just typed is the
+    /// likelier one to change (a shortened `run.steps` against a file's
+    /// `run.fit_from_step`).
     fn blame<'k>(&self, keys: &[&'k str]) -> &'k str {
-        keys.iter()
-            .copied()
-            .find(|k| self.prov.written(k))
+        let overridden = |k: &&str| self.prov.set.iter().any(|(s, _)| s == k);
+        let found = keys.iter().copied().find(overridden);
+        found
+            .or_else(|| keys.iter().copied().find(|k| self.prov.written(k)))
             .unwrap_or(keys[0])
     }
 }
@@ -1449,6 +1454,15 @@ mod tests {
             ],
         );
         assert!(e.contains("`p0` is given twice"), "{e}");
+        // A --set that breaks a file's pinned value is what the error names.
+        let e = err(
+            "[run]\nsteps = 100000\nfit_from_step = 50000\n",
+            &["run.steps=20000"],
+        );
+        assert!(
+            e.starts_with("`run.steps` = 20000 (from --set) is out of range"),
+            "{e}"
+        );
         let e = err("[output]\ntrajectory_fields = [\"p0\"]\n", &[]);
         assert!(
             e.starts_with("`output.trajectory_fields` = [\"p0\"] is out of range")
