@@ -44,10 +44,12 @@ enum Command {
         out: PathBuf,
         /// Continue the run in --out from its checkpoint (a finished run: nothing to
         /// do). With SCENE or --set, start that scene's run if --out holds none:
-        /// the same command starts the run and resumes it.
+        /// the same command starts the run and resumes it. (--set without SCENE
+        /// applies to the scene --out holds, if any.)
         #[arg(long)]
         resume: bool,
-        /// Replace a failed or unfinished run in --out (never a finished one).
+        /// Replace a failed or unfinished run in --out (never a finished one). With
+        /// no SCENE, its own scene starts again, with any --set on top.
         #[arg(long, conflicts_with = "resume")]
         force: bool,
         /// No progress output.
@@ -318,6 +320,19 @@ fn read_input(path: &Path) -> Result<String> {
 /// The text of a scene file (none: the built-in default scene, empty text).
 fn scene_text(path: Option<&Path>) -> Result<String> {
     path.map_or(Ok(String::new()), read_input)
+}
+
+/// The scene a run folder `out` holds, as a base for `--set` ([`crate::config::as_base`]),
+/// or `None` if it holds none.
+fn own_scene(out: &Path) -> Result<Option<(PathBuf, String)>> {
+    let path = out.join(crate::run::SCENE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = read_input(&path)?;
+    // Text that is not a scene is reported, with its path, where it is loaded.
+    let base = crate::config::as_base(&text).unwrap_or(text);
+    Ok(Some((path, base)))
 }
 
 /// The scene of `text` (read from `path`) with `groups` of overrides; an error says
@@ -612,9 +627,20 @@ fn run(cli: Cli) -> Result<()> {
             // continues it (a job SLURM requeues), as a sweep's does; a run
             // already in the folder must be of that scene.
             let (mut resume, mut force) = (resume, force);
+            // Without SCENE, --force and --resume take --set on top of the
+            // folder's own scene, not the defaults: the keys given are then the
+            // only ones that change.
+            let own = if scene.is_none() && (force || resume) {
+                own_scene(&out)?
+            } else {
+                None
+            };
+            let (path, text) = match &own {
+                Some((path, text)) => (Some(path.as_path()), text.clone()),
+                None => (scene.as_deref(), scene_text(scene.as_deref())?),
+            };
             let given = if resume && (scene.is_some() || !set.is_empty()) {
-                let text = scene_text(scene.as_deref())?;
-                let given = load_scene(scene.as_deref(), &text, &[("--set", &set)])?;
+                let given = load_scene(path, &text, &[("--set", &set)])?;
                 match crate::run::inspect(&out)? {
                     crate::run::Folder::Empty => resume = false,
                     // Killed before its first checkpoint: nothing to continue
@@ -652,8 +678,22 @@ fn run(cli: Cli) -> Result<()> {
                         )
                     })?
             } else {
-                let text = scene_text(scene.as_deref())?;
-                Some(load_scene(scene.as_deref(), &text, &[("--set", &set)])?)
+                if force
+                    && !quiet
+                    && !print_scene
+                    && let Some((path, _)) = &own
+                {
+                    say(&format!(
+                        "confluent: --force with no SCENE starts again the scene in {}{}",
+                        path.display(),
+                        if set.is_empty() {
+                            ""
+                        } else {
+                            ", with the --set keys"
+                        }
+                    ));
+                }
+                Some(load_scene(path, &text, &[("--set", &set)])?)
             };
             if print_scene {
                 let text = scene.map(|s| s.to_toml()).unwrap_or_default();

@@ -1157,6 +1157,39 @@ pub(crate) fn without_followers(mut changes: Vec<KeyChange>) -> (Vec<KeyChange>,
     (changes, followed)
 }
 
+/// A resolved scene's TOML (a run folder's `scene.toml`) as a base for
+/// overrides: without the followers ([`DEPENDENT_DEFAULTS`]) that hold the
+/// default their leaders give, so that they follow an overridden leader again
+/// (`--set run.steps` moves `run.fit_from_step` with it) while a value the
+/// user chose stays.
+pub(crate) fn as_base(resolved: &str) -> Result<String> {
+    let table: toml::Table = toml::from_str(resolved)?;
+    let value = |t: &toml::Table, key: &str| {
+        let (section, k) = key.split_once('.').expect("dotted");
+        t.get(section).and_then(|s| s.get(k)).cloned()
+    };
+    let mut base = table.clone();
+    for key in DEPENDENT_DEFAULTS {
+        let Some(held) = value(&table, key) else {
+            continue;
+        };
+        let (section, k) = key.split_once('.').expect("dotted");
+        let mut without = table.clone();
+        if let Some(sec) = without.get_mut(section).and_then(|s| s.as_table_mut()) {
+            sec.remove(k);
+        }
+        let followed = Scene::from_toml(&toml::to_string(&without)?)
+            .ok()
+            .and_then(|s| value(&toml::Table::try_from(s).ok()?, key));
+        if followed.as_ref() == Some(&held)
+            && let Some(sec) = base.get_mut(section).and_then(|s| s.as_table_mut())
+        {
+            sec.remove(k);
+        }
+    }
+    Ok(toml::to_string(&base)?)
+}
+
 /// The keys whose defaults follow other keys ([`resolve_defaults`]).
 const DEPENDENT_DEFAULTS: [&str; 5] = [
     "disorder.sigma",

@@ -378,3 +378,64 @@ fn resume_with_a_scene_starts_or_continues_that_scene_only() {
     assert_eq!(std::fs::read(out.join("msd.csv")).unwrap(), msd);
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn force_and_resume_without_a_scene_take_set_on_the_folders_scene() {
+    let out = dir("own-scene");
+    let said = |o: &std::process::Output| {
+        String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout)
+    };
+    let o = bin()
+        .args(["run", "-q"])
+        .args(SMALL)
+        .args(["--set", "tissue.shape_index=3.9", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", said(&o));
+    // Unfinished, as after a kill past the last checkpoint.
+    std::fs::remove_file(out.join("summary.json")).unwrap();
+    // Only the key given differs from the run's scene, and it is the one named.
+    let o = bin()
+        .args(["run", "--resume", "--set", "run.steps=400", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = said(&o);
+    assert!(e.contains("(`run.steps` = 400, was 200;"), "{e}");
+    assert!(!e.contains("tissue.cells") && !e.contains("more"), "{e}");
+    // --force with no SCENE starts the folder's own scene again, --set on top,
+    // and the followers of a changed key follow it.
+    let o = bin()
+        .args([
+            "run",
+            "--force",
+            "--set",
+            "run.dt=0.005",
+            "--set",
+            "run.steps=400",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", said(&o));
+    assert!(
+        said(&o).contains("starts again the scene in"),
+        "{}",
+        said(&o)
+    );
+    let scene = std::fs::read_to_string(out.join("scene.toml")).unwrap();
+    for line in [
+        "cells = 256",
+        "kind = \"cell\"",
+        "shape_index = 3.9",
+        "dt = 0.005",
+        "steps = 400",
+        "fit_from_step = 100",
+    ] {
+        assert!(scene.lines().any(|l| l == line), "{line} in\n{scene}");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
