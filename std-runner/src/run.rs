@@ -252,6 +252,12 @@ pub fn inspect(out: &Path) -> Result<Folder> {
     if names.is_empty() {
         return Ok(Folder::Empty);
     }
+    let has = |f: &str| names.iter().any(|n| n == f);
+    // A finished run is never written again, so files of the user's beside it
+    // (notes, a movie) change nothing: it stays finished, its results read.
+    if has(SUMMARY) && has(SCENE) {
+        return Ok(Folder::Finished);
+    }
     let foreign: Vec<String> = names
         .iter()
         .filter(|n| !RUN_FILES.contains(&n.as_str()))
@@ -261,10 +267,6 @@ pub fn inspect(out: &Path) -> Result<Folder> {
         let mut shown = if foreign.is_empty() { names } else { foreign };
         shown.sort();
         return Ok(Folder::Foreign(shown));
-    }
-    let has = |f: &str| names.iter().any(|n| n == f);
-    if has(SUMMARY) {
-        return Ok(Folder::Finished);
     }
     if has(FAILED) {
         let text = std::fs::read_to_string(out.join(FAILED)).unwrap_or_default();

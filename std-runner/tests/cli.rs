@@ -439,3 +439,28 @@ fn force_and_resume_without_a_scene_take_set_on_the_folders_scene() {
     }
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn a_finished_run_with_the_users_files_beside_it_stays_finished() {
+    let out = dir("finished-plus");
+    let run = |extra: &[&str]| {
+        bin()
+            .args(["run", "-q"])
+            .args(SMALL)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    assert!(run(&[]).status.success());
+    let summary = std::fs::read(out.join("summary.json")).unwrap();
+    std::fs::write(out.join("notes.txt"), "the user's\n").unwrap();
+    let o = run(&["--resume"]);
+    let said = String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && said.contains("is finished"), "{said}");
+    assert!(!run(&["--force"]).status.success());
+    assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), summary);
+    assert!(out.join("notes.txt").exists());
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -286,8 +286,14 @@ fn a_killed_sweep_finishes_with_nothing_lost_or_done_twice() {
     let mut unique = finished.clone();
     unique.sort();
     unique.dedup();
-    assert_eq!(finished.len(), 8, "{log}");
-    assert_eq!(unique.len(), 8, "a run finished twice:\n{log}");
+    assert_eq!(unique.len(), finished.len(), "a run finished twice:\n{log}");
+    // A kill between a run's summary.json and the log's line (a busy machine
+    // can pause the sweep there) loses that line only: the run is then skipped
+    // as finished, and the tables above are equal.
+    assert!(
+        finished.len() <= 8 && finished.len() + kills >= 8,
+        "{kills} kills:\n{log}"
+    );
     assert!(
         log.lines().any(|l| l.starts_with("resume ")),
         "nothing was resumed:\n{log}"
