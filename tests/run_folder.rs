@@ -357,7 +357,8 @@ fn an_active_gas_writes_what_is_defined() {
     let csv = std::fs::read_to_string(whole.join("msd.csv")).unwrap();
     for line in csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!((f[2], f[3]), ("", "0"), "{line}");
+        // "0.0", not "0": pandas reads the column as floats.
+        assert_eq!((f[2], f[3]), ("", "0.0"), "{line}");
     }
     let s = summary(&whole);
     assert!(s["q_mean"].is_null() && s["energy_per_cell"] == 0.0, "{s}");

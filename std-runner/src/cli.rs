@@ -606,9 +606,10 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
             if !merged.problems.is_empty() {
+                let n = merged.problems.len();
                 say(&format!(
-                    "confluent: {} runs are not finished (their rows have no results)",
-                    merged.problems.len()
+                    "confluent: {n} {} not finished (their rows have no results)",
+                    if n == 1 { "run is" } else { "runs are" }
                 ));
             }
             Ok(())

@@ -840,11 +840,27 @@ impl Scene {
         if m.v0 > 0.0 && m.rotational_diffusion > 0.0 {
             let tau = 1.0 / m.rotational_diffusion;
             let (from, to) = (r.fit_from_step as f64 * r.dt, r.steps as f64 * r.dt);
-            if to - from < 10.0 * tau || from < tau {
+            let (early, short) = (from < tau, to - from < 10.0 * tau);
+            if early || short {
+                // Each half of the advice only where it applies.
+                let why = match (early, short) {
+                    (true, true) => {
+                        "it starts where the MSD is still ballistic and is too short to reach its slope"
+                    }
+                    (true, false) => "it starts where the MSD is still ballistic",
+                    _ => "it is too short for the MSD to reach its slope",
+                };
+                let advice = match (early, short) {
+                    (true, true) => "fit from one persistence time at least, over ten at least",
+                    (true, false) => {
+                        "fit from one persistence time at least (raise run.fit_from_step)"
+                    }
+                    _ => "fit over ten persistence times at least (raise run.steps)",
+                };
                 w.push(format!(
                     "D is fitted over production times {from} to {to} (run.fit_from_step, run.steps, run.dt): \
-                     that starts at {:.2} and lasts {:.2} persistence times (1/motility.rotational_diffusion = {tau}), \
-                     where the MSD is not diffusive yet, so D and D_stderr mean little; fit from one persistence time at least, over ten at least",
+                     that starts at {:.2} and lasts {:.2} persistence times (1/motility.rotational_diffusion = {tau}): \
+                     {why}, so D and D_stderr mean little; {advice}",
                     from / tau,
                     (to - from) / tau
                 ));
@@ -1580,6 +1596,26 @@ mod tests {
             "run.msd_every=10",
         ];
         assert!(!short(&still));
+        // The warning says which of the two is wrong.
+        let said = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            Scene::with_overrides("", &sets)
+                .unwrap()
+                .warnings()
+                .join("\n")
+        };
+        let w = said(&["run.steps=4000", "run.fit_from_step=50", "run.msd_every=10"]);
+        assert!(
+            w.contains("still ballistic") && !w.contains("too short"),
+            "{w}"
+        );
+        let w = said(&[
+            "run.steps=1000",
+            "run.fit_from_step=500",
+            "run.msd_every=10",
+        ]);
+        assert!(w.contains("too short") && !w.contains("ballistic"), "{w}");
+        assert!(w.contains("raise run.steps"), "{w}");
     }
 
     /// Defaults that depend on other keys follow what the user set, so that no error

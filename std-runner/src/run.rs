@@ -834,12 +834,14 @@ fn write_outputs(out: &Path, sim: &Simulation) -> Result<()> {
     let mechanics = sim.scene.has_mechanics();
     let mut csv = String::from("t,msd,q,energy_per_cell\n");
     for s in &sim.samples {
+        // `{:?}`: the shortest text that reads back to the same f64, with a
+        // decimal point, so that a column of zeros still reads as floats.
         let q = if mechanics {
-            s.q.to_string()
+            format!("{:?}", s.q)
         } else {
             String::new()
         };
-        csv.push_str(&format!("{},{},{q},{}\n", s.t, s.msd, s.energy));
+        csv.push_str(&format!("{:?},{:?},{q},{:?}\n", s.t, s.msd, s.energy));
     }
     write_atomic(&out.join("msd.csv"), csv.as_bytes())?;
     // Per-cell outputs in the scene's numbering (run.resort_every renumbers).

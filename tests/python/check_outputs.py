@@ -20,6 +20,7 @@ for name in ["p0", "perimeter", "theta"]:
     assert np.load(f"{out}/{name}.npy").shape == (n,), name
 msd = pd.read_csv(f"{out}/msd.csv")
 assert list(msd.columns) == ["t", "msd", "q", "energy_per_cell"]
+assert (msd.dtypes == np.float64).all(), msd.dtypes
 assert len(msd) == summary["samples"] and msd["msd"].iloc[0] == 0.0
 t = msd["t"].to_numpy()
 fit = t >= summary["scene"]["run"]["fit_from_step"] * summary["scene"]["run"]["dt"]
