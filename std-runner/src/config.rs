@@ -542,6 +542,26 @@ impl Scene {
             }
             _ => {}
         }
+        // As sigma without disorder: a substrate's averaging, asked for where
+        // there is no substrate, is refused rather than recorded and ignored.
+        let kind = match d.kind {
+            DisorderKind::None => Some("none"),
+            DisorderKind::Cell => Some("cell"),
+            DisorderKind::Substrate => None,
+        };
+        if let Some(kind) = kind {
+            for (key, set, value) in [
+                ("disorder.xi", d.xi != 0.0, show(d.xi)),
+                ("disorder.normalize", d.normalize, d.normalize.to_string()),
+            ] {
+                if set {
+                    bail!(
+                        "`{key}` = {value}{} has no effect with disorder.kind = \"{kind}\": it averages a substrate; leave it out or choose \"substrate\"",
+                        prov.origin(key)
+                    );
+                }
+            }
+        }
         if d.kind == DisorderKind::Substrate {
             let n = l / d.tile;
             let key = c.blame(&["disorder.tile", "tissue.cells", "tissue.preferred_area"]);
@@ -987,7 +1007,8 @@ impl Scene {
                     .replace("expected u64", "expected a whole number, 0 or more")
                     .replace("expected u32", "expected a whole number, 0 or more")
                     .replace("expected a boolean", "expected true or false");
-                anyhow!("scene key `{}`: {said}", e.path())
+                let key = e.path().to_string();
+                anyhow!("scene key `{key}`{}: {said}", prov.origin(&key))
             })?;
         scene.validate_with(&prov)?;
         Ok(scene)
@@ -1014,14 +1035,14 @@ fn parse_value(raw: &str, default: &toml::Value) -> Result<toml::Value> {
         (toml::Value::Float(_), Some(v @ toml::Value::Float(_)), _) => v,
         (toml::Value::Float(_), _, Some(x)) => toml::Value::Float(x),
         (toml::Value::Integer(_), Some(toml::Value::Integer(i)), _) if i < 0 => {
-            bail!("expected a whole number from 0 to 2^63 - 1, got {raw}")
+            bail!("expected a whole number, 0 or more, got {raw}")
         }
         (toml::Value::Integer(_), Some(v @ toml::Value::Integer(_)), _) => v,
         (toml::Value::Boolean(_), Some(v @ toml::Value::Boolean(_)), _) => v,
         (toml::Value::Boolean(_), _, _) => bail!("expected true or false, got {raw}"),
         (toml::Value::Integer(_), _, Some(x)) => integral(x)
             .map(toml::Value::Integer)
-            .ok_or_else(|| anyhow!("expected a whole number from 0 to 2^63 - 1, got {raw}"))?,
+            .ok_or_else(|| anyhow!("expected a whole number, 0 or more, got {raw}"))?,
         // A list of words as people write them: `p0,area`.
         (toml::Value::Array(_), Some(v @ toml::Value::Array(_)), _) => v,
         (toml::Value::Array(_), _, _) => toml::Value::Array(
@@ -1297,7 +1318,16 @@ mod tests {
                 &["tissue.cells=-5"][..],
                 "--set `tissue.cells=-5`: expected a whole number",
             ),
-            ("", &["run.steps=-1"], "expected a whole number from 0"),
+            (
+                "",
+                &["run.steps=-1"],
+                "expected a whole number, 0 or more, got -1",
+            ),
+            (
+                "",
+                &["disorder.kind=substrat"],
+                "`disorder.kind` (from --set): unknown variant `substrat`",
+            ),
             (
                 "",
                 &["disorder.normalize=yes"],
@@ -1322,6 +1352,18 @@ mod tests {
                 "{e}"
             );
         }
+        let e = err("", &["disorder.kind=cell", "disorder.xi=2"]);
+        assert!(
+            e.starts_with(
+                "`disorder.xi` = 2.0 (from --set) has no effect with disorder.kind = \"cell\""
+            ),
+            "{e}"
+        );
+        let e = err("[disorder]\nkind = \"none\"\nnormalize = true\n", &[]);
+        assert!(
+            e.starts_with("`disorder.normalize` = true has no effect"),
+            "{e}"
+        );
         let on = |v: &str| Scene::with_overrides("", &[format!("disorder.normalize={v}")]);
         assert!(on("true").unwrap().disorder.normalize && !on("false").unwrap().disorder.normalize);
     }

@@ -632,7 +632,16 @@ fn lock_folder(out: &Path) -> Result<std::fs::File> {
         .create(true)
         .truncate(false)
         .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
+        .map_err(|e| match e.kind() {
+            // The first file a run writes: a folder it cannot write is said so.
+            std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::ReadOnlyFilesystem => {
+                anyhow::anyhow!(
+                    "{} is not writable ({e}): choose another --out",
+                    out.display()
+                )
+            }
+            _ => anyhow::Error::new(e).context(format!("opening {}", path.display())),
+        })?;
     match f.try_lock() {
         Ok(()) => {}
         Err(std::fs::TryLockError::WouldBlock) => {
