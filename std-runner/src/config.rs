@@ -975,8 +975,11 @@ impl Scene {
                 .then(|| known.get(parts[0]).and_then(|s| s.get(parts[1])))
                 .flatten()
             else {
+                let hint = nearest_key(&known, key)
+                    .map(|k| format!("did you mean `{k}`? "))
+                    .unwrap_or_default();
                 bail!(
-                    "{from} `{key}`: unknown key (keys are section.name, e.g. tissue.cells, disorder.kind; `confluent run --print-scene` lists them all)"
+                    "{from} `{key}`: unknown key ({hint}keys are section.name, e.g. tissue.cells, disorder.kind; `confluent run --print-scene` lists them all)"
                 );
             };
             if prov.set.iter().any(|(k, _)| k == key) {
@@ -1018,6 +1021,19 @@ impl Scene {
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a scene always serialises")
     }
+}
+
+/// The scene key nearest to a misspelt `key` (`tisue.cells`), if one is within
+/// a few letters' edits.
+fn nearest_key(known: &toml::Table, key: &str) -> Option<String> {
+    known
+        .iter()
+        .filter_map(|(section, keys)| Some((section, keys.as_table()?)))
+        .flat_map(|(section, keys)| keys.keys().map(move |k| format!("{section}.{k}")))
+        .map(|k| (strsim::levenshtein(&k, key), k))
+        .min()
+        .filter(|(d, _)| *d <= 3.min(key.len() / 3))
+        .map(|(_, k)| k)
 }
 
 /// Reads a `--set` value as a user writes it: TOML (`0.01`, `"cell"`, `true`), or,
@@ -1452,7 +1468,16 @@ mod tests {
             "{}",
             err("", &["run.seed=-1"])
         );
-        assert!(err("", &["tissue.cell=100"]).contains("unknown key"));
+        assert!(
+            err("", &["tissue.cell=100"]).contains("unknown key (did you mean `tissue.cells`?")
+        );
+        let e = err("", &["tisue.cells=100"]);
+        assert!(e.contains("did you mean `tissue.cells`?"), "{e}");
+        let e = err("", &["colour.red=1"]);
+        assert!(
+            e.contains("unknown key") && !e.contains("did you mean"),
+            "{e}"
+        );
         assert!(err("", &["cells"]).contains("KEY=VALUE"));
         assert!(err("[tissue]\ncels = 3\n", &[]).contains("cels"));
         assert!(err("[tissue\n", &[]).contains("scene file"));
