@@ -631,7 +631,7 @@ fn run(cli: Cli) -> Result<()> {
             // Without SCENE, --force and --resume take --set on top of the
             // folder's own scene, not the defaults: the keys given are then the
             // only ones that change.
-            let own = if scene.is_none() && (force || resume) {
+            let own = if scene.is_none() && (force || (resume && !set.is_empty())) {
                 own_scene(&out)?
             } else {
                 None
