@@ -1570,15 +1570,6 @@ mod tests {
             ],
         );
         assert!(e.contains("`p0` is given twice"), "{e}");
-        // A --set that breaks a file's pinned value is what the error names.
-        let e = err(
-            "[run]\nsteps = 100000\nfit_from_step = 50000\n",
-            &["run.steps=20000"],
-        );
-        assert!(
-            e.starts_with("`run.steps` = 20000 (from --set) is out of range"),
-            "{e}"
-        );
         let e = err("[output]\ntrajectory_fields = [\"p0\"]\n", &[]);
         assert!(
             e.starts_with("`output.trajectory_fields` = [\"p0\"] is out of range")
@@ -1683,6 +1674,19 @@ mod tests {
         ]);
         assert!(w.contains("too short") && !w.contains("ballistic"), "{w}");
         assert!(w.contains("raise run.steps"), "{w}");
+    }
+
+    /// A --set that breaks a value the file pins is what the error names.
+    #[test]
+    fn an_error_blames_the_set_key_over_the_files() {
+        let e = err(
+            "[run]\nsteps = 100000\nfit_from_step = 50000\n",
+            &["run.steps=20000"],
+        );
+        assert!(
+            e.starts_with("`run.steps` = 20000 (from --set) is out of range"),
+            "{e}"
+        );
     }
 
     /// Defaults that depend on other keys follow what the user set, so that no error

@@ -8,6 +8,11 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_confluent"))
 }
 
+/// What a command printed, its errors first.
+fn said(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout)
+}
+
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("confluent-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -308,9 +313,6 @@ fn resume_with_a_scene_starts_or_continues_that_scene_only() {
             .output()
             .unwrap()
     };
-    let said = |o: &std::process::Output| {
-        String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout)
-    };
     // No folder yet: the run starts.
     let o = run(&[]);
     assert!(o.status.success(), "{}", said(&o));
@@ -382,9 +384,6 @@ fn resume_with_a_scene_starts_or_continues_that_scene_only() {
 #[test]
 fn force_and_resume_without_a_scene_take_set_on_the_folders_scene() {
     let out = dir("own-scene");
-    let said = |o: &std::process::Output| {
-        String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout)
-    };
     let o = bin()
         .args(["run", "-q"])
         .args(SMALL)
@@ -457,7 +456,7 @@ fn a_finished_run_with_the_users_files_beside_it_stays_finished() {
     let summary = std::fs::read(out.join("summary.json")).unwrap();
     std::fs::write(out.join("notes.txt"), "the user's\n").unwrap();
     let o = run(&["--resume"]);
-    let said = String::from_utf8_lossy(&o.stderr).to_string() + &String::from_utf8_lossy(&o.stdout);
+    let said = said(&o);
     assert!(o.status.success() && said.contains("is finished"), "{said}");
     assert!(!run(&["--force"]).status.success());
     assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), summary);
